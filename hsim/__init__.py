@@ -1,0 +1,22 @@
+"""hsim: a MuJoCo closed-loop hierarchical controller for vision-guided manipulation.
+
+The world and the loop live here: scene loading, task specs and success checks,
+rendering, the closed-loop runner, expert demonstrations, MCAP logging, and the
+CLI (``python -m hsim ...``). Arm motion lives in :mod:`controllers`, pixels to
+decisions in :mod:`perception`.
+"""
+
+from __future__ import annotations
+
+import os as _os
+
+# Headless rendering by default: software EGL works on a machine with no GPU
+# and no display. A user with a display keeps whatever they set.
+if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
+    _os.environ["MUJOCO_GL"] = "egl"
+
+from hsim.errors import HsimError
+
+__version__ = "0.1.0"
+
+__all__ = ["HsimError", "__version__"]

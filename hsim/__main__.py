@@ -1,0 +1,5 @@
+"""``python -m hsim``: the command-line interface."""
+
+from hsim.cli import main
+
+raise SystemExit(main())

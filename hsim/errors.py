@@ -1,0 +1,48 @@
+"""hsim's exceptions: one root, each named after the condition it reports.
+
+Every error a user can cause derives from :class:`HsimError`; the CLI prints
+its message as one line and exits non-zero. The message names the bad thing
+and, where there is one, the fix.
+"""
+
+from __future__ import annotations
+
+
+class HsimError(Exception):
+    """Root of every error hsim reports to a user."""
+
+
+class SceneNotFound(HsimError):
+    """The scene (or task) file does not exist."""
+
+
+class MalformedScene(HsimError):
+    """MuJoCo could not parse or compile the scene's MJCF."""
+
+
+class InvalidTask(HsimError):
+    """The task data is malformed or names something the scene lacks."""
+
+
+class CameraNotFound(InvalidTask):
+    """The scene has no camera of the name the task's perception uses."""
+
+
+class InvalidConfig(HsimError):
+    """A configuration value is out of its valid range."""
+
+
+class CalibrationError(HsimError):
+    """A calibration file is unreadable or a calibration could not be estimated."""
+
+
+class CheckpointError(HsimError):
+    """A checkpoint is unreadable or was made for another task."""
+
+
+class McapReadError(HsimError):
+    """An MCAP file is unreadable or truncated."""
+
+
+class ControlFailure(HsimError):
+    """A motion primitive could not be carried out (unreachable target, missed grasp, ...)."""
