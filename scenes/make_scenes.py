@@ -30,9 +30,9 @@ SCENES_DIR = Path(__file__).resolve().parent
 # from -x, stays out of the frame when it is parked.
 PERCEPTION_CAMERA = (
     '<camera name="hsim_perception" mode="targetbody" target="hsim_perception_target" '
-    'pos="0.42 0 1.52" fovy="42"/>'
+    'pos="0.42 0 1.52" fovy="44"/>'
 )
-PERCEPTION_TARGET = '<body name="hsim_perception_target" pos="0.02 0 0.82"/>'
+PERCEPTION_TARGET = '<body name="hsim_perception_target" pos="0.03 0 0.82"/>'
 
 
 def _robosuite_xml(env_name: str) -> str:

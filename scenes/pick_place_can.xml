@@ -166,8 +166,8 @@
     <camera name="frontview" pos="1.6 0 1.45" quat="0.560842 0.430646 0.430646 0.560842"/>
     <camera name="birdview" pos="-0.2 0 3" quat="0.707107 0 0 0.707107"/>
     <camera name="agentview" pos="1 0 1.75" quat="0.653098 0.271041 0.271041 0.653098"/>
-    <body name="hsim_perception_target" pos="0.02 0 0.82"/>
-    <camera name="hsim_perception" mode="targetbody" target="hsim_perception_target" pos="0.42 0 1.52" fovy="42"/>
+    <body name="hsim_perception_target" pos="0.03 0 0.82"/>
+    <camera name="hsim_perception" mode="targetbody" target="hsim_perception_target" pos="0.42 0 1.52" fovy="44"/>
     <light pos="1 1 1.5" dir="-0.19245 -0.19245 -0.96225" type="directional" castshadow="false"/>
     <body name="bin1" pos="0.1 -0.25 0.8">
       <geom size="0.2 0.25 0.02" type="box" rgba="0.5 0.5 0 1"/>

@@ -1,0 +1,211 @@
+"""Scene loading and reset: MJCF + task data -> a compiled model ready to run.
+
+``load(path)`` compiles ``scenes/<name>.xml`` with its assets resolved from the
+installed robosuite package, reads ``scenes/<name>.task.json`` beside it, and
+checks that every body, site, joint, actuator and camera the task names is in
+the model. ``Scene.reset(data, seed)`` samples robosuite's randomised placement
+reproducibly and lets the objects settle on the table.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from hsim.errors import CameraNotFound, InvalidTask, MalformedScene, SceneNotFound
+from hsim.task import Task, load_task, task_path_for
+from perception.camera import CameraModel, T_world_cam_from_mujoco, intrinsics_from_fovy
+
+SETTLE_S = 0.3  # physics time the objects get to come to rest after placement
+
+
+def robosuite_assets_dir() -> Path:
+    """robosuite's ``models/assets`` folder, found without importing robosuite."""
+    spec = importlib.util.find_spec("robosuite")
+    if spec is None or spec.origin is None:
+        raise SceneNotFound("robosuite is not installed: the scenes' meshes and textures come from it (pip install robosuite==1.5.1)")
+    return Path(spec.origin).parent / "models" / "assets"
+
+
+def _compile(path: Path) -> mujoco.MjModel:
+    try:
+        spec = mujoco.MjSpec.from_file(str(path))
+    except ValueError as exc:
+        raise MalformedScene(f"{path}: {_first_line(str(exc))}") from None
+    assets = str(robosuite_assets_dir()) + os.sep
+    spec.meshdir = assets
+    spec.texturedir = assets
+    try:
+        return spec.compile()
+    except ValueError as exc:
+        raise MalformedScene(f"{path}: cannot compile: {_first_line(str(exc))}") from None
+
+
+def _first_line(msg: str) -> str:
+    lines = [ln.strip() for ln in msg.strip().splitlines() if ln.strip()]
+    if not lines:
+        return "unknown MuJoCo error"
+    # MuJoCo: "XML Error: <what>\nElement 'x', line N" -> keep both parts on one line.
+    line = next((ln for ln in lines if re.search(r"line \d+", ln)), None)
+    return lines[0] if line is None or line == lines[0] else f"{lines[0]} ({line})"
+
+
+def _check_names(model: mujoco.MjModel, task: Task, scene_path: Path) -> None:
+    def has(obj: mujoco.mjtObj, name: str) -> bool:
+        return mujoco.mj_name2id(model, obj, name) >= 0
+
+    if not has(mujoco.mjtObj.mjOBJ_CAMERA, task.camera.name):
+        cams = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+        raise CameraNotFound(
+            f"{scene_path}: no camera {task.camera.name!r}, which the task's perception uses "
+            f"(cameras in the scene: {cams}); add it to the MJCF or change 'camera' in {task.source}"
+        )
+    checks: list[tuple[mujoco.mjtObj, str, list[str]]] = [
+        (mujoco.mjtObj.mjOBJ_BODY, "body", task.body_names()),
+        (mujoco.mjtObj.mjOBJ_SITE, "site", [task.robot.grip_site] + [k.site for k in task.keypoints if k.site]),
+        (mujoco.mjtObj.mjOBJ_JOINT, "joint", [*task.robot.arm_joints, *task.robot.gripper_joints] + [o.joint for o in task.objects]),
+        (mujoco.mjtObj.mjOBJ_ACTUATOR, "actuator", [*task.robot.arm_actuators, *task.robot.gripper_actuators]),
+    ]
+    for obj, kind, names in checks:
+        for name in names:
+            if not has(obj, name):
+                raise InvalidTask(f"{task.source}: names {kind} {name!r}, which {scene_path} does not have")
+    for o in task.objects:
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, o.joint)
+        if model.jnt_type[jid] != mujoco.mjtJoint.mjJNT_FREE:
+            raise InvalidTask(f"{task.source}: object {o.name!r} joint {o.joint!r} is not a free joint")
+
+
+def yaw_quat_wxyz(yaw_rad: float) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of a rotation by ``yaw_rad`` about world z."""
+    return np.array([math.cos(yaw_rad / 2.0), 0.0, 0.0, math.sin(yaw_rad / 2.0)])
+
+
+@dataclass
+class Scene:
+    """A compiled scene and its task.
+
+    Attributes:
+        path: the MJCF file.
+        model: the compiled MuJoCo model.
+        task: the task data.
+    """
+
+    path: Path
+    model: mujoco.MjModel
+    task: Task
+
+    # -- ids -----------------------------------------------------------------
+    def body_id(self, name: str) -> int:
+        return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, name)
+
+    def site_id(self, name: str) -> int:
+        return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, name)
+
+    def joint_qpos_adr(self, name: str) -> int:
+        return int(self.model.jnt_qposadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name)])
+
+    def joint_dof_adr(self, name: str) -> int:
+        return int(self.model.jnt_dofadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name)])
+
+    @property
+    def arm_qpos_adr(self) -> np.ndarray:
+        return np.array([self.joint_qpos_adr(j) for j in self.task.robot.arm_joints])
+
+    @property
+    def arm_dof_adr(self) -> np.ndarray:
+        return np.array([self.joint_dof_adr(j) for j in self.task.robot.arm_joints])
+
+    def camera_names(self) -> list[str]:
+        return [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(self.model.ncam)]
+
+    def camera_model(self, data: mujoco.MjData, name: str | None = None, width_px: int | None = None,
+                     height_px: int | None = None) -> CameraModel:
+        """The analytic camera model of a scene camera (default: the perception camera)."""
+        name = name or self.task.camera.name
+        cid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+        if cid < 0:
+            raise CameraNotFound(f"{self.path}: no camera {name!r}")
+        w = width_px or self.task.camera.width
+        h = height_px or self.task.camera.height
+        return CameraModel(
+            K=intrinsics_from_fovy(float(self.model.cam_fovy[cid]), w, h),
+            T_world_cam=T_world_cam_from_mujoco(data.cam_xpos[cid], data.cam_xmat[cid]),
+            width_px=w, height_px=h, name=name, source="analytic",
+        )
+
+    # -- reset -----------------------------------------------------------------
+    def sample_placements(self, seed: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """robosuite's UniformRandomSampler, object by object, reproducible by seed.
+
+        Returns:
+            object name -> (pos (3,) metres world, quat (4,) wxyz).
+        """
+        rng = np.random.default_rng(seed)
+        placed: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        specs = {o.name: o for o in self.task.objects}
+        for obj in self.task.objects:
+            p = obj.placement
+            for _ in range(5000):
+                x = rng.uniform(*p.x_range_m) + p.reference_pos_m[0]
+                y = rng.uniform(*p.y_range_m) + p.reference_pos_m[1]
+                z = p.reference_pos_m[2] + p.z_offset_m - p.bottom_offset_z_m
+                ok = True
+                for other_name, (pos, _q) in placed.items():
+                    q = specs[other_name].placement
+                    if (math.hypot(x - pos[0], y - pos[1]) <= q.horizontal_radius_m + p.horizontal_radius_m
+                            and z - pos[2] <= q.top_offset_z_m - p.bottom_offset_z_m):
+                        ok = False
+                        break
+                if ok:
+                    yaw = rng.uniform(*p.yaw_range_rad)
+                    placed[obj.name] = (np.array([x, y, z]), yaw_quat_wxyz(yaw))
+                    break
+            else:
+                raise InvalidTask(f"{self.task.source}: cannot place {obj.name!r} without overlap in 5000 tries")
+        return placed
+
+    def reset(self, data: mujoco.MjData, seed: int) -> None:
+        """Robot to its initial posture, objects to a fresh placement, settled on the table."""
+        mujoco.mj_resetData(self.model, data)
+        qadr = self.arm_qpos_adr
+        q0 = np.array(self.task.robot.init_qpos)
+        data.qpos[qadr] = q0
+        for obj, (pos, quat) in self.sample_placements(seed).items():
+            adr = self.joint_qpos_adr(self.task.object(obj).joint)
+            data.qpos[adr : adr + 3] = pos
+            data.qpos[adr + 3 : adr + 7] = quat
+        # Let the objects fall the sampler's z offset and come to rest, holding the arm still.
+        vadr = self.arm_dof_adr
+        for _ in range(int(round(SETTLE_S / self.model.opt.timestep))):
+            data.qpos[qadr] = q0
+            data.qvel[vadr] = 0.0
+            mujoco.mj_step(self.model, data)
+        data.qpos[qadr] = q0
+        data.qvel[:] = 0.0
+        data.time = 0.0
+        mujoco.mj_forward(self.model, data)
+
+
+def load(path: str | Path, task_path: str | Path | None = None) -> Scene:
+    """Compile a scene and read its task; check that they agree.
+
+    Raises:
+        SceneNotFound: the MJCF or task file does not exist.
+        MalformedScene: MuJoCo cannot parse or compile the MJCF (its message, with the line).
+        CameraNotFound / InvalidTask: the task names something the scene lacks.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SceneNotFound(f"scene file {path} does not exist (try scenes/nut_assembly.xml)")
+    task = load_task(task_path if task_path is not None else task_path_for(path))
+    model = _compile(path)
+    _check_names(model, task, path)
+    return Scene(path=path, model=model, task=task)
