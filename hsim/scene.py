@@ -49,12 +49,16 @@ def _compile(path: Path) -> mujoco.MjModel:
 
 
 def _first_line(msg: str) -> str:
+    """MuJoCo's (multi-line) parse or compile error as one line, keeping its line number."""
     lines = [ln.strip() for ln in msg.strip().splitlines() if ln.strip()]
     if not lines:
         return "unknown MuJoCo error"
-    # MuJoCo: "XML Error: <what>\nElement 'x', line N" -> keep both parts on one line.
-    line = next((ln for ln in lines if re.search(r"line \d+", ln)), None)
-    return lines[0] if line is None or line == lines[0] else f"{lines[0]} ({line})"
+    text = " ".join(lines)
+    tinyxml = re.search(r"Error=(\w+).*Line number=(\d+)(?::\s*(.*))?", text)
+    if tinyxml:  # "XML parse error 14: Error=XML_ERROR_MISMATCHED_ELEMENT ... Line number=3: XMLElement name=body"
+        detail = f" ({tinyxml.group(3).strip()})" if tinyxml.group(3) else ""
+        return f"malformed XML at line {tinyxml.group(2)}: {tinyxml.group(1)}{detail}"
+    return text
 
 
 def _check_names(model: mujoco.MjModel, task: Task, scene_path: Path) -> None:
@@ -205,7 +209,7 @@ def load(path: str | Path, task_path: str | Path | None = None) -> Scene:
     path = Path(path)
     if not path.is_file():
         raise SceneNotFound(f"scene file {path} does not exist (try scenes/nut_assembly.xml)")
-    task = load_task(task_path if task_path is not None else task_path_for(path))
     model = _compile(path)
+    task = load_task(task_path if task_path is not None else task_path_for(path))
     _check_names(model, task, path)
     return Scene(path=path, model=model, task=task)

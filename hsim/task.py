@@ -97,6 +97,12 @@ class KeypointSpec:
     body: str
     site: str | None = None
     offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # Back-project onto the plane z = plane_z_m instead of using depth (for a
+    # keypoint with no surface at its pixel, like the centre of a nut's hole).
+    plane_z_m: float | None = None
+    # Visible when the segmentation shows the keypoint's body within this many
+    # pixels of its projection (larger for a keypoint in a hole).
+    visibility_window_px: int = 1
 
 
 @dataclass(frozen=True)
@@ -230,7 +236,9 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
             )
         keypoints = tuple(
             KeypointSpec(name=str(k["name"]), body=str(k["body"]), site=k.get("site"),
-                         offset_m=tuple(float(v) for v in k.get("offset_m", (0.0, 0.0, 0.0))))  # type: ignore[arg-type]
+                         offset_m=tuple(float(v) for v in k.get("offset_m", (0.0, 0.0, 0.0))),  # type: ignore[arg-type]
+                         plane_z_m=None if k.get("plane_z_m") is None else float(k["plane_z_m"]),
+                         visibility_window_px=int(k.get("visibility_window_px", 1)))
             for k in _require(raw, "keypoints", where)
         )
         subtasks = tuple(

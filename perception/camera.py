@@ -121,25 +121,63 @@ def back_project(pixels_uv: np.ndarray, depth_m: np.ndarray, K: np.ndarray, T_wo
     return transform_points(T_world_cam, p_cam)
 
 
-def sample_depth(depth_m: np.ndarray, pixels_uv: np.ndarray) -> np.ndarray:
-    """Depth at the pixels nearest to ``pixels_uv``; NaN outside the image.
+def ray_plane_point(pixels_uv: np.ndarray, plane_z_world_m: float, K: np.ndarray, T_world_cam: np.ndarray) -> np.ndarray:
+    """Where each pixel's viewing ray meets the horizontal plane z = ``plane_z_world_m``.
+
+    For keypoints with no surface of their own at the pixel (the centre of a
+    nut's hole), depth would give the table behind; the ray through the
+    calibrated camera and a known plane gives the point instead.
+
+    Returns:
+        (N, 3) world points, metres; NaN where the ray is parallel to the plane
+        or meets it behind the camera.
+    """
+    uv = np.asarray(pixels_uv, dtype=np.float64).reshape(-1, 2)
+    uv1 = np.concatenate([uv, np.ones((uv.shape[0], 1))], axis=1)
+    dirs_world = (uv1 @ np.linalg.inv(K).T) @ T_world_cam[:3, :3].T
+    origin = T_world_cam[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (plane_z_world_m - origin[2]) / dirs_world[:, 2]
+    s = np.where(np.isfinite(s) & (s > 0), s, np.nan)
+    return origin + dirs_world * s[:, None]
+
+
+def sample_depth(depth_m: np.ndarray, pixels_uv: np.ndarray, edge_tolerance_m: float = 0.01) -> np.ndarray:
+    """Depth at sub-pixel locations; NaN outside the image.
+
+    Interpolates *inverse* depth bilinearly between the four surrounding pixel
+    centres, which is exact on any plane (1/z is affine in pixel coordinates
+    for a planar surface). Where the four depths differ by more than
+    ``edge_tolerance_m`` (an object edge), interpolation would invent a
+    surface in between, so the nearest pixel's depth is used instead.
 
     Args:
-        depth_m: (H, W) depth image, metres.
-        pixels_uv: (N, 2) pixel coordinates.
+        depth_m: (H, W) depth image, metres (z in the camera frame).
+        pixels_uv: (N, 2) pixel coordinates, u right, v down.
     Returns:
         (N,) depth in metres.
     """
     uv = np.asarray(pixels_uv, dtype=np.float64).reshape(-1, 2)
     h, w = depth_m.shape
     out = np.full(uv.shape[0], np.nan)
-    finite = np.all(np.isfinite(uv), axis=1)
-    cols = np.full(uv.shape[0], -1, dtype=np.int64)
-    rows = np.full(uv.shape[0], -1, dtype=np.int64)
-    cols[finite] = np.rint(uv[finite, 0])
-    rows[finite] = np.rint(uv[finite, 1])
-    inside = finite & (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
-    out[inside] = depth_m[rows[inside], cols[inside]]
+    with np.errstate(invalid="ignore"):
+        inside = np.isfinite(uv).all(axis=1) & (uv[:, 0] > -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < h - 0.5)
+    if not inside.any():
+        return out
+    u = np.clip(uv[inside, 0], 0.0, w - 1.0)
+    v = np.clip(uv[inside, 1], 0.0, h - 1.0)
+    c0 = np.minimum(np.floor(u).astype(np.int64), w - 2) if w > 1 else np.zeros_like(u, dtype=np.int64)
+    r0 = np.minimum(np.floor(v).astype(np.int64), h - 2) if h > 1 else np.zeros_like(v, dtype=np.int64)
+    c1 = np.minimum(c0 + 1, w - 1)
+    r1 = np.minimum(r0 + 1, h - 1)
+    a, b = u - c0, v - r0
+    d = np.asarray(depth_m, dtype=np.float64)
+    d00, d01, d10, d11 = d[r0, c0], d[r0, c1], d[r1, c0], d[r1, c1]
+    corners = np.stack([d00, d01, d10, d11])
+    inv = (1 - a) * (1 - b) / d00 + a * (1 - b) / d01 + (1 - a) * b / d10 + a * b / d11
+    smooth = (corners.max(axis=0) - corners.min(axis=0)) <= edge_tolerance_m
+    nearest = d[np.rint(v).astype(np.int64), np.rint(u).astype(np.int64)]
+    out[inside] = np.where(smooth, 1.0 / inv, nearest)
     return out
 
 

@@ -1,0 +1,69 @@
+"""World positions of a task's keypoints in the simulator's current state.
+
+This is ground truth: the oracle projects it through the camera model, and
+the labeller projects logged copies of it to make training labels. The
+controller never reads it.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from hsim.task import KeypointSpec, Task
+
+
+def keypoint_pos_world(model: mujoco.MjModel, data: mujoco.MjData, kp: KeypointSpec) -> np.ndarray:
+    """(3,) world position of one keypoint, metres."""
+    if kp.site is not None:
+        sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, kp.site)
+        return np.array(data.site_xpos[sid], dtype=np.float64)
+    bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, kp.body)
+    R = np.asarray(data.xmat[bid]).reshape(3, 3)
+    return np.asarray(data.xpos[bid]) + R @ np.asarray(kp.offset_m)
+
+
+def keypoints_world(model: mujoco.MjModel, data: mujoco.MjData, task: Task) -> np.ndarray:
+    """(K, 3) world positions of every task keypoint, in the task's keypoint order."""
+    return np.stack([keypoint_pos_world(model, data, kp) for kp in task.keypoints])
+
+
+def keypoint_body_ids(model: mujoco.MjModel, task: Task) -> np.ndarray:
+    """(K,) body id each keypoint belongs to (for visibility checks against segmentation)."""
+    return np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, kp.body) for kp in task.keypoints])
+
+
+def keypoint_visibility(
+    pixels_uv: np.ndarray,
+    depth_cam_m: np.ndarray,
+    body_ids: np.ndarray,
+    segmentation_body: np.ndarray,
+    window_px: np.ndarray | int = 1,
+) -> np.ndarray:
+    """Which projected keypoints the camera actually sees.
+
+    A keypoint is visible when it projects inside the image, in front of the
+    camera, and the rendered segmentation shows its own body within
+    ``window_px`` of its pixel (a keypoint behind the arm shows the arm).
+
+    Args:
+        pixels_uv: (K, 2) projected pixels.
+        depth_cam_m: (K,) keypoint depth in the camera frame, metres.
+        body_ids: (K,) body id of each keypoint.
+        segmentation_body: (H, W) body id per pixel.
+        window_px: scalar or (K,) half-size of the search window per keypoint.
+    Returns:
+        (K,) bool.
+    """
+    h, w = segmentation_body.shape
+    out = np.zeros(len(pixels_uv), dtype=bool)
+    windows = np.broadcast_to(np.asarray(window_px, dtype=np.int64), (len(pixels_uv),))
+    for i, ((u, v), z, b, win) in enumerate(zip(pixels_uv, depth_cam_m, body_ids, windows)):
+        if not (np.isfinite(u) and np.isfinite(v)) or z <= 0:
+            continue
+        c, r = int(round(u)), int(round(v))
+        if not (0 <= c < w and 0 <= r < h):
+            continue
+        window = segmentation_body[max(r - win, 0) : r + win + 1, max(c - win, 0) : c + win + 1]
+        out[i] = bool(np.any(window == b))
+    return out
