@@ -1,0 +1,208 @@
+"""The nut assembly scene: loading, reset, rendered depth round trip, keypoints, errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from hsim.errors import CameraNotFound, InvalidTask, MalformedScene, SceneNotFound
+from hsim.keypoints import keypoint_body_ids, keypoint_visibility, keypoints_world
+from hsim.render import CameraRenderer
+from hsim.scene import load
+from hsim.task import objects_on_targets
+from perception.camera import sample_depth
+
+from .conftest import NUT_SCENE
+
+
+def test_scene_file_is_portable() -> None:
+    text = NUT_SCENE.read_text()
+    assert 'file="/' not in text and "site-packages" not in text
+
+
+def test_load_names_and_camera(nut_scene) -> None:
+    names = {mujoco.mj_id2name(nut_scene.model, mujoco.mjtObj.mjOBJ_BODY, i) for i in range(nut_scene.model.nbody)}
+    assert {"SquareNut_main", "RoundNut_main", "peg1", "peg2", "robot0_base"} <= names
+    assert nut_scene.task.camera.name in nut_scene.camera_names()
+    assert [s.primitive for s in nut_scene.task.subtasks] == ["pick", "place", "pick", "place"]
+
+
+def test_reset_is_reproducible_and_follows_robosuite_ranges(nut_scene) -> None:
+    m = nut_scene.model
+    d1, d2 = mujoco.MjData(m), mujoco.MjData(m)
+    nut_scene.reset(d1, 7)
+    nut_scene.reset(d2, 7)
+    np.testing.assert_array_equal(d1.qpos, d2.qpos)
+    nut_scene.reset(d2, 8)
+    assert not np.allclose(d1.qpos, d2.qpos)
+    yaws = []
+    for seed in range(40):
+        pl = nut_scene.sample_placements(seed)
+        for obj in nut_scene.task.objects:
+            pos, quat = pl[obj.name]
+            p = obj.placement
+            assert p.x_range_m[0] <= pos[0] <= p.x_range_m[1]
+            assert p.y_range_m[0] <= pos[1] <= p.y_range_m[1]
+            yaws.append(2 * np.arctan2(quat[3], quat[0]) % (2 * np.pi))
+    assert np.ptp(yaws) > 5.0  # random yaw over the whole circle
+    # after settling the nuts rest on the table
+    for obj in nut_scene.task.objects:
+        z = d1.xpos[nut_scene.body_id(obj.body)][2]
+        assert 0.82 < z < 0.84
+
+
+def test_back_projection_round_trip_on_rendered_depth(nut_scene) -> None:
+    """1000 random visible surface points across 20 seeds: median <= 1 mm, p95 <= 3 mm."""
+    m = nut_scene.model
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(0)
+    t = nut_scene.task.camera
+    errors_m = []
+    geomgroup = np.array([0, 1, 1, 0, 0, 0], dtype=np.uint8)  # visual geoms, as rendered
+    geom_id = np.zeros(1, dtype=np.int32)
+    with CameraRenderer(m, t.name, t.width, t.height) as renderer:
+        for seed in range(20):
+            nut_scene.reset(d, seed)
+            cam = nut_scene.camera_model(d)
+            depth = renderer.depth_m(d)
+            found = 0
+            while found < 50:
+                # a random surface point the camera sees: cast a ray through a random sub-pixel
+                uv = rng.uniform([0, 0], [t.width - 1, t.height - 1])
+                ray = cam.T_world_cam[:3, :3] @ np.linalg.inv(cam.K) @ np.array([uv[0], uv[1], 1.0])
+                ray /= np.linalg.norm(ray)
+                dist = mujoco.mj_ray(m, d, cam.T_world_cam[:3, 3], ray, geomgroup, 1, -1, geom_id)
+                if dist < 0:
+                    continue
+                p = cam.T_world_cam[:3, 3] + dist * ray
+                pixel, _ = cam.project(p)
+                q = cam.back_project(pixel, sample_depth(depth, pixel))[0]
+                errors_m.append(np.linalg.norm(q - p))
+                found += 1
+    errors_mm = 1000 * np.array(errors_m)
+    assert len(errors_mm) == 1000
+    assert np.median(errors_mm) <= 1.0, np.median(errors_mm)
+    assert np.percentile(errors_mm, 95) <= 3.0, np.percentile(errors_mm, 95)
+
+
+def test_handle_keypoint_lands_on_its_nut(nut_scene) -> None:
+    """In >= 99% of 200 resets where it is unoccluded, each nut's projected handle falls on that nut's pixels."""
+    m, task = nut_scene.model, nut_scene.task
+    d = mujoco.MjData(m)
+    handles = [task.keypoint_index(f"{o.name}_handle") for o in task.objects]
+    bodies = keypoint_body_ids(m, task)
+    hits = trials = 0
+    with CameraRenderer(m, task.camera.name, task.camera.width, task.camera.height) as renderer:
+        for seed in range(200):
+            nut_scene.reset(d, 1000 + seed)
+            cam = nut_scene.camera_model(d)
+            seg = renderer.segmentation_body(d)
+            uv, z = cam.project(keypoints_world(m, d, task))
+            # unoccluded: the nut is seen somewhere near its handle (the arm is parked at the top)
+            near = keypoint_visibility(uv[handles], z[handles], bodies[handles], seg, window_px=3)
+            for k, ok in zip(handles, near):
+                if not ok:
+                    continue
+                trials += 1
+                c, r = int(round(uv[k, 0])), int(round(uv[k, 1]))
+                hits += int(seg[r, c] == bodies[k])
+    assert trials >= 380
+    assert hits / trials >= 0.99, (hits, trials)
+
+
+def test_success_rule_matches_robosuite_definition(nut_scene) -> None:
+    task = nut_scene.task
+    peg1, peg2 = np.array([0.23, 0.1, 0.85]), np.array([0.23, -0.1, 0.85])
+    targets = {"peg1": peg1, "peg2": peg2}
+    on = {"SquareNut": peg1 + [0.01, -0.02, -0.02], "RoundNut": peg2 + [0, 0, -0.02]}
+    far_gripper = np.array([0.0, 0.0, 1.2])
+    assert all(objects_on_targets(task, on, targets, far_gripper).values())
+    # gripper within 4 cm of a nut: not clear
+    assert not objects_on_targets(task, on, targets, on["SquareNut"] + [0, 0, 0.04])["SquareNut"]
+    # too high on the peg (z >= table + 5 cm)
+    high = dict(on, RoundNut=peg2 + [0, 0, 0.03])
+    assert not objects_on_targets(task, high, targets, far_gripper)["RoundNut"]
+    # 3 cm off in x
+    off = dict(on, SquareNut=peg1 + [0.031, 0, -0.02])
+    assert not objects_on_targets(task, off, targets, far_gripper)["SquareNut"]
+
+
+# -- errors -------------------------------------------------------------------
+
+
+def _scene_copy(tmp_path, xml_edit=None, task_edit=None):
+    xml = NUT_SCENE.read_text()
+    task = json.loads(NUT_SCENE.with_suffix(".task.json").read_text())
+    if xml_edit:
+        xml = xml_edit(xml)
+    if task_edit:
+        task_edit(task)
+    path = tmp_path / "scene.xml"
+    path.write_text(xml)
+    (tmp_path / "scene.task.json").write_text(json.dumps(task))
+    return path
+
+
+def test_missing_file(tmp_path) -> None:
+    with pytest.raises(SceneNotFound, match="does not exist"):
+        load(tmp_path / "nope.xml")
+
+
+def test_malformed_mjcf_reports_line(tmp_path) -> None:
+    path = _scene_copy(tmp_path, xml_edit=lambda x: x.replace("</worldbody>", "</worldbdy>", 1))
+    with pytest.raises(MalformedScene, match=r"line \d+"):
+        load(path)
+
+
+def test_scene_without_perception_camera(tmp_path) -> None:
+    import re
+
+    path = _scene_copy(tmp_path, xml_edit=lambda x: re.sub(r'<camera name="hsim_perception"[^>]*/>', "", x))
+    with pytest.raises(CameraNotFound, match="hsim_perception"):
+        load(path)
+
+
+def test_task_naming_missing_body(tmp_path) -> None:
+    def edit(task):
+        task["objects"][0]["body"] = "NoSuchNut_main"
+
+    with pytest.raises(InvalidTask, match="NoSuchNut_main"):
+        load(_scene_copy(tmp_path, task_edit=edit))
+
+
+def test_missing_task_file(tmp_path) -> None:
+    shutil.copy(NUT_SCENE, tmp_path / "lonely.xml")
+    with pytest.raises(SceneNotFound, match="task"):
+        load(tmp_path / "lonely.xml")
+
+
+@pytest.mark.parametrize(
+    "make, needle",
+    [
+        (lambda tmp: tmp / "missing.xml", "does not exist"),
+        (lambda tmp: _scene_copy(tmp, xml_edit=lambda x: x.replace("</worldbody>", "</worldbdy>", 1)), "line"),
+        (lambda tmp: _scene_copy(tmp, task_edit=lambda t: t["keypoints"][2].update(body="peg9")), "peg9"),
+    ],
+)
+def test_cli_errors_are_one_line(tmp_path, make, needle) -> None:
+    path = make(tmp_path)
+    proc = subprocess.run([sys.executable, "-m", "hsim", "scene", str(path)], capture_output=True, text=True)
+    assert proc.returncode != 0
+    err = proc.stderr.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and "Traceback" not in proc.stderr
+
+
+def test_cli_scene_json_and_render(tmp_path) -> None:
+    out = tmp_path / "frame.png"
+    proc = subprocess.run([sys.executable, "-m", "hsim", "scene", str(NUT_SCENE), "--json", "--render", str(out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(proc.stdout)
+    assert [s["name"] for s in info["subtasks"]][0] == "pick_SquareNut"
+    assert len(info["keypoints"]) == 6 and out.stat().st_size > 1000
