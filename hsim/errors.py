@@ -46,3 +46,17 @@ class McapReadError(HsimError):
 
 class ControlFailure(HsimError):
     """A motion primitive could not be carried out (unreachable target, missed grasp, ...)."""
+
+
+class TruncatedMcap(McapReadError):
+    """An MCAP file was cut short (a hard kill, a full disk, a partial copy).
+
+    Attributes:
+        recovered_messages: how many messages could be read up to the cut.
+        recovered: what was read (an :class:`hsim.mcap_read.EpisodeLog`), or None.
+    """
+
+    def __init__(self, message: str, recovered_messages: int = 0, recovered: object | None = None) -> None:
+        super().__init__(message)
+        self.recovered_messages = recovered_messages
+        self.recovered = recovered

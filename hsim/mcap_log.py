@@ -1,0 +1,654 @@
+"""The episode logger: one MCAP file per episode, timestamped in simulation time.
+
+:class:`EpisodeLogger` writes ``DIR/episode_<seed>.mcap`` through foxglove-sdk
+(protobuf-encoded Foxglove well-known schemas where one exists, JSON with a
+JSON schema for hsim's own messages) so that Foxglove shows every topic without
+configuration:
+
+=============================  =============================  ==========================
+topic                          schema                         what
+=============================  =============================  ==========================
+``/camera/<name>/image``       ``foxglove.CompressedImage``   RGB frames (PNG or JPEG)
+``/camera/<name>/depth``       ``foxglove.RawImage``          32FC1 depth, metres (z_cam)
+``/camera/<name>/calibration`` ``foxglove.CameraCalibration`` K, P, size; frame = camera
+``/camera/<name>/overlay``     ``foxglove.CompressedImage``   decision frame, keypoints drawn
+``/tf``                        ``foxglove.FrameTransforms``   world -> body / ee / target / camera
+``/joint_states``              ``foxglove.JointStates``       name, position, velocity, effort
+``/hsim/decision``             ``hsim.Decision`` (JSON)       sub-task, pixels, 3D target
+``/hsim/event``                ``hsim.Event`` (JSON)          primitive start/end, grasp, ...
+``/hsim/episode``              ``hsim.Episode`` (JSON)        the outcome; the LAST message
+=============================  =============================  ==========================
+
+Every timestamp (MCAP ``log_time``/``publish_time`` and the messages' own
+``timestamp``) is simulation time, ``round(t_s * 1e9)`` nanoseconds.
+
+Crash safety. The file is written in place (no temporary name), so a crash
+leaves whatever reached the disk. foxglove-sdk's writer buffers the current
+chunk in memory; the logger calls ``MCAPWriter.flush()`` (which finishes the
+chunk and flushes the file) every ``LogRates.flush_period_s`` of simulation
+time and after every decision, so a hard kill loses at most that much of the
+log; :func:`hsim.mcap_read.read_episode` reports such a file as truncated with
+the messages it recovered. An exception (``KeyboardInterrupt`` and
+``SystemExit`` included) escaping a ``with EpisodeLogger(...)`` block writes a
+final ``/hsim/episode`` that says ``interrupted`` / ``failure`` and closes the
+file properly, so it reads as complete and says what happened.
+
+The logger owns a private ``foxglove.Context``: two loggers (or a live
+Foxglove server on the default context) never see each other's channels.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import time
+from dataclasses import dataclass
+from importlib import metadata as _metadata
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Mapping, Sequence
+
+import cv2
+import foxglove
+import mujoco
+import numpy as np
+from foxglove.channels import (
+    CameraCalibrationChannel,
+    CompressedImageChannel,
+    FrameTransformsChannel,
+    JointStatesChannel,
+    RawImageChannel,
+)
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+from foxglove.messages import (
+    CameraCalibration,
+    CompressedImage,
+    FrameTransform,
+    FrameTransforms,
+    JointState,
+    JointStates,
+    Quaternion,
+    RawImage,
+    Timestamp,
+    Vector3,
+)
+
+from hsim.errors import InvalidConfig
+
+WORLD_FRAME = "world"
+TOPIC_TF = "/tf"
+TOPIC_JOINT_STATES = "/joint_states"
+TOPIC_DECISION = "/hsim/decision"
+TOPIC_EVENT = "/hsim/event"
+TOPIC_EPISODE = "/hsim/episode"
+IMAGE_FORMATS = ("png", "jpeg")
+EPISODE_SCHEMA_VERSION = 1
+_EPS_S = 1e-9
+
+
+def camera_topic(camera: str, kind: str) -> str:
+    """``/camera/<camera>/<kind>``, kind one of image, depth, calibration, overlay."""
+    return f"/camera/{camera}/{kind}"
+
+
+def episode_path(out_dir: str | Path, seed: int) -> Path:
+    """Where the episode of ``seed`` is logged: ``out_dir/episode_<seed>.mcap``."""
+    return Path(out_dir) / f"episode_{seed}.mcap"
+
+
+# -- JSON schemas of hsim's own messages -------------------------------------------
+
+DECISION_SCHEMA: dict[str, Any] = {
+    "title": "hsim.Decision",
+    "type": "object",
+    "description": "One perception decision: which sub-task comes next and where (pixels and world).",
+    "properties": {
+        "sub_task": {"type": "string", "description": "name of the chosen sub-task"},
+        "sub_task_index": {"type": "integer", "description": "index of the chosen sub-task / channel"},
+        "camera": {"type": "string", "description": "camera whose frame was used"},
+        "labels": {"type": "array", "items": {"type": "string"}, "description": "keypoint names"},
+        "pixels_uv": {
+            "type": "array",
+            "items": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
+            "description": "keypoint pixels (u right, v down), one per label",
+        },
+        "confidence": {"type": "number", "description": "classification / heatmap confidence in [0, 1]"},
+        "target_world_m": {
+            "type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+            "description": "back-projected 3D target, world frame, metres",
+        },
+    },
+    "required": ["sub_task"],
+}
+
+EVENT_SCHEMA: dict[str, Any] = {
+    "title": "hsim.Event",
+    "type": "object",
+    "description": "A discrete event: primitive_start, primitive_end, grasp, failure, ...",
+    "properties": {
+        "kind": {"type": "string", "description": "primitive_start | primitive_end | grasp | failure | ..."},
+        "primitive": {"type": "string", "description": "pick | place | ... (primitive events)"},
+        "success": {"type": "boolean", "description": "result (primitive_end, grasp)"},
+        "reason": {"type": ["string", "null"], "description": "why it failed, if it did"},
+    },
+    "required": ["kind"],
+}
+
+EPISODE_SCHEMA: dict[str, Any] = {
+    "title": "hsim.Episode",
+    "type": "object",
+    "description": "The episode's outcome; always the last message of the file.",
+    "properties": {
+        "success": {"type": "boolean"},
+        "failure": {"type": ["string", "null"], "description": "null or the reason"},
+        "interrupted": {"type": "boolean", "description": "true if Ctrl-C / SIGTERM / an exception ended it"},
+        "seed": {"type": "integer"},
+        "scene": {"type": "string"},
+        "perception": {"type": "string"},
+        "checkpoint": {"type": ["string", "null"]},
+        "sim_s": {"type": "number", "description": "last simulation time logged, seconds"},
+        "wall_s": {"type": "number", "description": "wall time from logger open to close, seconds"},
+        "versions": {"type": "object", "additionalProperties": {"type": "string"}},
+        "message_counts": {"type": "object", "additionalProperties": {"type": "integer"}},
+        "schema_version": {"type": "integer"},
+    },
+    "required": ["success", "failure", "interrupted", "seed", "scene", "perception", "checkpoint", "versions"],
+}
+
+
+# -- config ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LogRates:
+    """How often the logger wants the periodic streams, in simulation time.
+
+    Attributes:
+        image_rate_hz: camera image stream (decision frames are logged in addition); > 0.
+        state_rate_hz: ``/tf`` and ``/joint_states``; > 0 (the contract asks >= 50 Hz).
+        flush_period_s: sim-time period between chunk flushes to disk (what a hard kill
+            can lose at most); > 0.
+    """
+
+    image_rate_hz: float = 4.0
+    state_rate_hz: float = 50.0
+    flush_period_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("image_rate_hz", "state_rate_hz", "flush_period_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise InvalidConfig(f"LogRates.{name} must be a positive finite number, got {value!r}")
+
+
+# -- small pure helpers ------------------------------------------------------------
+
+
+def seconds_to_ns(t_s: float) -> int:
+    """Simulation time in seconds -> integer nanoseconds (MCAP log time)."""
+    if not math.isfinite(t_s) or t_s < 0:
+        raise ValueError(f"simulation time must be finite and >= 0, got {t_s!r}")
+    return int(round(t_s * 1e9))
+
+
+def _stamp(t_ns: int) -> Timestamp:
+    return Timestamp(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+
+
+def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
+    """(4,) unit quaternion (w, x, y, z) of a (3, 3) rotation matrix."""
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).reshape(9))
+    return q
+
+
+def to_jsonable(obj: Any) -> Any:
+    """numpy arrays / scalars, tuples, Paths -> plain JSON types (recursively)."""
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None  # JSON has no NaN/inf
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of the packages that shape an episode (and Python's)."""
+    versions = {"python": platform.python_version()}
+    for dist in ("hsim", "mujoco", "foxglove-sdk", "mcap", "numpy", "mink", "ruckig", "robosuite", "torch"):
+        try:
+            versions[dist] = _metadata.version(dist)
+        except _metadata.PackageNotFoundError:
+            continue
+    return versions
+
+
+def encode_rgb(rgb: np.ndarray, image_format: str, jpeg_quality: int = 90) -> bytes:
+    """(H, W, 3) uint8 RGB -> PNG or JPEG bytes."""
+    _check_rgb(rgb)
+    bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    if image_format == "png":
+        ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    else:
+        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+    if not ok:
+        raise ValueError(f"OpenCV could not encode a {rgb.shape} image as {image_format}")
+    return buf.tobytes()
+
+
+def _check_rgb(rgb: np.ndarray) -> None:
+    if not (isinstance(rgb, np.ndarray) and rgb.dtype == np.uint8 and rgb.ndim == 3 and rgb.shape[2] == 3):
+        raise ValueError(
+            f"an RGB image must be an (H, W, 3) uint8 array, got "
+            f"{getattr(rgb, 'shape', None)} {getattr(rgb, 'dtype', type(rgb).__name__)}"
+        )
+
+
+def draw_overlay(
+    rgb: np.ndarray,
+    pixels_uv: np.ndarray | Sequence[Sequence[float]],
+    labels: Sequence[str] | None = None,
+    heatmap: np.ndarray | None = None,
+    heatmap_alpha: float = 0.45,
+) -> np.ndarray:
+    """The decision frame with its keypoints (and optionally a heatmap) drawn on it.
+
+    Args:
+        rgb: (H, W, 3) uint8 RGB frame; not modified.
+        pixels_uv: (N, 2) keypoint pixels, u right / v down (OpenCV); may be empty.
+        labels: N names written next to the keypoints (``None``: their indices).
+        heatmap: optional (H, W) float array (e.g. the chosen channel's softmax), any
+            scale; normalised to [0, 1], colour-mapped and blended under the keypoints.
+        heatmap_alpha: blend weight of the heatmap in [0, 1].
+    Returns:
+        (H, W, 3) uint8 RGB image.
+    """
+    _check_rgb(rgb)
+    h, w = rgb.shape[:2]
+    out = rgb.copy()
+    if heatmap is not None:
+        hm = np.asarray(heatmap, dtype=np.float32)
+        if hm.shape != (h, w):
+            raise ValueError(f"heatmap must be (H, W) = {(h, w)}, got {hm.shape}")
+        lo, hi = float(np.nanmin(hm)), float(np.nanmax(hm))
+        norm = np.zeros_like(hm) if hi <= lo else (hm - lo) / (hi - lo)
+        colour = cv2.applyColorMap((np.nan_to_num(norm) * 255).astype(np.uint8), cv2.COLORMAP_JET)
+        colour = cv2.cvtColor(colour, cv2.COLOR_BGR2RGB)
+        out = cv2.addWeighted(out, 1.0 - heatmap_alpha, colour, heatmap_alpha, 0.0)
+    pts = np.asarray(pixels_uv, dtype=np.float64).reshape(-1, 2)
+    names = list(labels) if labels is not None else [str(i) for i in range(len(pts))]
+    if len(names) != len(pts):
+        raise ValueError(f"{len(pts)} keypoints but {len(names)} labels")
+    scale = max(h, w) / 256.0
+    radius = max(2, int(round(4 * scale)))
+    thickness = max(1, int(round(scale)))
+    font_scale = max(0.25, 0.35 * scale)
+    palette = [(255, 60, 60), (60, 255, 60), (60, 140, 255), (255, 220, 0), (255, 0, 255), (0, 255, 255)]
+    for i, ((u, v), name) in enumerate(zip(pts, names)):
+        if not (math.isfinite(u) and math.isfinite(v)):
+            continue
+        c = palette[i % len(palette)]
+        centre = (int(round(u)), int(round(v)))
+        cv2.circle(out, centre, radius, c, thickness, lineType=cv2.LINE_AA)
+        cv2.drawMarker(out, centre, c, cv2.MARKER_CROSS, radius, 1)
+        cv2.putText(out, name, (centre[0] + radius + 1, centre[1] - radius), cv2.FONT_HERSHEY_SIMPLEX,
+                    font_scale, c, 1, cv2.LINE_AA)
+    return out
+
+
+# -- the logger --------------------------------------------------------------------
+
+
+class EpisodeLogger:
+    """Writes one episode to ``out_dir/episode_<seed>.mcap``.
+
+    Use as a context manager. Every ``log_*`` call logs unconditionally; the
+    ``due_*`` methods say whether a periodic stream wants a message at ``t_s``
+    (so a runner can ask every control step and render only when due)::
+
+        with EpisodeLogger(out_dir, seed, scene="scenes/nut_assembly.xml", perception="oracle") as log:
+            log.log_calibration(0.0, cam.name, cam.K, cam.width_px, cam.height_px, cam.T_world_cam)
+            while ...:
+                if log.due_state(t_s):
+                    log.log_transforms(t_s, poses)
+                    log.log_joint_states(t_s, names, q, qd, tau)
+                if log.due_image(t_s):
+                    log.log_image(t_s, cam.name, renderer.rgb(data))
+            log.close({"success": ok, "failure": reason})
+
+    Args:
+        out_dir: folder of the run (created if missing).
+        seed: the episode's seed; names the file.
+        scene / perception / checkpoint: written into ``/hsim/episode``.
+        rates: :class:`LogRates` (default 4 Hz images, 50 Hz state, 1 s flushes).
+        image_format: ``"png"`` (lossless, the default: the log is also a dataset) or ``"jpeg"``.
+        jpeg_quality: 1..100, for ``"jpeg"``.
+        overwrite: replace an existing file of the same name (a re-run of the seed).
+    """
+
+    def __init__(
+        self,
+        out_dir: str | Path,
+        seed: int,
+        *,
+        scene: str | Path = "",
+        perception: str = "",
+        checkpoint: str | Path | None = None,
+        rates: LogRates | None = None,
+        image_format: str = "png",
+        jpeg_quality: int = 90,
+        overwrite: bool = True,
+    ) -> None:
+        if image_format not in IMAGE_FORMATS:
+            raise InvalidConfig(f"image_format must be one of {IMAGE_FORMATS}, got {image_format!r}")
+        if not (isinstance(jpeg_quality, int) and 1 <= jpeg_quality <= 100):
+            raise InvalidConfig(f"jpeg_quality must be an int in 1..100, got {jpeg_quality!r}")
+        self.rates = rates if rates is not None else LogRates()
+        self.seed = int(seed)
+        self.scene = str(scene)
+        self.perception = str(perception)
+        self.checkpoint = None if checkpoint is None else str(checkpoint)
+        self.image_format = image_format
+        self.jpeg_quality = jpeg_quality
+        self.path = episode_path(out_dir, self.seed)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+
+        self._ctx = foxglove.Context()
+        options = MCAPWriteOptions(
+            compression=MCAPCompression.Zstd,
+            profile="",
+            compression_threads=0,  # no compressor threads: the machine's cores belong to the physics
+        )
+        self._writer = foxglove.open_mcap(self.path, allow_overwrite=overwrite, context=self._ctx,
+                                          writer_options=options)
+        self._tf = FrameTransformsChannel(TOPIC_TF, context=self._ctx)
+        self._joints = JointStatesChannel(TOPIC_JOINT_STATES, context=self._ctx)
+        self._decision = foxglove.Channel(TOPIC_DECISION, schema=DECISION_SCHEMA, context=self._ctx)
+        self._event = foxglove.Channel(TOPIC_EVENT, schema=EVENT_SCHEMA, context=self._ctx)
+        self._episode = foxglove.Channel(TOPIC_EPISODE, schema=EPISODE_SCHEMA, context=self._ctx)
+        self._camera_channels: dict[str, Any] = {}
+
+        self._closed = False
+        self._wall_start = time.perf_counter()
+        self._last_t_ns = 0
+        self._next_image_t_s = 0.0
+        self._next_state_t_s = 0.0
+        self._next_flush_t_s = self.rates.flush_period_s
+        self.counts: dict[str, int] = {}
+
+    # -- scheduling ------------------------------------------------------------------
+    def due_image(self, t_s: float) -> bool:
+        """True if the image stream wants a frame at ``t_s`` (cheap; call every step)."""
+        return t_s + _EPS_S >= self._next_image_t_s
+
+    def due_state(self, t_s: float) -> bool:
+        """True if ``/tf`` and ``/joint_states`` want a message at ``t_s``."""
+        return t_s + _EPS_S >= self._next_state_t_s
+
+    @staticmethod
+    def _next_on_grid(t_s: float, rate_hz: float) -> float:
+        # The next slot of the rate's grid strictly after t_s: no drift, no bursts.
+        return (math.floor(t_s * rate_hz + 1e-6) + 1) / rate_hz
+
+    # -- writing ---------------------------------------------------------------------
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError(f"{self.path}: the episode logger is closed")
+
+    def _logged(self, topic: str, t_ns: int) -> None:
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        self._last_t_ns = max(self._last_t_ns, t_ns)
+        if t_ns * 1e-9 + _EPS_S >= self._next_flush_t_s:
+            self.flush()
+            self._next_flush_t_s = self._next_on_grid(t_ns * 1e-9, 1.0 / self.rates.flush_period_s)
+
+    def flush(self) -> None:
+        """Finish the current chunk and flush it to disk."""
+        self._check_open()
+        self._writer.flush()
+
+    def _camera(self, camera: str, kind: str) -> Any:
+        key = camera_topic(camera, kind)
+        ch = self._camera_channels.get(key)
+        if ch is None:
+            cls = {"image": CompressedImageChannel, "overlay": CompressedImageChannel,
+                   "depth": RawImageChannel, "calibration": CameraCalibrationChannel}[kind]
+            ch = self._camera_channels[key] = cls(key, context=self._ctx)
+        return ch
+
+    def _log_compressed(self, t_s: float, camera: str, kind: str, rgb: np.ndarray) -> None:
+        self._check_open()
+        t_ns = seconds_to_ns(t_s)
+        data = encode_rgb(rgb, self.image_format, self.jpeg_quality)
+        msg = CompressedImage(timestamp=_stamp(t_ns), frame_id=camera, data=data, format=self.image_format)
+        self._camera(camera, kind).log(msg, log_time=t_ns)
+        self._logged(camera_topic(camera, kind), t_ns)
+
+    def log_image(self, t_s: float, camera: str, rgb: np.ndarray) -> None:
+        """Log a camera frame on ``/camera/<camera>/image``.
+
+        Args:
+            t_s: simulation time, seconds.
+            camera: camera name (also the image's frame id).
+            rgb: (H, W, 3) uint8 RGB.
+        """
+        self._log_compressed(t_s, camera, "image", rgb)
+        self._next_image_t_s = self._next_on_grid(t_s, self.rates.image_rate_hz)
+
+    def log_overlay(self, t_s: float, camera: str, rgb: np.ndarray) -> None:
+        """Log an annotated decision frame (see :func:`draw_overlay`) on ``/camera/<camera>/overlay``."""
+        self._log_compressed(t_s, camera, "overlay", rgb)
+
+    def log_depth(self, t_s: float, camera: str, depth_m: np.ndarray) -> None:
+        """Log a depth image on ``/camera/<camera>/depth`` (RawImage, encoding 32FC1).
+
+        Args:
+            depth_m: (H, W) float32 (float64 is cast), z in the camera frame, metres.
+        """
+        self._check_open()
+        depth = np.ascontiguousarray(depth_m, dtype=np.float32)
+        if depth.ndim != 2:
+            raise ValueError(f"depth_m must be (H, W), got shape {depth.shape}")
+        t_ns = seconds_to_ns(t_s)
+        h, w = depth.shape
+        data = depth.astype("<f4", copy=False).tobytes()
+        msg = RawImage(timestamp=_stamp(t_ns), frame_id=camera, width=w, height=h, encoding="32FC1",
+                       step=4 * w, data=data)
+        self._camera(camera, "depth").log(msg, log_time=t_ns)
+        self._logged(camera_topic(camera, "depth"), t_ns)
+
+    def log_calibration(self, t_s: float, camera: str, K: np.ndarray, width: int, height: int,
+                        T_world_cam: np.ndarray) -> None:
+        """Log the camera's calibration and its pose.
+
+        Writes ``/camera/<camera>/calibration`` (CameraCalibration, frame id = camera,
+        no distortion, P = [K | 0]) and a ``/tf`` message ``world -> <camera>``.
+
+        Args:
+            K: (3, 3) intrinsics, pixels (OpenCV convention).
+            width, height: image size, pixels.
+            T_world_cam: (4, 4) camera pose in the world, OpenCV camera frame
+                (x right, y down, z forward, as Foxglove expects), metres.
+        """
+        self._check_open()
+        K = np.asarray(K, dtype=np.float64)
+        T = np.asarray(T_world_cam, dtype=np.float64)
+        if K.shape != (3, 3) or T.shape != (4, 4):
+            raise ValueError(f"K must be (3, 3) and T_world_cam (4, 4), got {K.shape} and {T.shape}")
+        t_ns = seconds_to_ns(t_s)
+        P = np.hstack([K, np.zeros((3, 1))])
+        msg = CameraCalibration(
+            timestamp=_stamp(t_ns), frame_id=camera, width=int(width), height=int(height),
+            distortion_model="plumb_bob", D=[0.0] * 5, K=K.reshape(9).tolist(),
+            R=np.eye(3).reshape(9).tolist(), P=P.reshape(12).tolist(),
+        )
+        self._camera(camera, "calibration").log(msg, log_time=t_ns)
+        self._logged(camera_topic(camera, "calibration"), t_ns)
+        self.log_transforms(t_s, {camera: (T[:3, 3], quat_wxyz_from_matrix(T[:3, :3]))}, _schedule=False)
+
+    def log_transforms(self, t_s: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]],
+                       *, _schedule: bool = True) -> None:
+        """Log world poses on ``/tf`` (one FrameTransforms message, parent frame ``world``).
+
+        Args:
+            t_s: simulation time, seconds.
+            poses: child frame id (a MuJoCo body name such as ``SquareNut_main``, or
+                ``ee`` / ``target`` / a camera) -> (pos (3,) metres in world,
+                quat (4,) w, x, y, z, child-to-world rotation).
+        """
+        self._check_open()
+        t_ns = seconds_to_ns(t_s)
+        stamp = _stamp(t_ns)
+        transforms = []
+        for name, (pos, quat_wxyz) in poses.items():
+            p = np.asarray(pos, dtype=np.float64).reshape(3)
+            q = np.asarray(quat_wxyz, dtype=np.float64).reshape(4)
+            transforms.append(FrameTransform(
+                timestamp=stamp, parent_frame_id=WORLD_FRAME, child_frame_id=str(name),
+                translation=Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                rotation=Quaternion(x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0])),
+            ))
+        self._tf.log(FrameTransforms(transforms=transforms), log_time=t_ns)
+        self._logged(TOPIC_TF, t_ns)
+        if _schedule:
+            self._next_state_t_s = self._next_on_grid(t_s, self.rates.state_rate_hz)
+
+    def log_joint_states(self, t_s: float, names: Sequence[str], positions: np.ndarray | Sequence[float],
+                         velocities: np.ndarray | Sequence[float] | None = None,
+                         efforts: np.ndarray | Sequence[float] | None = None) -> None:
+        """Log joint states on ``/joint_states`` (foxglove.JointStates).
+
+        Args:
+            names: N joint names (robosuite's, e.g. ``robot0_joint1``).
+            positions: (N,) rad (revolute) or m (prismatic).
+            velocities: (N,) rad/s or m/s, or None.
+            efforts: (N,) N·m or N, or None.
+        """
+        self._check_open()
+        n = len(names)
+        cols = []
+        for label, arr in (("positions", positions), ("velocities", velocities), ("efforts", efforts)):
+            if arr is None:
+                cols.append([None] * n)
+                continue
+            a = np.asarray(arr, dtype=np.float64).reshape(-1)
+            if a.shape != (n,):
+                raise ValueError(f"{label} has {a.shape[0]} values for {n} joint names")
+            cols.append(a.tolist())
+        t_ns = seconds_to_ns(t_s)
+        joints = [JointState(name=str(nm), position=p, velocity=v, effort=e)
+                  for nm, p, v, e in zip(names, *cols)]
+        self._joints.log(JointStates(timestamp=_stamp(t_ns), joints=joints), log_time=t_ns)
+        self._logged(TOPIC_JOINT_STATES, t_ns)
+        self._next_state_t_s = self._next_on_grid(t_s, self.rates.state_rate_hz)
+
+    def _log_json(self, channel: foxglove.Channel, topic: str, t_s: float, message: Mapping[str, Any]) -> None:
+        self._check_open()
+        t_ns = seconds_to_ns(t_s)
+        data = json.dumps(to_jsonable(message), allow_nan=False).encode("utf-8")
+        channel.log(data, log_time=t_ns)
+        self._logged(topic, t_ns)
+
+    def log_decision(self, t_s: float, decision: Mapping[str, Any]) -> None:
+        """Log a perception decision on ``/hsim/decision`` and flush.
+
+        Args:
+            decision: JSON-able mapping (numpy values are converted) with at least
+                ``sub_task``; by convention also ``sub_task_index``, ``camera``,
+                ``labels``, ``pixels_uv`` (N, 2), ``confidence``, ``target_world_m`` (3,).
+        """
+        if "sub_task" not in decision:
+            raise ValueError(f"a decision needs a 'sub_task', got keys {sorted(decision)}")
+        self._log_json(self._decision, TOPIC_DECISION, t_s, decision)
+        self.flush()
+
+    def log_event(self, t_s: float, event: Mapping[str, Any]) -> None:
+        """Log a discrete event on ``/hsim/event``.
+
+        Args:
+            event: JSON-able mapping with at least ``kind`` (``primitive_start``,
+                ``primitive_end``, ``grasp``, ``failure``, ...); by convention
+                ``primitive``, ``success`` and ``reason`` where they apply.
+        """
+        if "kind" not in event:
+            raise ValueError(f"an event needs a 'kind', got keys {sorted(event)}")
+        self._log_json(self._event, TOPIC_EVENT, t_s, event)
+
+    # -- closing ---------------------------------------------------------------------
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def last_t_s(self) -> float:
+        """The latest simulation time logged so far, seconds."""
+        return self._last_t_ns * 1e-9
+
+    def close(self, outcome: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """Write ``/hsim/episode`` as the last message and close the file.
+
+        Args:
+            outcome: at least ``success`` (bool) and ``failure`` (None or a reason);
+                ``interrupted`` defaults to False; anything else is kept. seed,
+                scene, perception, checkpoint and package versions are added.
+        Returns:
+            The episode record as written. Closing twice is a no-op (returns {}).
+        """
+        if self._closed:
+            return {}
+        given = dict(outcome or {})
+        if outcome is None:
+            given = {"success": False, "failure": "the episode ended without an outcome"}
+        record: dict[str, Any] = {
+            "success": bool(given.pop("success", False)),
+            "failure": given.pop("failure", None),
+            "interrupted": bool(given.pop("interrupted", False)),
+            "seed": self.seed,
+            "scene": self.scene,
+            "perception": self.perception,
+            "checkpoint": self.checkpoint,
+            "sim_s": self.last_t_s,
+            "wall_s": time.perf_counter() - self._wall_start,
+            "versions": package_versions(),
+            "message_counts": dict(self.counts),
+            "schema_version": EPISODE_SCHEMA_VERSION,
+        }
+        record.update(given)
+        record = to_jsonable(record)
+        try:
+            # Last message: at the last logged time, so it sorts last in log-time order too.
+            data = json.dumps(record).encode("utf-8")
+            self._episode.log(data, log_time=self._last_t_ns)
+        finally:
+            self._closed = True
+            self._writer.close()
+        return record
+
+    def __enter__(self) -> "EpisodeLogger":
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if self._closed:
+            return
+        if exc_type is None:
+            self.close(None)
+        elif issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
+            self.close({"success": False, "failure": f"interrupted ({exc_type.__name__})", "interrupted": True})
+        else:
+            first = str(exc).strip().splitlines()[0] if exc is not None and str(exc).strip() else ""
+            self.close({"success": False, "failure": f"{exc_type.__name__}: {first}".rstrip(": "),
+                        "interrupted": True})
+        # the exception, if any, propagates

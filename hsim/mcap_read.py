@@ -1,0 +1,513 @@
+"""The episode reader: an MCAP file written by :mod:`hsim.mcap_log` -> typed records.
+
+Decoding uses ``mcap`` with ``mcap_protobuf.decoder.DecoderFactory`` for the
+Foxglove (protobuf) topics and ``json`` for hsim's own JSON topics, so any tool
+with those two packages can read a log.
+
+- :func:`read_episode` reads a whole file into an :class:`EpisodeLog`
+  (optionally only some topics, optionally without decoding the images).
+- :func:`iter_records` streams records one by one in log-time order, e.g. one
+  topic for training, without holding the file in memory.
+
+A file cut short (hard kill) has no summary and no closing magic bytes; it is
+read again with the non-seeking stream reader up to the cut and reported by
+:class:`hsim.errors.TruncatedMcap` (a :class:`~hsim.errors.McapReadError`) whose
+one-line message says so and how many messages were recovered; the recovered
+records ride along on the exception (``exc.recovered``), or are returned with
+``allow_truncated=True``.
+
+Times are simulation time in seconds (``log_time * 1e-9``).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple, Union
+
+import cv2
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from mcap_protobuf.decoder import DecoderFactory
+
+from hsim.errors import McapReadError, TruncatedMcap
+from hsim.mcap_log import TOPIC_DECISION, TOPIC_EPISODE, TOPIC_EVENT, TOPIC_JOINT_STATES, TOPIC_TF, WORLD_FRAME
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+# -- records -----------------------------------------------------------------------
+
+
+class Pose(NamedTuple):
+    """A world pose: ``pos_m`` (3,) float64 metres, ``quat_wxyz`` (4,) float64 (w, x, y, z)."""
+
+    pos_m: np.ndarray
+    quat_wxyz: np.ndarray
+
+    def matrix(self) -> np.ndarray:
+        """(4, 4) T_world_child."""
+        w, x, y, z = self.quat_wxyz / np.linalg.norm(self.quat_wxyz)
+        T = np.eye(4)
+        T[:3, :3] = [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+        T[:3, 3] = self.pos_m
+        return T
+
+
+@dataclass(frozen=True)
+class ImageRecord:
+    """A camera frame (``/camera/<camera>/image``) or decision overlay (``.../overlay``).
+
+    Attributes:
+        t_s: simulation time, seconds.
+        camera: camera name (the frame id).
+        kind: ``"image"`` or ``"overlay"``.
+        format: ``"png"`` or ``"jpeg"``.
+        data: the compressed bytes as logged.
+        rgb: (H, W, 3) uint8 RGB, or None when read with ``decode_images=False``
+            (then :meth:`decode` gives it).
+    """
+
+    t_s: float
+    camera: str
+    kind: str
+    format: str
+    data: bytes = field(repr=False)
+    rgb: np.ndarray | None = field(default=None, repr=False)
+
+    def decode(self) -> np.ndarray:
+        return self.rgb if self.rgb is not None else decode_image(self.data)
+
+
+@dataclass(frozen=True)
+class DepthRecord:
+    """``/camera/<camera>/depth``: ``depth_m`` (H, W) float32, z in the camera frame, metres."""
+
+    t_s: float
+    camera: str
+    depth_m: np.ndarray = field(repr=False)
+
+
+@dataclass(frozen=True)
+class CalibrationRecord:
+    """``/camera/<camera>/calibration``.
+
+    Attributes:
+        K: (3, 3) float64 intrinsics, pixels.
+        width, height: image size, pixels.
+        T_world_cam: (4, 4) camera pose (OpenCV camera frame) from the ``/tf`` entry
+            ``world -> <camera>`` logged with it, or None if the log has none.
+    """
+
+    t_s: float
+    camera: str
+    K: np.ndarray
+    width: int
+    height: int
+    T_world_cam: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class TransformsRecord:
+    """One ``/tf`` message: child frame id -> world pose (parent frame ``world``)."""
+
+    t_s: float
+    poses: dict[str, Pose]
+
+
+@dataclass(frozen=True)
+class JointStatesRecord:
+    """One ``/joint_states`` message; (N,) float64 arrays, NaN where a value was not logged."""
+
+    t_s: float
+    names: list[str]
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+@dataclass(frozen=True)
+class DecisionRecord:
+    """One ``/hsim/decision``: ``data`` holds sub_task, pixels_uv, confidence, target_world_m, ..."""
+
+    t_s: float
+    data: dict[str, Any]
+
+    @property
+    def sub_task(self) -> str:
+        return str(self.data.get("sub_task", ""))
+
+
+@dataclass(frozen=True)
+class EventRecord:
+    """One ``/hsim/event``: ``kind`` and the whole message in ``data``."""
+
+    t_s: float
+    kind: str
+    data: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """The ``/hsim/episode`` outcome message."""
+
+    t_s: float
+    data: dict[str, Any]
+
+
+Record = Union[ImageRecord, DepthRecord, CalibrationRecord, TransformsRecord, JointStatesRecord,
+               DecisionRecord, EventRecord, EpisodeRecord]
+
+
+@dataclass
+class TopicStats:
+    """Per-topic summary: schema name, message count, first/last log time (s)."""
+
+    topic: str
+    schema: str
+    count: int = 0
+    first_t_s: float = float("nan")
+    last_t_s: float = float("nan")
+
+    @property
+    def rate_hz(self) -> float:
+        """Mean rate over the topic's own span; 0 with fewer than two messages."""
+        span = self.last_t_s - self.first_t_s
+        return (self.count - 1) / span if self.count > 1 and span > 0 else 0.0
+
+
+@dataclass
+class EpisodeLog:
+    """Everything read from one episode file, each list in log-time order."""
+
+    path: Path
+    topics: dict[str, TopicStats] = field(default_factory=dict)
+    images: list[ImageRecord] = field(default_factory=list)
+    overlays: list[ImageRecord] = field(default_factory=list)
+    depths: list[DepthRecord] = field(default_factory=list)
+    calibrations: list[CalibrationRecord] = field(default_factory=list)
+    transforms: list[TransformsRecord] = field(default_factory=list)
+    joint_states: list[JointStatesRecord] = field(default_factory=list)
+    decisions: list[DecisionRecord] = field(default_factory=list)
+    events: list[EventRecord] = field(default_factory=list)
+    outcome: dict[str, Any] | None = None
+    truncated: bool = False
+    message_count: int = 0
+
+    @property
+    def cameras(self) -> list[str]:
+        return sorted({r.camera for r in [*self.images, *self.overlays, *self.depths, *self.calibrations]})
+
+    @property
+    def start_t_s(self) -> float:
+        firsts = [s.first_t_s for s in self.topics.values() if s.count]
+        return min(firsts) if firsts else 0.0
+
+    @property
+    def end_t_s(self) -> float:
+        lasts = [s.last_t_s for s in self.topics.values() if s.count]
+        return max(lasts) if lasts else 0.0
+
+    @property
+    def duration_s(self) -> float:
+        return self.end_t_s - self.start_t_s
+
+    def final_poses(self) -> dict[str, Pose]:
+        """The latest logged world pose of every ``/tf`` child frame."""
+        out: dict[str, Pose] = {}
+        for rec in self.transforms:
+            out.update(rec.poses)
+        return out
+
+    def add(self, rec: Record) -> None:
+        if isinstance(rec, ImageRecord):
+            (self.images if rec.kind == "image" else self.overlays).append(rec)
+        elif isinstance(rec, DepthRecord):
+            self.depths.append(rec)
+        elif isinstance(rec, CalibrationRecord):
+            self.calibrations.append(rec)
+        elif isinstance(rec, TransformsRecord):
+            self.transforms.append(rec)
+        elif isinstance(rec, JointStatesRecord):
+            self.joint_states.append(rec)
+        elif isinstance(rec, DecisionRecord):
+            self.decisions.append(rec)
+        elif isinstance(rec, EventRecord):
+            self.events.append(rec)
+        elif isinstance(rec, EpisodeRecord):
+            self.outcome = rec.data
+
+
+# -- decoding ----------------------------------------------------------------------
+
+
+def decode_image(data: bytes) -> np.ndarray:
+    """PNG / JPEG bytes -> (H, W, 3) uint8 RGB."""
+    bgr = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise McapReadError("an image in the log could not be decoded (corrupt PNG/JPEG data)")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def _camera_of(topic: str) -> tuple[str, str] | None:
+    parts = topic.split("/")
+    if len(parts) == 4 and parts[0] == "" and parts[1] == "camera":
+        return parts[2], parts[3]
+    return None
+
+
+def _opt(msg: Any, name: str) -> float:
+    return float(getattr(msg, name)) if msg.HasField(name) else float("nan")
+
+
+class _Decoders:
+    """Per-channel record decoders, built once per channel id."""
+
+    def __init__(self, decode_images: bool) -> None:
+        self._protobuf = DecoderFactory()
+        self._by_channel: dict[int, Callable[[Message], Record | None]] = {}
+        self.decode_images = decode_images
+
+    def decode(self, schema: Schema | None, channel: Channel, message: Message) -> Record | None:
+        fn = self._by_channel.get(channel.id)
+        if fn is None:
+            fn = self._by_channel[channel.id] = self._make(schema, channel)
+        return fn(message)
+
+    def _make(self, schema: Schema | None, channel: Channel) -> Callable[[Message], Record | None]:
+        topic = channel.topic
+        if channel.message_encoding == "json":
+            def json_record(m: Message) -> Record | None:
+                t_s = m.log_time * 1e-9
+                data = json.loads(m.data)
+                if topic == TOPIC_DECISION:
+                    return DecisionRecord(t_s, data)
+                if topic == TOPIC_EVENT:
+                    return EventRecord(t_s, str(data.get("kind", "")), data)
+                if topic == TOPIC_EPISODE:
+                    return EpisodeRecord(t_s, data)
+                return None
+            return json_record
+        if channel.message_encoding != "protobuf" or schema is None:
+            return lambda m: None
+        pb = self._protobuf.decoder_for(channel.message_encoding, schema)
+        if pb is None:
+            return lambda m: None
+        name = schema.name
+        cam = _camera_of(topic)
+        if name == "foxglove.CompressedImage" and cam is not None:
+            camera, kind = cam
+            decode_images = self.decode_images
+
+            def image(m: Message) -> Record:
+                msg = pb(m.data)
+                data = bytes(msg.data)
+                return ImageRecord(m.log_time * 1e-9, camera, kind, msg.format, data,
+                                   decode_image(data) if decode_images else None)
+            return image
+        if name == "foxglove.RawImage" and cam is not None:
+            camera = cam[0]
+
+            def depth(m: Message) -> Record:
+                msg = pb(m.data)
+                if msg.encoding != "32FC1":
+                    raise McapReadError(f"{topic}: depth encoding {msg.encoding!r}, expected 32FC1")
+                rows = np.frombuffer(msg.data, dtype="<f4").reshape(msg.height, msg.step // 4)
+                return DepthRecord(m.log_time * 1e-9, camera, rows[:, : msg.width].astype(np.float32))
+            return depth
+        if name == "foxglove.CameraCalibration" and cam is not None:
+            camera = cam[0]
+
+            def calibration(m: Message) -> Record:
+                msg = pb(m.data)
+                return CalibrationRecord(m.log_time * 1e-9, camera, np.array(msg.K, dtype=np.float64).reshape(3, 3),
+                                         int(msg.width), int(msg.height))
+            return calibration
+        if name == "foxglove.FrameTransforms":
+            def transforms(m: Message) -> Record:
+                msg = pb(m.data)
+                poses = {}
+                for tf in msg.transforms:
+                    if tf.parent_frame_id != WORLD_FRAME:
+                        continue
+                    tr, r = tf.translation, tf.rotation
+                    poses[tf.child_frame_id] = Pose(np.array([tr.x, tr.y, tr.z]), np.array([r.w, r.x, r.y, r.z]))
+                return TransformsRecord(m.log_time * 1e-9, poses)
+            return transforms
+        if name == "foxglove.JointStates":
+            def joint_states(m: Message) -> Record:
+                msg = pb(m.data)
+                js = list(msg.joints)
+                return JointStatesRecord(
+                    m.log_time * 1e-9, [j.name for j in js],
+                    np.array([_opt(j, "position") for j in js]), np.array([_opt(j, "velocity") for j in js]),
+                    np.array([_opt(j, "effort") for j in js]),
+                )
+            return joint_states
+        return lambda m: None
+
+
+# -- reading -----------------------------------------------------------------------
+
+
+def _check_file(path: Path) -> int:
+    if not path.exists():
+        raise McapReadError(f"{path}: no such file")
+    if path.is_dir():
+        raise McapReadError(f"{path}: is a folder, not an MCAP file")
+    size = path.stat().st_size
+    with path.open("rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+    if head != MCAP_MAGIC:
+        raise McapReadError(f"{path}: not an MCAP file (bad magic bytes{', empty file' if size == 0 else ''})")
+    return size
+
+
+def _is_complete(path: Path, size: int) -> bool:
+    if size < 2 * len(MCAP_MAGIC):
+        return False
+    with path.open("rb") as f:
+        f.seek(size - len(MCAP_MAGIC))
+        return f.read() == MCAP_MAGIC
+
+
+def _topic_filter(topics: Iterable[str] | str | None) -> set[str] | None:
+    if topics is None:
+        return None
+    return {topics} if isinstance(topics, str) else set(topics)
+
+
+def _stream_messages(path: Path, wanted: set[str] | None) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """Messages in file order with the non-seeking reader, stopping at the cut."""
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    with path.open("rb") as f:
+        try:
+            for rec in StreamReader(f, skip_magic=False).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Message):
+                    ch = channels.get(rec.channel_id)
+                    if ch is None or (wanted is not None and ch.topic not in wanted):
+                        continue
+                    yield schemas.get(ch.schema_id), ch, rec
+        except (McapError, EOFError, ValueError, OSError):
+            return  # the cut (or garbage after it)
+
+
+def _seeking_messages(path: Path, wanted: set[str] | None) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    with path.open("rb") as f:
+        try:
+            reader = SeekingReader(f)
+            yield from reader.iter_messages(topics=None if wanted is None else sorted(wanted), log_time_order=True)
+        except McapError as exc:
+            raise McapReadError(f"{path}: corrupt MCAP file ({type(exc).__name__}: {exc})") from None
+
+
+def iter_records(path: str | Path, topics: Iterable[str] | str | None = None, *,
+                 decode_images: bool = True) -> Iterator[Record]:
+    """Decoded records of a complete file in log-time order, lazily.
+
+    Args:
+        path: an episode MCAP file.
+        topics: only these topics (e.g. ``"/camera/hsim_perception/image"``); None: all.
+        decode_images: decode PNG/JPEG to RGB arrays (else ``ImageRecord.rgb`` is None).
+    Raises:
+        McapReadError: missing / not MCAP / corrupt; TruncatedMcap: cut short.
+    """
+    path = Path(path)
+    size = _check_file(path)
+    if not _is_complete(path, size):
+        read_episode(path, topics, decode_images=False)  # raises TruncatedMcap with the count
+    decoders = _Decoders(decode_images)
+    for schema, channel, message in _seeking_messages(path, _topic_filter(topics)):
+        rec = decoders.decode(schema, channel, message)
+        if rec is not None:
+            yield rec
+
+
+def _collect(path: Path, messages: Iterator[tuple[Schema | None, Channel, Message]],
+             decode_images: bool) -> EpisodeLog:
+    log = EpisodeLog(path=path)
+    decoders = _Decoders(decode_images)
+    for schema, channel, message in messages:
+        t_s = message.log_time * 1e-9
+        stats = log.topics.get(channel.topic)
+        if stats is None:
+            stats = log.topics[channel.topic] = TopicStats(channel.topic, schema.name if schema else "", 0, t_s, t_s)
+        stats.count += 1
+        stats.first_t_s = min(stats.first_t_s, t_s)
+        stats.last_t_s = max(stats.last_t_s, t_s)
+        log.message_count += 1
+        rec = decoders.decode(schema, channel, message)
+        if rec is not None:
+            log.add(rec)
+    _attach_camera_poses(log)
+    return log
+
+
+def _attach_camera_poses(log: EpisodeLog) -> None:
+    """Give each calibration the ``world -> <camera>`` pose logged with it (same or latest earlier time)."""
+    if not log.calibrations:
+        return
+    out = []
+    for cal in log.calibrations:
+        pose = None
+        for tf in log.transforms:
+            if tf.t_s > cal.t_s + 1e-9:
+                break
+            pose = tf.poses.get(cal.camera, pose)
+        T = pose.matrix() if pose is not None else None
+        out.append(CalibrationRecord(cal.t_s, cal.camera, cal.K, cal.width, cal.height, T))
+    log.calibrations = out
+
+
+def read_episode(path: str | Path, topics: Iterable[str] | str | None = None, *,
+                 decode_images: bool = True, allow_truncated: bool = False) -> EpisodeLog:
+    """Read an episode file into typed records.
+
+    Args:
+        path: an episode MCAP file.
+        topics: only these topics; None reads all.
+        decode_images: decode PNG/JPEG into RGB arrays (False is faster; ``ImageRecord.decode()``).
+        allow_truncated: return what a cut-short file holds (``EpisodeLog.truncated`` True)
+            instead of raising.
+    Raises:
+        McapReadError: the file is missing, not MCAP, or corrupt.
+        TruncatedMcap: the file was cut short; the message gives the recovered count and
+            ``exc.recovered`` the recovered :class:`EpisodeLog`.
+    """
+    path = Path(path)
+    size = _check_file(path)
+    wanted = _topic_filter(topics)
+    if _is_complete(path, size):
+        return _collect(path, _seeking_messages(path, wanted), decode_images)
+    log = _collect(path, _stream_messages(path, wanted), decode_images)
+    log.truncated = True
+    if allow_truncated:
+        return log
+    raise TruncatedMcap(truncation_message(log, size), recovered_messages=log.message_count, recovered=log)
+
+
+def truncation_message(log: EpisodeLog, size_bytes: int | None = None) -> str:
+    """One line: the file is truncated, what was recovered, what is missing."""
+    size = f" ({size_bytes} bytes)" if size_bytes is not None else ""
+    if log.message_count:
+        got = (f"recovered {log.message_count} messages on {len(log.topics)} topics, "
+               f"sim time {log.start_t_s:.2f}-{log.end_t_s:.2f} s")
+    else:
+        got = "recovered 0 messages"
+    missing = "" if log.outcome is not None else "; no /hsim/episode outcome"
+    return (f"{log.path}: truncated MCAP file{size}, cut short before its end (killed writer or partial copy): "
+            f"{got}{missing}")
