@@ -1,0 +1,58 @@
+"""From a decision's pixels to 3D targets: calibrated back-projection with depth."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hsim.task import Task
+from perception.camera import CameraModel, ray_plane_point, sample_depth
+from perception.policy import Decision
+
+
+@dataclass(frozen=True)
+class Targets3D:
+    """The 3D points of the keypoints one sub-task uses.
+
+    Attributes:
+        names: keypoint names.
+        pos_world_m: (K, 3) world points, metres; NaN rows are invalid.
+        valid: (K,) whether each point has a finite pixel and depth.
+    """
+
+    names: tuple[str, ...]
+    pos_world_m: np.ndarray
+    valid: np.ndarray
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.pos_world_m[self.names.index(name)]
+
+    @property
+    def all_valid(self) -> bool:
+        return bool(self.valid.all())
+
+
+def back_project_keypoints(decision: Decision, task: Task, camera: CameraModel, depth_m: np.ndarray,
+                           names: tuple[str, ...] | None = None) -> Targets3D:
+    """Back-project the pixels of ``names`` (default: the chosen sub-task's keypoints).
+
+    Keypoints with a ``plane_z_m`` in the task (no surface at their pixel) meet
+    that plane along their viewing ray; the others use the rendered depth.
+    """
+    if names is None:
+        if decision.subtask is None:
+            return Targets3D((), np.zeros((0, 3)), np.zeros(0, dtype=bool))
+        names = task.subtasks[decision.subtask].keypoints
+    pts = np.full((len(names), 3), np.nan)
+    for i, name in enumerate(names):
+        kp = task.keypoints[task.keypoint_index(name)]
+        uv = decision.keypoints_uv[task.keypoint_index(name)][None]
+        if not np.all(np.isfinite(uv)):
+            continue
+        if kp.plane_z_m is not None:
+            pts[i] = ray_plane_point(uv, kp.plane_z_m, camera.K, camera.T_world_cam)[0]
+        else:
+            pts[i] = camera.back_project(uv, sample_depth(depth_m, uv))[0]
+    valid = np.isfinite(pts).all(axis=1)
+    return Targets3D(tuple(names), pts, valid)

@@ -1,0 +1,70 @@
+"""The perception interface: one frame in, one decision out.
+
+Two implementations stand behind it and the runner cannot tell them apart:
+SEA Net (learned, :mod:`perception.sea_net_policy`) and the oracle
+(:mod:`hsim.oracle`, ground-truth keypoints projected through the same camera
+model). Both answer in pixels; the runner back-projects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+DONE = "done"
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What perception may look at.
+
+    Attributes:
+        rgb: (H, W, 3) uint8 frame of the perception camera.
+        depth_m: (H, W) float32 depth, metres.
+        time_s: simulation time of the frame.
+        segmentation_body: (H, W) int32 body ids, or None. Only the oracle uses
+            it (for visibility); SEA Net sees pixels only.
+    """
+
+    rgb: np.ndarray
+    depth_m: np.ndarray
+    time_s: float
+    segmentation_body: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Decision:
+    """Which sub-task is next, and where, as pixels.
+
+    Attributes:
+        subtask: index into the task's sub-tasks, or None when the task is done.
+        subtask_name: the sub-task's name, or ``"done"``.
+        keypoints_uv: (K, 2) float pixel (u, v) of every task keypoint, NaN
+            where the policy has no estimate (e.g. not visible).
+        keypoint_confidence: (K,) in [0, 1].
+        confidence: confidence in the decision as a whole, [0, 1].
+        class_probs: (S + 1,) probabilities over sub-tasks and done, or None.
+        heatmap: (H, W) float heatmap of the chosen channel for overlays, or None.
+    """
+
+    subtask: int | None
+    subtask_name: str
+    keypoints_uv: np.ndarray
+    keypoint_confidence: np.ndarray
+    confidence: float
+    class_probs: np.ndarray | None = None
+    heatmap: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def done(self) -> bool:
+        return self.subtask is None
+
+
+class PerceptionPolicy(Protocol):
+    """Anything that turns an observation into a decision."""
+
+    name: str
+
+    def decide(self, observation: Observation) -> Decision: ...
