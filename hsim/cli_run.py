@@ -1,0 +1,58 @@
+"""``hsim run``: closed-loop episodes of a scene."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def _handler(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from hsim.runner import RunConfig, format_episode_line, run_episodes
+
+    config = RunConfig(
+        scene=args.scene,
+        perception=args.perception,
+        episodes=args.episodes,
+        seed=args.seed,
+        out_dir=args.out,
+        workers=args.workers,
+        checkpoint=args.checkpoint,
+        calibration=args.calibration,
+        log=not args.no_log,
+    )
+    summary = run_episodes(config, progress=not args.json,
+                           on_episode=None if args.json else (lambda ep: print(format_episode_line(ep), flush=True)))
+    if args.json:
+        sys.stdout.write(json.dumps(summary, indent=2) + "\n")
+    else:
+        print(f"{summary['successes']}/{summary['episodes']} succeeded "
+              f"({100 * summary['success_rate']:.1f}%) with {summary['perception']} perception; "
+              f"summary in {Path(summary['out_dir']) / 'summary.json'}")
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run",
+        help="run closed-loop episodes and report task success",
+        description="Run closed-loop episodes: render the perception camera, decide the next sub-task and "
+        "its keypoints (SEA Net or the oracle), back-project them with the depth image, pick or place with "
+        "mink IK + ruckig trajectories, repeat until done or out of time. Episode i uses seed SEED+i. Writes "
+        "OUT/summary.json and OUT/episode_<seed>.mcap.",
+    )
+    p.add_argument("scene", type=Path, help="scene MJCF file, e.g. scenes/nut_assembly.xml")
+    p.add_argument("--perception", choices=("seanet", "oracle"), default="seanet",
+                   help="seanet: the learned policy (default); oracle: ground-truth keypoints through the same camera")
+    p.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10)")
+    p.add_argument("--seed", type=int, default=10000,
+                   help="first seed (default 10000: evaluation seeds never overlap the training seeds below 10000)")
+    p.add_argument("--out", type=Path, default=Path("runs/latest"), help="output folder (default runs/latest)")
+    p.add_argument("--workers", type=int, default=1, help="parallel worker processes (results equal a serial run)")
+    p.add_argument("--checkpoint", type=Path, default=None, help="SEA Net checkpoint (default: the one shipped in the package)")
+    p.add_argument("--calibration", type=Path, default=None, help="camera calibration file (default: the scene's own camera)")
+    p.add_argument("--no-log", action="store_true", help="do not write MCAP files")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=_handler)
