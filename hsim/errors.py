@@ -60,3 +60,7 @@ class TruncatedMcap(McapReadError):
         super().__init__(message)
         self.recovered_messages = recovered_messages
         self.recovered = recovered
+
+
+class OutputError(HsimError):
+    """An output file (a video, exported frames) could not be written or does not read back."""

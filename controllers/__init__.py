@@ -1,0 +1,37 @@
+"""Arm kinematics and motion for hsim: mink IK, ruckig trajectories, computed-torque
+tracking, gripper, pick / place primitives.
+
+Knows nothing of cameras, networks or logging; targets come from the caller in
+world coordinates. Own exceptions under :class:`ControllerError`.
+"""
+
+from controllers.errors import (
+    ControllerError,
+    GraspFailed,
+    InvalidConfig,
+    InvalidTarget,
+    SimulationDiverged,
+    TargetUnreachable,
+    TrackingAborted,
+)
+from controllers.gripper import GraspCheckConfig, GraspState, check_grasp, finger_contacts, finger_opening_m
+from controllers.ik import IKConfig, IKResult, IKSolver, Workspace
+from controllers.robot import BoundRobot, RobotConfig, bind
+from controllers.tracking import StepHook, Tracker, TrackingConfig, TrackingResult
+from controllers.trajectory import (
+    PANDA_QD_MAX_RAD_S,
+    PANDA_QDD_MAX_RAD_S2,
+    PANDA_QDDD_MAX_RAD_S3,
+    JointTrajectory,
+    TrajectoryConfig,
+    plan,
+    plan_chain,
+)
+
+__all__ = [
+    "BoundRobot", "ControllerError", "GraspCheckConfig", "GraspFailed", "GraspState", "IKConfig", "IKResult",
+    "IKSolver", "InvalidConfig", "InvalidTarget", "JointTrajectory", "PANDA_QDDD_MAX_RAD_S3", "PANDA_QDD_MAX_RAD_S2",
+    "PANDA_QD_MAX_RAD_S", "RobotConfig", "SimulationDiverged", "StepHook", "TargetUnreachable", "Tracker",
+    "TrackingAborted", "TrackingConfig", "TrackingResult", "TrajectoryConfig", "bind", "check_grasp",
+    "finger_contacts", "finger_opening_m", "plan", "plan_chain",
+]

@@ -1,0 +1,213 @@
+"""Joint-space computed-torque tracking of a planned trajectory at a fixed control rate.
+
+At each control step (every ``round(1 / (rate_hz * timestep))`` physics steps)
+the arm torque is
+
+    tau = M_aa(q) (qdd_des + Kp (q_des - q) + Kd (qd_des - qd)) + bias_a(q, qd)
+
+with ``M_aa`` the arm block of MuJoCo's joint-space inertia (``mj_fullM`` of
+``data.qM``, armature included) and ``bias_a`` the arm entries of
+``data.qfrc_bias`` (gravity, Coriolis, centrifugal), both as left by the last
+physics step. Torques are clipped to the actuators' ctrlrange (each clipped
+control step is counted) and held for the physics steps of the control
+period; the gripper's ctrl is held at the commanded value.
+
+After every control step ``step_hook(data)`` is called, if given: the caller
+logs there, and returning ``False`` aborts with :class:`TrackingAborted`
+(e.g. on an episode time limit); an exception it raises propagates unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from controllers.errors import InvalidConfig, SimulationDiverged, TrackingAborted
+from controllers.robot import BoundRobot
+from controllers.trajectory import JointTrajectory
+
+#: Called after every control step with the live MjData; return False to abort.
+StepHook = Callable[[mujoco.MjData], "bool | None"]
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """Gains and rates of the computed-torque tracker.
+
+    Attributes:
+        rate_hz: control rate; must divide the physics rate (1 / timestep).
+        natural_freq_rad_s: closed-loop natural frequency w of the error dynamics
+            (Kp = w^2, Kd = 2 zeta w), same for every joint.
+        damping_ratio: zeta.
+        settle_tol_rad: after the trajectory, hold the goal until every joint error is below this ...
+        settle_vel_tol_rad_s: ... and every joint speed below this ...
+        settle_max_s: ... or this much simulated time has passed.
+    """
+
+    rate_hz: float = 100.0
+    natural_freq_rad_s: float = 25.0
+    damping_ratio: float = 1.0
+    settle_tol_rad: float = 2e-3
+    settle_vel_tol_rad_s: float = 0.02
+    settle_max_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("rate_hz", "natural_freq_rad_s", "damping_ratio", "settle_tol_rad", "settle_vel_tol_rad_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InvalidConfig(f"TrackingConfig.{name} must be a positive number, got {v!r}")
+        if not (math.isfinite(self.settle_max_s) and self.settle_max_s >= 0):
+            raise InvalidConfig(f"TrackingConfig.settle_max_s must be >= 0, got {self.settle_max_s!r}")
+
+    @property
+    def kp(self) -> float:
+        return self.natural_freq_rad_s**2
+
+    @property
+    def kd(self) -> float:
+        return 2.0 * self.damping_ratio * self.natural_freq_rad_s
+
+
+@dataclass
+class TrackingResult:
+    """What one tracking run did.
+
+    Attributes:
+        control_steps: control steps taken (including settling).
+        sim_s: simulated time spent, s.
+        max_error_rad: max over time and joints of |q_des - q| while following the trajectory.
+        final_error_rad: max joint |q_goal - q| at the end.
+        clipped_steps: control steps in which at least one arm torque was clipped.
+        max_torque_ratio: max over steps and joints of |tau_requested| / ctrl limit (> 1 means clipped).
+        min_limit_margin_rad: smallest distance of any arm joint to its range (negative = outside).
+        settled: the goal was reached within the settle tolerances.
+    """
+
+    control_steps: int = 0
+    sim_s: float = 0.0
+    max_error_rad: float = 0.0
+    final_error_rad: float = 0.0
+    clipped_steps: int = 0
+    max_torque_ratio: float = 0.0
+    min_limit_margin_rad: float = math.inf
+    settled: bool = False
+
+    def merge(self, other: TrackingResult) -> None:
+        """Accumulate ``other`` (a later run) into this one."""
+        self.control_steps += other.control_steps
+        self.sim_s += other.sim_s
+        self.max_error_rad = max(self.max_error_rad, other.max_error_rad)
+        self.final_error_rad = other.final_error_rad
+        self.clipped_steps += other.clipped_steps
+        self.max_torque_ratio = max(self.max_torque_ratio, other.max_torque_ratio)
+        self.min_limit_margin_rad = min(self.min_limit_margin_rad, other.min_limit_margin_rad)
+        self.settled = other.settled
+
+
+def computed_torque(M_arm: np.ndarray, bias_arm: np.ndarray, q: np.ndarray, qd: np.ndarray,
+                    q_des: np.ndarray, qd_des: np.ndarray, qdd_des: np.ndarray, kp: float, kd: float) -> np.ndarray:
+    """tau = M (qdd_des + kp e + kd ed) + bias, all (n,) / (n, n), SI units (rad, N m)."""
+    return M_arm @ (qdd_des + kp * (q_des - q) + kd * (qd_des - qd)) + bias_arm
+
+
+class Tracker:
+    """Drives a bound robot's torque-controlled arm along joint trajectories."""
+
+    def __init__(self, robot: BoundRobot, config: TrackingConfig | None = None):
+        self.robot = robot
+        self.config = config or TrackingConfig()
+        model = robot.model
+        ratio = 1.0 / (self.config.rate_hz * model.opt.timestep)
+        self.substeps = int(round(ratio))
+        if self.substeps < 1 or abs(ratio - self.substeps) > 1e-6:
+            raise InvalidConfig(
+                f"TrackingConfig.rate_hz {self.config.rate_hz} must divide the physics rate "
+                f"{1.0 / model.opt.timestep:.1f} Hz"
+            )
+        self.dt_s = self.substeps * model.opt.timestep
+        self._M = np.zeros((model.nv, model.nv))
+        dof = robot.arm_dof_adr
+        self._ix = np.ix_(dof, dof)
+        self._lim = np.maximum(np.abs(robot.arm_ctrl_min), np.abs(robot.arm_ctrl_max))
+
+    # -- one control step --------------------------------------------------------------
+    def _step(self, data: mujoco.MjData, q_des: np.ndarray, qd_des: np.ndarray, qdd_des: np.ndarray,
+              gripper_ctrl: np.ndarray, res: TrackingResult, hook: StepHook | None) -> np.ndarray:
+        r = self.robot
+        model = r.model
+        q = data.qpos[r.arm_qpos_adr]
+        qd = data.qvel[r.arm_dof_adr]
+        mujoco.mj_fullM(model, self._M, data.qM)
+        tau = computed_torque(self._M[self._ix], data.qfrc_bias[r.arm_dof_adr], q, qd, q_des, qd_des, qdd_des,
+                              self.config.kp, self.config.kd)
+        ratio = float(np.max(np.abs(tau) / self._lim))
+        res.max_torque_ratio = max(res.max_torque_ratio, ratio)
+        if ratio > 1.0:
+            res.clipped_steps += 1
+            tau = np.clip(tau, r.arm_ctrl_min, r.arm_ctrl_max)
+        data.ctrl[r.arm_actuator_ids] = tau
+        data.ctrl[r.gripper_actuator_ids] = gripper_ctrl
+        for _ in range(self.substeps):
+            mujoco.mj_step(model, data)
+        res.control_steps += 1
+        res.sim_s += self.dt_s
+        q = data.qpos[r.arm_qpos_adr]
+        if not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))):
+            raise SimulationDiverged(f"simulation state became non-finite at t = {data.time:.3f} s")
+        margin = float(min(np.min(q - r.arm_q_min_rad), np.min(r.arm_q_max_rad - q)))
+        res.min_limit_margin_rad = min(res.min_limit_margin_rad, margin)
+        if hook is not None and hook(data) is False:
+            raise TrackingAborted(f"step hook stopped the motion at t = {data.time:.3f} s")
+        return q
+
+    # -- public ------------------------------------------------------------------------
+    def track(self, data: mujoco.MjData, traj: JointTrajectory, gripper_ctrl: np.ndarray,
+              hook: StepHook | None = None, settle: bool = True) -> TrackingResult:
+        """Follow ``traj`` (sampled at this tracker's rate) then hold its end until settled.
+
+        Args:
+            data: live simulation state (stepped in place).
+            traj: planned trajectory; its samples are applied one per control step.
+            gripper_ctrl: (n_grip,) ctrl held on the gripper actuators.
+            hook: :data:`StepHook` called after every control step.
+            settle: after the last sample, hold the goal (up to ``settle_max_s``)
+                until the joint error and speed are within tolerance.
+
+        Raises:
+            TrackingAborted: the hook returned False.
+            SimulationDiverged: the state became non-finite.
+        """
+        g = np.asarray(gripper_ctrl, dtype=float)
+        res = TrackingResult()
+        for k in range(1, len(traj.t_s)):
+            q = self._step(data, traj.q_rad[k], traj.qd_rad_s[k], traj.qdd_rad_s2[k], g, res, hook)
+            res.max_error_rad = max(res.max_error_rad, float(np.max(np.abs(traj.q_rad[k] - q))))
+        res.merge(self.hold(data, traj.q_end, self.config.settle_max_s if settle else 0.0, g, hook,
+                            until_settled=True))
+        return res
+
+    def hold(self, data: mujoco.MjData, q_goal: np.ndarray, duration_s: float, gripper_ctrl: np.ndarray,
+             hook: StepHook | None = None, until_settled: bool = False) -> TrackingResult:
+        """Hold the arm at ``q_goal`` (n_arm,) for ``duration_s`` of simulated time (e.g. while the
+        gripper moves); with ``until_settled`` stop early once error and speed are within tolerance."""
+        g = np.asarray(gripper_ctrl, dtype=float)
+        res = TrackingResult()
+        zero = np.zeros(self.robot.n_arm)
+        n = int(round(duration_s / self.dt_s))
+        cfg = self.config
+        for _ in range(n):
+            if until_settled:
+                e = float(np.max(np.abs(q_goal - data.qpos[self.robot.arm_qpos_adr])))
+                v = float(np.max(np.abs(data.qvel[self.robot.arm_dof_adr])))
+                if e <= cfg.settle_tol_rad and v <= cfg.settle_vel_tol_rad_s:
+                    break
+            self._step(data, q_goal, zero, zero, g, res, hook)
+        q = self.robot.arm_q(data)
+        res.final_error_rad = float(np.max(np.abs(q_goal - q)))
+        v = float(np.max(np.abs(self.robot.arm_qd(data))))
+        res.settled = res.final_error_rad <= cfg.settle_tol_rad and v <= cfg.settle_vel_tol_rad_s
+        return res

@@ -1,0 +1,194 @@
+"""Time-optimal, jerk-limited joint trajectories with ruckig, sampled at the control rate.
+
+Limits are Franka Emika's datasheet values for the Panda ("Robot and interface
+specifications", Franka Control Interface documentation): joint velocity
+``qd_max``, acceleration ``qdd_max`` and jerk ``qddd_max`` per joint, scaled
+down by :class:`TrajectoryConfig` so that the simulated torque motors track
+them smoothly (robosuite's Panda actuators are clipped at 80 / 12 N m).
+
+ruckig's intermediate-waypoint feature is not used (its free version sends
+those problems to a remote service): a path through several configurations is
+a chain of rest-to-rest segments, each starting from the previous segment's
+end state (:func:`plan_chain`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import ruckig
+
+from controllers.errors import InvalidConfig, InvalidTarget
+
+# Franka Emika Panda, "Robot and interface specifications" (joint space limits).
+PANDA_QD_MAX_RAD_S = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
+PANDA_QDD_MAX_RAD_S2 = (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)
+PANDA_QDDD_MAX_RAD_S3 = (7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0)
+
+
+def _scale(value: float, name: str) -> float:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and 0.0 < value <= 1.0):
+        raise InvalidConfig(f"TrajectoryConfig.{name} must be in (0, 1], got {value!r}")
+    return float(value)
+
+
+def _positive(values: Sequence[float], name: str) -> tuple[float, ...]:
+    out = tuple(float(v) for v in values)
+    if not out or not all(math.isfinite(v) and v > 0 for v in out):
+        raise InvalidConfig(f"TrajectoryConfig.{name} must be positive numbers, got {values!r}")
+    return out
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """Kinematic limits of planned trajectories.
+
+    Attributes:
+        qd_max_rad_s / qdd_max_rad_s2 / qddd_max_rad_s3: per-joint datasheet limits, (n,).
+        velocity_scale / acceleration_scale / jerk_scale: fractions in (0, 1] of
+            those limits actually used.
+        rate_hz: sampling rate of the planned trajectory (the control rate).
+    """
+
+    qd_max_rad_s: tuple[float, ...] = PANDA_QD_MAX_RAD_S
+    qdd_max_rad_s2: tuple[float, ...] = PANDA_QDD_MAX_RAD_S2
+    qddd_max_rad_s3: tuple[float, ...] = PANDA_QDDD_MAX_RAD_S3
+    velocity_scale: float = 0.5
+    acceleration_scale: float = 0.3
+    jerk_scale: float = 0.05
+    rate_hz: float = 100.0
+
+    def __post_init__(self) -> None:
+        for name in ("qd_max_rad_s", "qdd_max_rad_s2", "qddd_max_rad_s3"):
+            object.__setattr__(self, name, _positive(getattr(self, name), name))
+        n = len(self.qd_max_rad_s)
+        if len(self.qdd_max_rad_s2) != n or len(self.qddd_max_rad_s3) != n:
+            raise InvalidConfig("TrajectoryConfig: velocity, acceleration and jerk limits must have one value per joint")
+        for name in ("velocity_scale", "acceleration_scale", "jerk_scale"):
+            object.__setattr__(self, name, _scale(getattr(self, name), name))
+        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise InvalidConfig(f"TrajectoryConfig.rate_hz must be positive, got {self.rate_hz!r}")
+
+    @property
+    def dofs(self) -> int:
+        return len(self.qd_max_rad_s)
+
+    @property
+    def qd_limit_rad_s(self) -> np.ndarray:
+        """The scaled velocity limit actually planned with, (n,)."""
+        return np.array(self.qd_max_rad_s) * self.velocity_scale
+
+    @property
+    def qdd_limit_rad_s2(self) -> np.ndarray:
+        return np.array(self.qdd_max_rad_s2) * self.acceleration_scale
+
+    @property
+    def qddd_limit_rad_s3(self) -> np.ndarray:
+        return np.array(self.qddd_max_rad_s3) * self.jerk_scale
+
+
+@dataclass(frozen=True, eq=False)
+class JointTrajectory:
+    """A planned trajectory sampled at a fixed rate.
+
+    Attributes:
+        t_s: (N,) sample times from the segment start, s; t_s[0] = 0, t_s[-1] = duration.
+        q_rad (N, n), qd_rad_s (N, n), qdd_rad_s2 (N, n): positions, velocities, accelerations.
+        duration_s: ruckig's exact duration, s.
+        plan_wall_s: wall time of ruckig's calculate, s.
+    """
+
+    t_s: np.ndarray
+    q_rad: np.ndarray
+    qd_rad_s: np.ndarray = field(repr=False)
+    qdd_rad_s2: np.ndarray = field(repr=False)
+    duration_s: float
+    plan_wall_s: float
+
+    @property
+    def q_end(self) -> np.ndarray:
+        return self.q_rad[-1]
+
+
+def plan(q_start: np.ndarray, q_goal: np.ndarray, config: TrajectoryConfig | None = None,
+         qd_start: np.ndarray | None = None, qdd_start: np.ndarray | None = None) -> JointTrajectory:
+    """Time-optimal jerk-limited trajectory from a state to rest at ``q_goal``.
+
+    Args:
+        q_start / q_goal: (n,) joint positions, rad.
+        config: limits and the sampling rate.
+        qd_start / qdd_start: (n,) initial velocity / acceleration (default rest).
+
+    Returns:
+        The trajectory sampled every ``1 / rate_hz`` s, with the exact end state
+        as the last sample (so the last interval may be shorter).
+
+    Raises:
+        InvalidTarget: non-finite or wrongly shaped input; ruckig rejects the input.
+    """
+    cfg = config or TrajectoryConfig()
+    n = cfg.dofs
+    arrays = []
+    for name, v in (("q_start", q_start), ("q_goal", q_goal), ("qd_start", qd_start), ("qdd_start", qdd_start)):
+        a = np.zeros(n) if v is None else np.asarray(v, dtype=float)
+        if a.shape != (n,) or not np.all(np.isfinite(a)):
+            raise InvalidTarget(f"trajectory {name} {v!r} is not {n} finite values")
+        arrays.append(a)
+    q0, q1, qd0, qdd0 = arrays
+    inp = ruckig.InputParameter(n)
+    inp.current_position = q0.tolist()
+    inp.current_velocity = qd0.tolist()
+    inp.current_acceleration = qdd0.tolist()
+    inp.target_position = q1.tolist()
+    inp.target_velocity = [0.0] * n
+    inp.target_acceleration = [0.0] * n
+    inp.max_velocity = cfg.qd_limit_rad_s.tolist()
+    inp.max_acceleration = cfg.qdd_limit_rad_s2.tolist()
+    inp.max_jerk = cfg.qddd_limit_rad_s3.tolist()
+    otg = ruckig.Ruckig(n)
+    traj = ruckig.Trajectory(n)
+    t0 = time.perf_counter()
+    try:
+        result = otg.calculate(inp, traj)
+    except RuntimeError as exc:  # ruckig raises on invalid input
+        raise InvalidTarget(f"ruckig rejected the trajectory input: {exc}") from None
+    wall = time.perf_counter() - t0
+    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+        raise InvalidTarget(f"ruckig could not plan from {np.round(q0, 4).tolist()} to {np.round(q1, 4).tolist()}: {result}")
+    return sample(traj, cfg.rate_hz, wall)
+
+
+def sample(traj: ruckig.Trajectory, rate_hz: float, plan_wall_s: float = 0.0) -> JointTrajectory:
+    """Sample a ruckig trajectory every ``1 / rate_hz`` s, ending exactly at its duration."""
+    duration = float(traj.duration)
+    n_int = max(0, math.ceil(duration * rate_hz - 1e-9))
+    t = np.minimum(np.arange(n_int + 1) / rate_hz, duration)
+    q, qd, qdd = [], [], []
+    for ti in t:
+        p, v, a = traj.at_time(float(ti))[:3]
+        q.append(p)
+        qd.append(v)
+        qdd.append(a)
+    return JointTrajectory(t_s=t, q_rad=np.array(q), qd_rad_s=np.array(qd), qdd_rad_s2=np.array(qdd),
+                           duration_s=duration, plan_wall_s=plan_wall_s)
+
+
+def plan_chain(q_waypoints: Sequence[np.ndarray], config: TrajectoryConfig | None = None) -> list[JointTrajectory]:
+    """Rest-to-rest segments through ``q_waypoints`` (first = start), each from the previous end.
+
+    Returns:
+        ``len(q_waypoints) - 1`` trajectories.
+    """
+    if len(q_waypoints) < 2:
+        raise InvalidTarget(f"a trajectory chain needs at least 2 configurations, got {len(q_waypoints)}")
+    segments: list[JointTrajectory] = []
+    q = np.asarray(q_waypoints[0], dtype=float)
+    for q_next in q_waypoints[1:]:
+        seg = plan(q, q_next, config)
+        segments.append(seg)
+        q = seg.q_end
+    return segments
