@@ -1,0 +1,399 @@
+"""``hsim inspect``: summarise an episode log or a run folder; export video / frames.
+
+- :func:`inspect_path` -> a JSON-able dict: for an episode file its duration,
+  topics (schema, count, rate), outcome and decision timeline (sub-task,
+  pixels, 3D target, and the result of the primitive that followed); for a run
+  folder a table of its episodes with the success rate from the episode files
+  and from ``summary.json``.
+- :func:`format_inspection` -> the same as text for a terminal.
+- :func:`write_video` -> an MP4 (OpenCV, mp4v) of a camera stream with the
+  decision overlays in place of the frames they annotate, read back to check.
+- :func:`write_frames` -> the same frames as PNG files.
+
+A truncated episode file raises :class:`hsim.errors.TruncatedMcap` (one line,
+with the recovered message count); inside a run folder it is listed as
+truncated instead.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from hsim.errors import McapReadError, OutputError
+from hsim.mcap_read import EpisodeLog, ImageRecord, read_episode, truncation_message
+
+SUMMARY_FILE = "summary.json"
+EPISODE_GLOB = "episode_*.mcap"
+_SEED_RE = re.compile(r"episode_(-?\d+)\.mcap$")
+
+
+# -- one episode -------------------------------------------------------------------
+
+
+def _result_after(log: EpisodeLog, t_from_s: float, t_to_s: float) -> dict[str, Any] | None:
+    """The first ``primitive_end`` (else ``failure``) event in [t_from, t_to)."""
+    chosen = None
+    for ev in log.events:
+        if ev.t_s < t_from_s - 1e-9 or ev.t_s >= t_to_s - 1e-9:
+            continue
+        if ev.kind == "primitive_end":
+            chosen = ev
+            break
+        if ev.kind == "failure" and chosen is None:
+            chosen = ev
+    if chosen is None:
+        return None
+    d = chosen.data
+    return {"t_s": chosen.t_s, "kind": chosen.kind, "primitive": d.get("primitive"),
+            "success": d.get("success"), "reason": d.get("reason")}
+
+
+def decision_timeline(log: EpisodeLog) -> list[dict[str, Any]]:
+    """One entry per decision: t_s, sub_task, labels, pixels_uv, confidence, target_world_m, result."""
+    out = []
+    for i, dec in enumerate(log.decisions):
+        t_next = log.decisions[i + 1].t_s if i + 1 < len(log.decisions) else math.inf
+        d = dec.data
+        out.append({
+            "t_s": dec.t_s,
+            "sub_task": dec.sub_task,
+            "labels": d.get("labels"),
+            "pixels_uv": d.get("pixels_uv"),
+            "confidence": d.get("confidence"),
+            "target_world_m": d.get("target_world_m"),
+            "result": _result_after(log, dec.t_s, t_next),
+        })
+    return out
+
+
+def _episode_dict(log: EpisodeLog, size_bytes: int) -> dict[str, Any]:
+    duration = log.duration_s
+    return {
+        "kind": "episode",
+        "path": str(log.path),
+        "size_bytes": size_bytes,
+        "truncated": log.truncated,
+        "messages": log.message_count,
+        "start_t_s": log.start_t_s,
+        "end_t_s": log.end_t_s,
+        "duration_s": duration,
+        "bytes_per_sim_s": size_bytes / duration if duration > 0 else None,
+        "cameras": log.cameras,
+        "topics": [
+            {"topic": s.topic, "schema": s.schema, "count": s.count, "rate_hz": s.rate_hz,
+             "first_t_s": s.first_t_s, "last_t_s": s.last_t_s}
+            for s in sorted(log.topics.values(), key=lambda s: s.topic)
+        ],
+        "outcome": log.outcome,
+        "events": _event_counts(log),
+        "decisions": decision_timeline(log),
+    }
+
+
+def _event_counts(log: EpisodeLog) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for ev in log.events:
+        counts[ev.kind] = counts.get(ev.kind, 0) + 1
+    return counts
+
+
+def inspect_episode(path: str | Path) -> dict[str, Any]:
+    """Summary of one episode file (see module doc). Raises TruncatedMcap if cut short."""
+    path = Path(path)
+    log = read_episode(path, decode_images=False)
+    return _episode_dict(log, path.stat().st_size)
+
+
+# -- a run folder ------------------------------------------------------------------
+
+
+def _seed_of(path: Path) -> int | None:
+    m = _SEED_RE.search(path.name)
+    return int(m.group(1)) if m else None
+
+
+def _read_summary(folder: Path) -> dict[str, Any] | None:
+    p = folder / SUMMARY_FILE
+    if not p.is_file():
+        return None
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise McapReadError(f"{p}: unreadable summary ({exc}); delete it or re-run the episodes") from None
+    if not isinstance(data, dict):
+        raise McapReadError(f"{p}: summary is not a JSON object")
+    return data
+
+
+def inspect_run(folder: str | Path) -> dict[str, Any]:
+    """Table of a run folder's episodes and its success rate (files and summary.json)."""
+    folder = Path(folder)
+    summary = _read_summary(folder)
+    files = sorted(folder.glob(EPISODE_GLOB), key=lambda p: (_seed_of(p) is None, _seed_of(p) or 0, p.name))
+    if not files and summary is None:
+        raise McapReadError(f"{folder}: no {EPISODE_GLOB} files and no {SUMMARY_FILE}: not a run folder "
+                            f"(point at a folder written by 'hsim run --out DIR' or at one .mcap file)")
+    by_seed: dict[int, dict[str, Any]] = {}
+    for entry in (summary or {}).get("episodes_list", []) or []:
+        if isinstance(entry, dict) and "seed" in entry:
+            by_seed[int(entry["seed"])] = entry
+
+    rows = []
+    for f in files:
+        seed = _seed_of(f)
+        row: dict[str, Any] = {"seed": seed, "file": f.name, "size_bytes": f.stat().st_size}
+        try:
+            log = read_episode(f, decode_images=False, allow_truncated=True)
+        except McapReadError as exc:
+            row.update(status="unreadable", error=str(exc), success=None, failure=None, interrupted=None)
+            rows.append(row)
+            continue
+        out = log.outcome or {}
+        row.update(
+            status="truncated" if log.truncated else ("complete" if log.outcome is not None else "no outcome"),
+            success=out.get("success") if log.outcome is not None else None,
+            failure=out.get("failure"),
+            interrupted=out.get("interrupted"),
+            sim_s=log.end_t_s,
+            wall_s=out.get("wall_s"),
+            messages=log.message_count,
+            decisions=len(log.decisions),
+        )
+        if log.truncated:
+            row["error"] = truncation_message(log, row["size_bytes"])
+        if seed is None and isinstance(out.get("seed"), int):
+            row["seed"] = out["seed"]
+        s = by_seed.get(row["seed"]) if row["seed"] is not None else None
+        row["summary_success"] = None if s is None else s.get("success")
+        rows.append(row)
+
+    seen = {r["seed"] for r in rows}
+    for seed, s in sorted(by_seed.items()):
+        if seed not in seen:  # listed in summary.json, file missing
+            rows.append({"seed": seed, "file": None, "status": "missing", "success": None,
+                         "failure": s.get("failure"), "interrupted": None, "summary_success": s.get("success")})
+
+    judged = [r for r in rows if r.get("success") is not None]
+    successes = sum(1 for r in judged if r["success"])
+    disagree = [r["seed"] for r in rows
+                if r.get("success") is not None and r.get("summary_success") is not None
+                and bool(r["success"]) != bool(r["summary_success"])]
+    return {
+        "kind": "run",
+        "path": str(folder),
+        "episodes": len(rows),
+        "judged": len(judged),
+        "successes": successes,
+        "success_rate": successes / len(judged) if judged else None,
+        "summary": None if summary is None else {k: summary.get(k) for k in
+                                                  ("scene", "perception", "episodes", "successes", "success_rate")},
+        "summary_disagrees_for_seeds": disagree,
+        "truncated": [r["seed"] for r in rows if r.get("status") == "truncated"],
+        "rows": rows,
+    }
+
+
+def inspect_path(path: str | Path) -> dict[str, Any]:
+    """:func:`inspect_episode` for a file, :func:`inspect_run` for a folder."""
+    path = Path(path)
+    if path.is_dir():
+        return inspect_run(path)
+    if not path.exists():
+        raise McapReadError(f"{path}: no such file or folder")
+    return inspect_episode(path)
+
+
+# -- text --------------------------------------------------------------------------
+
+
+def _fmt(x: Any, nd: int = 3) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.{nd}f}"
+    if isinstance(x, (list, tuple)):
+        return "[" + ", ".join(_fmt(v, nd) for v in x) + "]"
+    return str(x)
+
+
+def _fmt_outcome(out: dict[str, Any] | None) -> str:
+    if out is None:
+        return "no /hsim/episode outcome"
+    verdict = "SUCCESS" if out.get("success") else "FAILURE"
+    parts = [verdict]
+    if out.get("failure"):
+        parts.append(f"({out['failure']})")
+    if out.get("interrupted"):
+        parts.append("[interrupted]")
+    parts.append(f"seed {out.get('seed')}, scene {out.get('scene') or '-'}, perception {out.get('perception') or '-'}")
+    if out.get("checkpoint"):
+        parts.append(f"checkpoint {out['checkpoint']}")
+    return " ".join(parts)
+
+
+def format_inspection(info: dict[str, Any]) -> str:
+    """Human-readable text of an :func:`inspect_path` result."""
+    lines: list[str] = []
+    if info["kind"] == "episode":
+        size_kb = info["size_bytes"] / 1024
+        rate = info["bytes_per_sim_s"]
+        lines.append(f"{info['path']}: {info['duration_s']:.2f} s of sim time "
+                     f"({info['start_t_s']:.2f}-{info['end_t_s']:.2f}), {info['messages']} messages, "
+                     f"{size_kb:.0f} KiB" + (f" ({rate / 1024:.0f} KiB per sim s)" if rate else ""))
+        lines.append(f"outcome: {_fmt_outcome(info['outcome'])}")
+        lines.append("topics:")
+        w = max((len(t["topic"]) for t in info["topics"]), default=5)
+        for t in info["topics"]:
+            lines.append(f"  {t['topic']:<{w}}  {t['count']:>6}  {t['rate_hz']:>7.2f} Hz  {t['schema']}")
+        if info["events"]:
+            lines.append("events: " + ", ".join(f"{k} x{v}" for k, v in sorted(info["events"].items())))
+        lines.append(f"decisions ({len(info['decisions'])}):")
+        for d in info["decisions"]:
+            res = d["result"]
+            if res is None:
+                res_s = "no result"
+            else:
+                ok = {True: "ok", False: "FAILED"}.get(res.get("success"), "?")
+                res_s = f"{res.get('primitive') or res['kind']} {ok}" + (f" ({res['reason']})" if res.get("reason") else "")
+            conf = f" conf {d['confidence']:.2f}" if isinstance(d["confidence"], (int, float)) else ""
+            lines.append(f"  t={d['t_s']:7.2f}  {d['sub_task']:<16} px {_fmt(d['pixels_uv'], 1)}{conf}  "
+                         f"target {_fmt(d['target_world_m'])} m  -> {res_s}")
+        return "\n".join(lines)
+
+    lines.append(f"{info['path']}: {info['episodes']} episodes, {info['successes']}/{info['judged']} successful"
+                 + (f" ({100 * info['success_rate']:.1f}%)" if info["success_rate"] is not None else ""))
+    s = info["summary"]
+    if s is not None:
+        sr = s.get("success_rate")
+        lines.append(f"summary.json: scene {s.get('scene')}, perception {s.get('perception')}, "
+                     f"{s.get('successes')}/{s.get('episodes')} successful"
+                     + (f" ({100 * sr:.1f}%)" if isinstance(sr, (int, float)) else ""))
+    else:
+        lines.append(f"no {SUMMARY_FILE} in the folder")
+    if info["summary_disagrees_for_seeds"]:
+        lines.append(f"WARNING: summary.json disagrees with the episode files for seeds {info['summary_disagrees_for_seeds']}")
+    lines.append(f"  {'seed':>6}  {'status':<10}  {'result':<8}  {'sim_s':>7}  {'wall_s':>7}  failure")
+    for r in info["rows"]:
+        result = {True: "success", False: "failure", None: "-"}[None if r.get("success") is None else bool(r["success"])]
+        lines.append(f"  {_fmt(r['seed']):>6}  {r['status']:<10}  {result:<8}  {_fmt(r.get('sim_s'), 2):>7}  "
+                     f"{_fmt(r.get('wall_s'), 1):>7}  {r.get('failure') or ''}")
+        if r.get("status") in ("truncated", "unreadable"):
+            lines.append(f"          {r.get('error')}")
+    return "\n".join(lines)
+
+
+# -- video and frames --------------------------------------------------------------
+
+
+def camera_frames(log: EpisodeLog, camera: str | None = None) -> tuple[str, list[ImageRecord]]:
+    """The camera stream with each decision overlay in place of the frame it annotates.
+
+    An overlay at the same time as an image replaces it; one at a time with no
+    image is inserted. Returns (camera, records in time order).
+    """
+    cameras = sorted({r.camera for r in [*log.images, *log.overlays]})
+    if not cameras:
+        raise McapReadError(f"{log.path}: no camera images in the log")
+    if camera is None:
+        camera = cameras[0]
+    elif camera not in cameras:
+        raise McapReadError(f"{log.path}: no images of camera {camera!r} (cameras in the log: {cameras})")
+    by_t: dict[int, ImageRecord] = {}
+    for r in log.images:
+        if r.camera == camera:
+            by_t.setdefault(round(r.t_s * 1e9), r)
+    for r in log.overlays:
+        if r.camera == camera:
+            by_t[round(r.t_s * 1e9)] = r
+    return camera, [by_t[k] for k in sorted(by_t)]
+
+
+def _stream_fps(frames: list[ImageRecord]) -> float:
+    dts = np.diff([f.t_s for f in frames])
+    dts = dts[dts > 1e-6]
+    return float(np.clip(1.0 / np.median(dts), 1.0, 60.0)) if len(dts) else 4.0
+
+
+def write_video(path: str | Path, out_mp4: str | Path, camera: str | None = None,
+                fps: float | None = None) -> dict[str, Any]:
+    """Write a camera stream with overlays as an MP4 (OpenCV mp4v) and read it back.
+
+    Args:
+        path: episode file.
+        out_mp4: video to write (its folder is created).
+        camera: which camera (default: the first in the log).
+        fps: frames per second (default: the stream's median rate, so time runs at sim speed).
+    Returns:
+        {"path", "camera", "frames", "frames_read_back", "fps", "width", "height"}.
+    Raises:
+        OutputError: OpenCV cannot write the file, or reads back a different frame count.
+    """
+    log = read_episode(path, decode_images=False)
+    camera, frames = camera_frames(log, camera)
+    fps = fps if fps is not None else _stream_fps(frames)
+    first = frames[0].decode()
+    h, w = first.shape[:2]
+    out = Path(out_mp4)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    if not writer.isOpened():
+        raise OutputError(f"{out}: OpenCV cannot open an mp4v video writer here (check the folder and the .mp4 suffix)")
+    try:
+        for rec in frames:
+            rgb = rec.decode()
+            if rgb.shape[:2] != (h, w):
+                rgb = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA)
+            writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    finally:
+        writer.release()
+    read_back = count_video_frames(out)
+    if read_back != len(frames):
+        raise OutputError(f"{out}: wrote {len(frames)} frames but OpenCV reads back {read_back}")
+    return {"path": str(out), "camera": camera, "frames": len(frames), "frames_read_back": read_back,
+            "fps": fps, "width": w, "height": h}
+
+
+def count_video_frames(path: str | Path) -> int:
+    """Frames OpenCV decodes from a video file (by reading them all)."""
+    cap = cv2.VideoCapture(str(path))
+    try:
+        if not cap.isOpened():
+            return 0
+        n = 0
+        while cap.grab():
+            n += 1
+        return n
+    finally:
+        cap.release()
+
+
+def write_frames(path: str | Path, out_dir: str | Path, camera: str | None = None) -> dict[str, Any]:
+    """Write the camera stream with overlays as PNGs ``<kind>_<index>_<t_ms>ms.png``.
+
+    Returns:
+        {"dir", "camera", "frames", "files"}.
+    """
+    log = read_episode(path, decode_images=False)
+    camera, frames = camera_frames(log, camera)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    for i, rec in enumerate(frames):
+        f = out / f"{rec.kind}_{i:05d}_{round(rec.t_s * 1000):08d}ms.png"
+        if not cv2.imwrite(str(f), cv2.cvtColor(rec.decode(), cv2.COLOR_RGB2BGR)):
+            raise OutputError(f"{f}: OpenCV could not write the PNG")
+        files.append(str(f))
+    return {"dir": str(out), "camera": camera, "frames": len(files), "files": files}
+
+
+__all__ = [
+    "camera_frames", "count_video_frames", "decision_timeline",
+    "format_inspection", "inspect_episode", "inspect_path", "inspect_run", "write_frames", "write_video",
+]
