@@ -49,7 +49,7 @@ class TrackingConfig:
     """
 
     rate_hz: float = 100.0
-    natural_freq_rad_s: float = 25.0
+    natural_freq_rad_s: float = 40.0
     damping_ratio: float = 1.0
     settle_tol_rad: float = 2e-3
     settle_vel_tol_rad_s: float = 0.02
@@ -183,9 +183,12 @@ class Tracker:
         """
         g = np.asarray(gripper_ctrl, dtype=float)
         res = TrackingResult()
-        for k in range(1, len(traj.t_s)):
-            q = self._step(data, traj.q_rad[k], traj.qd_rad_s[k], traj.qdd_rad_s2[k], g, res, hook)
-            res.max_error_rad = max(res.max_error_rad, float(np.max(np.abs(traj.q_rad[k] - q))))
+        for k in range(len(traj.t_s) - 1):
+            # Feedback on the reference at the current time; the feedforward acceleration is
+            # the mean over the coming control period (the torque is held over it).
+            qdd_ff = 0.5 * (traj.qdd_rad_s2[k] + traj.qdd_rad_s2[k + 1])
+            q = self._step(data, traj.q_rad[k], traj.qd_rad_s[k], qdd_ff, g, res, hook)
+            res.max_error_rad = max(res.max_error_rad, float(np.max(np.abs(traj.q_rad[k + 1] - q))))
         res.merge(self.hold(data, traj.q_end, self.config.settle_max_s if settle else 0.0, g, hook,
                             until_settled=True))
         return res

@@ -1,0 +1,482 @@
+"""Pick and place motion primitives for a top-down parallel-jaw grasp of a nut handle.
+
+Targets are world-frame keypoints from perception (the caller's), never the
+simulator's object poses:
+
+- :meth:`MotionPrimitives.pick` takes the handle and nut-centre keypoints and
+  the grasp offset along centre -> handle; it goes above the grasp point with
+  the fingers closing across the handle bar, descends, closes, checks the
+  grasp (a gripper that closed fully has missed) and lifts. It returns a
+  :class:`GraspRecord`: where the *perceived* nut centre sits in the gripper
+  frame, computed at grasp time from the keypoints and the arm's own forward
+  kinematics.
+- :meth:`MotionPrimitives.place` takes the peg-top keypoint and that record;
+  it carries the nut so its centre is over the peg with the handle pointing
+  at ``place_handle_yaw_world_rad`` (default: at the robot, -x), descends
+  until the centre is ``release_depth_m`` down the peg, opens (the nut drops
+  the rest of the way) and retreats straight up until the gripper is clear.
+- :meth:`MotionPrimitives.move_to_joints` moves to a joint configuration.
+
+Every Cartesian waypoint is solved by :class:`~controllers.ik.IKSolver` (a
+non-converged waypoint fails the primitive), joined by ruckig segments
+(:mod:`controllers.trajectory`) and tracked by computed torque
+(:mod:`controllers.tracking`). Waypoints above objects are high enough that
+the joint-space segments between them keep the hand clear of table and pegs.
+
+Wrist yaw. Joint 7 of the Panda spans ~332 degrees, so some hand yaws can be
+reached on two branches (q7 and q7 +- 2 pi) and a 28 degree band on none. The
+grasp is symmetric under a half turn of the hand, so :meth:`pick` chooses the
+side (hand yaw = handle azimuth +- 90 degrees) and the branch whose q7 keeps
+the largest margin to the limits both at the grasp and at the predicted
+placing yaw; joint-space motion between the chosen configurations then never
+leaves the limits. The prediction assumes the arm's first joint is the base
+yaw and its last the wrist roll about the grip site's z axis (the Panda's).
+
+Failures are reported, not raised: the result's ``failure`` holds the reason
+and ``failure_kind`` the exception class name (``InvalidTarget``,
+``TargetUnreachable``, ``GraspFailed``, ``TrackingAborted``,
+``SimulationDiverged``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from controllers.errors import ControllerError, GraspFailed, InvalidConfig, InvalidTarget, TargetUnreachable
+from controllers.gripper import GraspCheckConfig, GraspState, check_grasp
+from controllers.ik import IKConfig, IKResult, IKSolver, Workspace
+from controllers.robot import BoundRobot
+from controllers.tracking import StepHook, Tracker, TrackingConfig, TrackingResult
+from controllers.trajectory import TrajectoryConfig, plan
+
+TWO_PI = 2.0 * math.pi
+
+
+# -- small pure maths -------------------------------------------------------------------
+def wrap_pi(angle_rad: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return (angle_rad + math.pi) % TWO_PI - math.pi
+
+
+def R_world_grip_topdown(yaw_rad: float) -> np.ndarray:
+    """Grip frame pointing straight down (z = -world z) with its x axis (the fingers' closing
+    direction) at azimuth ``yaw_rad`` in the world xy plane. (3, 3)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+
+
+def grip_yaw_rad(R_world_grip: np.ndarray) -> float:
+    """Azimuth of the grip frame's x axis in the world xy plane, rad."""
+    return math.atan2(R_world_grip[1, 0], R_world_grip[0, 0])
+
+
+def azimuth_rad(vec_xy: np.ndarray) -> float:
+    """Azimuth of a world vector's xy part, rad."""
+    return math.atan2(vec_xy[1], vec_xy[0])
+
+
+def grasp_point_world_m(handle_world_m: np.ndarray, center_world_m: np.ndarray,
+                        grasp_offset_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Grasp point ``grasp_offset_m`` beyond the handle keypoint along centre -> handle.
+
+    Returns:
+        (grasp point (3,) world m, at the handle keypoint's height; unit horizontal
+        centre -> handle direction (3,)).
+    """
+    d = np.asarray(handle_world_m, float) - np.asarray(center_world_m, float)
+    d[2] = 0.0
+    u = d / np.linalg.norm(d)
+    p = np.asarray(handle_world_m, float) + grasp_offset_m * u
+    return p, u
+
+
+def limit_margin_rad(q: float, lo: float, hi: float) -> float:
+    """Distance of ``q`` inside [lo, hi] (negative outside)."""
+    return min(q - lo, hi - q)
+
+
+def branches_rad(q_guess: float, lo: float, hi: float, margin: float = 0.0) -> list[float]:
+    """The values q_guess + 2 pi k inside [lo + margin, hi - margin]."""
+    out = []
+    for k in range(-2, 3):
+        q = q_guess + k * TWO_PI
+        if lo + margin <= q <= hi - margin:
+            out.append(q)
+    return out
+
+
+# -- configs and results ----------------------------------------------------------------
+@dataclass(frozen=True)
+class PrimitiveConfig:
+    """Geometry and timing of the pick / place primitives (world frame, metres, seconds).
+
+    Attributes:
+        approach_height_m: pre-grasp height of the grip site above the grasp point.
+        grasp_height_m: grip site height above the handle keypoint when closing
+            (the fingertips reach ~9 mm below the Panda's grip site).
+        lift_height_m: grip site height above the grasp point after lifting.
+        close_s / open_s: time the arm holds still while the fingers close / open.
+        peg_clearance_m: nut centre height above the peg-top keypoint before descending.
+        release_depth_m: nut centre depth below the peg top where the gripper opens.
+        retreat_height_m: grip site rise after opening.
+        place_handle_yaw_world_rad: handle azimuth while placing (pi: pointing at a robot on -x).
+        q7_margin_rad: least distance kept between the wrist roll and its limits when choosing a branch.
+        min_handle_distance_m: handle and centre keypoints closer than this are nonsense.
+    """
+
+    approach_height_m: float = 0.10
+    grasp_height_m: float = 0.004
+    lift_height_m: float = 0.17
+    close_s: float = 0.5
+    open_s: float = 0.3
+    peg_clearance_m: float = 0.04
+    release_depth_m: float = 0.05
+    retreat_height_m: float = 0.10
+    place_handle_yaw_world_rad: float = math.pi
+    q7_margin_rad: float = 0.1
+    min_handle_distance_m: float = 0.02
+
+    def __post_init__(self) -> None:
+        for name in ("approach_height_m", "lift_height_m", "close_s", "open_s", "peg_clearance_m",
+                     "retreat_height_m", "min_handle_distance_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InvalidConfig(f"PrimitiveConfig.{name} must be a positive number, got {v!r}")
+        for name in ("grasp_height_m", "release_depth_m", "place_handle_yaw_world_rad", "q7_margin_rad"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise InvalidConfig(f"PrimitiveConfig.{name} must be a finite number, got {v!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class GraspRecord:
+    """What a pick learnt about the held object, from perceived keypoints at grasp time.
+
+    Attributes:
+        center_grip_m: (3,) perceived object centre in the grip-site frame, m.
+        handle_dir_grip: (3,) unit centre -> handle direction in the grip-site frame.
+        opening_m: finger opening after closing, m.
+    """
+
+    center_grip_m: np.ndarray
+    handle_dir_grip: np.ndarray
+    opening_m: float
+
+
+@dataclass(eq=False)
+class PrimitiveResult:
+    """Outcome of one primitive.
+
+    Attributes:
+        name: 'pick', 'place' or 'move_to_joints'.
+        success: the motion completed (and, for pick, the grasp holds).
+        failure: reason, None on success.
+        failure_kind: the exception class name behind ``failure`` (e.g. 'GraspFailed').
+        ik: every IK solve of the primitive's waypoints (all converged when success).
+        ruckig_wall_s: ruckig ``calculate`` wall time per segment, s.
+        segment_durations_s: planned duration per segment, s.
+        sim_s / wall_s: simulated / wall time of the primitive, s.
+        tracking: accumulated tracking figures.
+        grasp: pick only: what was grasped.
+        grasp_state: the last grasp check.
+    """
+
+    name: str
+    success: bool = False
+    failure: str | None = None
+    failure_kind: str | None = None
+    ik: list[IKResult] = field(default_factory=list)
+    ruckig_wall_s: list[float] = field(default_factory=list)
+    segment_durations_s: list[float] = field(default_factory=list)
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+    tracking: TrackingResult = field(default_factory=TrackingResult)
+    grasp: GraspRecord | None = None
+    grasp_state: GraspState | None = None
+
+    @property
+    def ik_wall_s(self) -> list[float]:
+        """Wall time per IK target, s."""
+        return [r.wall_s for r in self.ik]
+
+
+@dataclass(frozen=True, eq=False)
+class _Candidate:
+    ik: IKResult
+    score: float
+
+
+def _finite3(v: np.ndarray, what: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise InvalidTarget(f"{what} {v!r} is not 3 finite numbers")
+    return a
+
+
+class MotionPrimitives:
+    """Pick / place / move primitives for one bound robot on one model.
+
+    Args:
+        robot: the bound robot.
+        workspace: sanity bounds for every Cartesian target (None: no check).
+        config / ik_config / trajectory_config / tracking_config / grasp_config:
+            settings; the trajectory's ``rate_hz`` must equal the tracker's.
+    """
+
+    def __init__(self, robot: BoundRobot, workspace: Workspace | None = None,
+                 config: PrimitiveConfig | None = None, ik_config: IKConfig | None = None,
+                 trajectory_config: TrajectoryConfig | None = None,
+                 tracking_config: TrackingConfig | None = None, grasp_config: GraspCheckConfig | None = None):
+        self.robot = robot
+        self.config = config or PrimitiveConfig()
+        self.ik = IKSolver(robot, ik_config, workspace)
+        self.tracker = Tracker(robot, tracking_config)
+        self.trajectory_config = trajectory_config or TrajectoryConfig(rate_hz=self.tracker.config.rate_hz)
+        if abs(self.trajectory_config.rate_hz - self.tracker.config.rate_hz) > 1e-9:
+            raise InvalidConfig(
+                f"trajectory rate {self.trajectory_config.rate_hz} Hz differs from the tracker's "
+                f"{self.tracker.config.rate_hz} Hz"
+            )
+        self.grasp_config = grasp_config or GraspCheckConfig()
+        data = mujoco.MjData(robot.model)
+        mujoco.mj_kinematics(robot.model, data)
+        # Azimuths for the base-yaw prediction are taken about the first arm joint's axis.
+        self._base_xy = data.xanchor[robot.arm_joint_ids[0], :2].copy()
+        self._q7_lo = float(robot.arm_q_min_rad[-1])
+        self._q7_hi = float(robot.arm_q_max_rad[-1])
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _az(self, pos_world_m: np.ndarray) -> float:
+        return azimuth_rad(np.asarray(pos_world_m)[:2] - self._base_xy)
+
+    def _q7_guess(self, q_seed: np.ndarray, pos_world_m: np.ndarray, yaw_rad: float) -> tuple[float, float]:
+        """(q1, q7) predicted for a top-down grip at ``pos_world_m`` with hand yaw ``yaw_rad`` (unwrapped
+        near the seed): hand yaw ~ q1 - q7 + const for a downward hand."""
+        p_s, R_s = self.ik.forward(q_seed)
+        d_q1 = wrap_pi(self._az(pos_world_m) - self._az(p_s))
+        d_yaw = wrap_pi(yaw_rad - grip_yaw_rad(R_s))
+        return float(q_seed[0] + d_q1), float(q_seed[-1] + d_q1 - d_yaw)
+
+    def _solve_branches(self, pos_world_m: np.ndarray, yaw_rad: float, q_seed: np.ndarray) -> list[IKResult]:
+        """Converged top-down IK solutions, one per admissible wrist branch (seeded from ``q_seed``)."""
+        q1, q7 = self._q7_guess(q_seed, pos_world_m, yaw_rad)
+        R = R_world_grip_topdown(yaw_rad)
+        out = []
+        last: IKResult | None = None
+        for q7_b in branches_rad(q7, self._q7_lo, self._q7_hi, self.config.q7_margin_rad):
+            seed = np.array(q_seed, dtype=float)
+            seed[0], seed[-1] = q1, q7_b
+            posture = self.robot.init_qpos.copy()
+            posture[0], posture[-1] = q1, q7_b
+            res = self.ik.solve(pos_world_m, R, seed, q_posture=posture, raise_on_failure=False)
+            last = res
+            if res.converged:
+                out.append(res)
+        if not out:
+            detail = (f"residual {last.position_error_m * 1e3:.1f} mm, {last.rotation_error_deg:.2f} deg"
+                      if last is not None else "no wrist branch inside the joint-7 limits")
+            raise TargetUnreachable(
+                f"no IK solution for a top-down grip at {np.round(pos_world_m, 4).tolist()} with hand yaw "
+                f"{math.degrees(yaw_rad):.1f} deg: {detail}"
+            )
+        return out
+
+    def _chain(self, pos_world_m: np.ndarray, R: np.ndarray, q_seed: np.ndarray, res: PrimitiveResult) -> np.ndarray:
+        """IK of a waypoint near the previous one (seeded, posture = seed); raises if not converged."""
+        r = self.ik.solve(pos_world_m, R, q_seed, q_posture=q_seed, raise_on_failure=False)
+        res.ik.append(r)
+        if not r.converged:
+            raise TargetUnreachable(
+                f"IK did not reach waypoint {np.round(pos_world_m, 4).tolist()}: residual "
+                f"{r.position_error_m * 1e3:.1f} mm, {r.rotation_error_deg:.2f} deg after {r.iterations} iterations"
+            )
+        return r.q
+
+    def _move(self, data: mujoco.MjData, q_goal: np.ndarray, gripper_ctrl: np.ndarray, hook: StepHook | None,
+              res: PrimitiveResult) -> None:
+        traj = plan(self.robot.arm_q(data), q_goal, self.trajectory_config)
+        res.ruckig_wall_s.append(traj.plan_wall_s)
+        res.segment_durations_s.append(traj.duration_s)
+        res.tracking.merge(self.tracker.track(data, traj, gripper_ctrl, hook))
+
+    def _hold(self, data: mujoco.MjData, q: np.ndarray, duration_s: float, gripper_ctrl: np.ndarray,
+              hook: StepHook | None, res: PrimitiveResult) -> None:
+        res.tracking.merge(self.tracker.hold(data, q, duration_s, gripper_ctrl, hook))
+
+    def _run(self, name: str, data: mujoco.MjData, body) -> PrimitiveResult:  # noqa: ANN001
+        res = PrimitiveResult(name=name)
+        t0, sim0 = time.perf_counter(), data.time
+        try:
+            body(res)
+            res.success = True
+        except ControllerError as exc:
+            res.success = False
+            res.failure = f"{name}: {exc}"
+            res.failure_kind = type(exc).__name__
+        res.wall_s = time.perf_counter() - t0
+        res.sim_s = data.time - sim0
+        return res
+
+    # -- primitives ------------------------------------------------------------------------
+    def move_to_joints(self, data: mujoco.MjData, q: np.ndarray, gripper_ctrl: np.ndarray | None = None,
+                       hook: StepHook | None = None) -> PrimitiveResult:
+        """Move the arm to configuration ``q`` (n_arm,) rad, gripper ctrl held (default: as now)."""
+
+        def body(res: PrimitiveResult) -> None:
+            qg = np.asarray(q, dtype=float)
+            if qg.shape != (self.robot.n_arm,) or not np.all(np.isfinite(qg)):
+                raise InvalidTarget(f"joint target {q!r} is not {self.robot.n_arm} finite values")
+            if not self.robot.within_limits(qg):
+                raise InvalidTarget(f"joint target {np.round(qg, 4).tolist()} is outside the joint ranges")
+            g = data.ctrl[self.robot.gripper_actuator_ids].copy() if gripper_ctrl is None else gripper_ctrl
+            self._move(data, qg, np.asarray(g, dtype=float), hook, res)
+
+        return self._run("move_to_joints", data, body)
+
+    def pick(self, data: mujoco.MjData, handle_world_m: np.ndarray, center_world_m: np.ndarray,
+             grasp_offset_m: float, object_body_id: int | None = None, hook: StepHook | None = None,
+             place_hint_world_m: np.ndarray | None = None) -> PrimitiveResult:
+        """Grasp an object by its handle and lift it.
+
+        Args:
+            data: live simulation state (stepped in place).
+            handle_world_m / center_world_m: (3,) perceived handle and object-centre keypoints, world, m.
+            grasp_offset_m: how far beyond the handle keypoint along centre -> handle to grasp, m.
+            object_body_id: if given, the grasp check also requires finger contact with this body
+                (detection only).
+            hook: step hook, see :mod:`controllers.tracking`.
+            place_hint_world_m: (3,) roughly where the object will be placed, used only to choose
+                the wrist branch (default: assume the base yaw at placing equals the grasp's).
+
+        Returns:
+            A :class:`PrimitiveResult` with ``grasp`` set on success. On a missed grasp
+            (``failure_kind`` 'GraspFailed') the gripper is reopened and raised back to the
+            pre-grasp pose, ready for a retry with fresh keypoints.
+        """
+        cfg = self.config
+        r = self.robot
+
+        def body(res: PrimitiveResult) -> None:
+            handle = _finite3(handle_world_m, "handle keypoint")
+            center = _finite3(center_world_m, "centre keypoint")
+            if not math.isfinite(grasp_offset_m):
+                raise InvalidTarget(f"grasp offset {grasp_offset_m!r} is not finite")
+            if np.linalg.norm((handle - center)[:2]) < cfg.min_handle_distance_m:
+                raise InvalidTarget(
+                    f"handle {np.round(handle, 4).tolist()} and centre {np.round(center, 4).tolist()} keypoints "
+                    f"are closer than {cfg.min_handle_distance_m} m: no handle direction"
+                )
+            p_grasp, u = grasp_point_world_m(handle, center, grasp_offset_m)
+            p_grasp[2] = handle[2] + cfg.grasp_height_m
+            p_pre = p_grasp + np.array([0.0, 0.0, cfg.approach_height_m])
+            p_lift = p_grasp + np.array([0.0, 0.0, cfg.lift_height_m])
+            if self.ik.workspace is not None:
+                for p in (p_grasp, p_pre, p_lift):
+                    self.ik.workspace.check(p)
+            q_now = r.arm_q(data)
+            phi_u = azimuth_rad(u)
+            # Two grasp sides (hand yaw = handle azimuth -+ 90 deg), each on its admissible branches.
+            cands: list[_Candidate] = []
+            errors: list[str] = []
+            for side in (+1.0, -1.0):
+                yaw = phi_u + side * math.pi / 2.0
+                try:
+                    sols = self._solve_branches(p_pre, yaw, q_now)
+                except TargetUnreachable as exc:
+                    errors.append(str(exc))
+                    continue
+                for s in sols:
+                    cands.append(_Candidate(s, self._branch_score(s, yaw, side, p_pre, place_hint_world_m)))
+            if not cands:
+                raise TargetUnreachable("; ".join(errors))
+            best = max(cands, key=lambda c: (c.score, -abs(c.ik.q[-1] - q_now[-1])))
+            res.ik.append(best.ik)
+            R = best.ik.target_R_world_grip
+            q_pre = best.ik.q
+            q_grasp = self._chain(p_grasp, R, q_pre, res)
+            q_lift = self._chain(p_lift, R, q_grasp, res)
+
+            self._move(data, q_pre, r.open_ctrl, hook, res)
+            self._move(data, q_grasp, r.open_ctrl, hook, res)
+            self._hold(data, q_grasp, cfg.close_s, r.closed_ctrl, hook, res)
+            state = check_grasp(r, data, object_body_id, self.grasp_config)
+            res.grasp_state = state
+            if not state.grasped:
+                self._hold(data, q_grasp, cfg.open_s, r.open_ctrl, hook, res)
+                self._move(data, q_pre, r.open_ctrl, hook, res)
+                raise GraspFailed(state.reason)
+            p_grip, R_grip = r.grip_pose(data)
+            record = GraspRecord(center_grip_m=R_grip.T @ (center - p_grip), handle_dir_grip=R_grip.T @ u,
+                                 opening_m=state.opening_m)
+            self._move(data, q_lift, r.closed_ctrl, hook, res)
+            state = check_grasp(r, data, object_body_id, self.grasp_config)
+            res.grasp_state = state
+            if not state.grasped:
+                raise GraspFailed(f"object lost while lifting: {state.reason}")
+            res.grasp = record
+
+        return self._run("pick", data, body)
+
+    def _branch_score(self, sol: IKResult, yaw: float, side: float, p_pre: np.ndarray,
+                      place_hint_world_m: np.ndarray | None) -> float:
+        """min(q7 margin at the grasp, best q7 margin at the predicted placing yaw)."""
+        q7 = float(sol.q[-1])
+        m_pick = limit_margin_rad(q7, self._q7_lo, self._q7_hi)
+        # The handle direction in the grip frame is fixed by the side: its azimuth there is side * 90 deg.
+        yaw_place = self.config.place_handle_yaw_world_rad + side * math.pi / 2.0
+        d_q1 = 0.0 if place_hint_world_m is None else wrap_pi(self._az(place_hint_world_m) - self._az(p_pre))
+        q7_place = q7 + d_q1 - wrap_pi(yaw_place - yaw)
+        m_place = max((limit_margin_rad(q, self._q7_lo, self._q7_hi)
+                       for q in branches_rad(q7_place, self._q7_lo, self._q7_hi)), default=-math.inf)
+        return min(m_pick, m_place)
+
+    def place(self, data: mujoco.MjData, peg_top_world_m: np.ndarray, grasp: GraspRecord,
+              object_body_id: int | None = None, hook: StepHook | None = None) -> PrimitiveResult:
+        """Put the held object's centre over the peg, lower it down the peg, release, retreat.
+
+        Args:
+            data: live simulation state.
+            peg_top_world_m: (3,) perceived peg-top keypoint, world, m.
+            grasp: the :class:`GraspRecord` of the pick that holds the object.
+            object_body_id: unused for targets; reserved for contact checks (detection only).
+            hook: step hook.
+        """
+        cfg = self.config
+        r = self.robot
+        del object_body_id
+
+        def body(res: PrimitiveResult) -> None:
+            peg = _finite3(peg_top_world_m, "peg-top keypoint")
+            if grasp is None or not np.all(np.isfinite(grasp.center_grip_m)):
+                raise InvalidTarget("place needs the GraspRecord of a successful pick")
+            a = azimuth_rad(grasp.handle_dir_grip)
+            yaw = cfg.place_handle_yaw_world_rad + a
+            R = R_world_grip_topdown(yaw)
+            c_grip = np.asarray(grasp.center_grip_m, dtype=float)
+            c_above = peg + np.array([0.0, 0.0, cfg.peg_clearance_m])
+            c_release = peg - np.array([0.0, 0.0, cfg.release_depth_m])
+            p_above = c_above - R @ c_grip
+            p_release = c_release - R @ c_grip
+            p_retreat = p_release + np.array([0.0, 0.0, cfg.retreat_height_m + cfg.release_depth_m])
+            if self.ik.workspace is not None:
+                for p in (p_above, p_release, p_retreat):
+                    self.ik.workspace.check(p)
+            q_now = r.arm_q(data)
+            sols = self._solve_branches(p_above, yaw, q_now)
+            best = min(sols, key=lambda s: abs(s.q[-1] - q_now[-1]))
+            res.ik.append(best)
+            q_above = best.q
+            q_release = self._chain(p_release, R, q_above, res)
+            q_retreat = self._chain(p_retreat, R, q_release, res)
+
+            self._move(data, q_above, r.closed_ctrl, hook, res)
+            self._move(data, q_release, r.closed_ctrl, hook, res)
+            self._hold(data, q_release, cfg.open_s, r.open_ctrl, hook, res)
+            self._move(data, q_retreat, r.open_ctrl, hook, res)
+
+        return self._run("place", data, body)
