@@ -375,3 +375,39 @@ def test_quat_from_matrix_matches_camera_rotation(rendered):
     T = rendered[2].T_world_cam
     q = quat_wxyz_from_matrix(T[:3, :3])
     np.testing.assert_allclose(Pose(T[:3, 3], q).matrix(), T, atol=1e-12)
+
+
+_WRITER_SCRIPT = """
+import sys, time
+import numpy as np
+from hsim.mcap_log import EpisodeLogger
+log = EpisodeLogger(sys.argv[1], 9)
+for i in range(int(sys.argv[2])):
+    t = i * 0.02
+    log.log_transforms(t, {"SquareNut_main": (np.array([i, 0.0, 0.0]), np.array([1.0, 0.0, 0.0, 0.0]))})
+    log.log_joint_states(t, ["robot0_joint1"], [float(i)])
+log.flush()
+print("flushed", flush=True)
+time.sleep(60)
+"""
+
+
+def test_hard_killed_writer_leaves_a_truncated_but_recoverable_file(tmp_path):
+    """SIGKILL: no close, no footer; everything up to the last flush is recovered."""
+    import signal
+    import subprocess
+    import sys
+
+    n = 150  # 3 s of sim time at 50 Hz
+    proc = subprocess.Popen([sys.executable, "-c", _WRITER_SCRIPT, str(tmp_path), str(n)],
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "flushed"
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    path = tmp_path / "episode_9.mcap"
+    with pytest.raises(TruncatedMcap, match=f"recovered {2 * n} messages"):
+        read_episode(path)
+    partial = read_episode(path, allow_truncated=True)
+    assert partial.final_poses()["SquareNut_main"].pos_m[0] == n - 1
