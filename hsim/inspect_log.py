@@ -26,12 +26,61 @@ from typing import Any
 import cv2
 import numpy as np
 
-from hsim.errors import McapReadError, OutputError
+from hsim.errors import HsimError, McapReadError, OutputError
 from hsim.mcap_read import EpisodeLog, ImageRecord, read_episode, truncation_message
 
 SUMMARY_FILE = "summary.json"
+EE_FRAME = "ee"
 EPISODE_GLOB = "episode_*.mcap"
 _SEED_RE = re.compile(r"episode_(-?\d+)\.mcap$")
+
+
+# -- success from the log alone ------------------------------------------------------
+
+
+def success_from_log(log: EpisodeLog, task: Any, ee_frame: str = EE_FRAME) -> dict[str, Any] | None:
+    """Recompute the task's success rule from the last logged ``/tf`` poses.
+
+    Needs, in ``/tf``: each task object's body (e.g. ``SquareNut_main``), each target
+    body (``peg1``; static, logging it once suffices) and the gripper's grip site as
+    ``ee_frame`` (or under the grip site's own name).
+
+    Args:
+        log: a read episode.
+        task: an :class:`hsim.task.Task`.
+    Returns:
+        {"success": bool, "objects": {object: bool}}, or None if a frame is missing.
+    """
+    from hsim.task import objects_on_targets
+
+    poses = log.final_poses()
+    grip = poses.get(ee_frame) or poses.get(task.robot.grip_site)
+    try:
+        obj_pos = {o.name: poses[o.body].pos_m for o in task.objects}
+        tgt_pos = {t: poses[t].pos_m for _o, t in task.success.pairs}
+    except KeyError:
+        return None
+    if grip is None:
+        return None
+    per_object = objects_on_targets(task, obj_pos, tgt_pos, grip.pos_m)
+    return {"success": all(per_object.values()), "objects": per_object}
+
+
+def _task_for(scene: Any) -> Any:
+    """The task data next to a logged scene path, or None (missing / unreadable)."""
+    if not scene:
+        return None
+    from hsim.task import load_task, task_path_for
+
+    try:
+        return load_task(task_path_for(Path(str(scene))))
+    except (HsimError, OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _recomputed(log: EpisodeLog) -> dict[str, Any] | None:
+    task = _task_for((log.outcome or {}).get("scene"))
+    return None if task is None else success_from_log(log, task)
 
 
 # -- one episode -------------------------------------------------------------------
@@ -92,6 +141,7 @@ def _episode_dict(log: EpisodeLog, size_bytes: int) -> dict[str, Any]:
             for s in sorted(log.topics.values(), key=lambda s: s.topic)
         ],
         "outcome": log.outcome,
+        "success_from_tf": _recomputed(log),
         "events": _event_counts(log),
         "decisions": decision_timeline(log),
     }
@@ -166,6 +216,8 @@ def inspect_run(folder: str | Path) -> dict[str, Any]:
             messages=log.message_count,
             decisions=len(log.decisions),
         )
+        recomputed = _recomputed(log)
+        row["success_from_tf"] = None if recomputed is None else recomputed["success"]
         if log.truncated:
             row["error"] = truncation_message(log, row["size_bytes"])
         if seed is None and isinstance(out.get("seed"), int):
@@ -185,6 +237,9 @@ def inspect_run(folder: str | Path) -> dict[str, Any]:
     disagree = [r["seed"] for r in rows
                 if r.get("success") is not None and r.get("summary_success") is not None
                 and bool(r["success"]) != bool(r["summary_success"])]
+    tf_disagree = [r["seed"] for r in rows
+                   if r.get("success") is not None and r.get("success_from_tf") is not None
+                   and bool(r["success"]) != bool(r["success_from_tf"])]
     return {
         "kind": "run",
         "path": str(folder),
@@ -195,6 +250,7 @@ def inspect_run(folder: str | Path) -> dict[str, Any]:
         "summary": None if summary is None else {k: summary.get(k) for k in
                                                   ("scene", "perception", "episodes", "successes", "success_rate")},
         "summary_disagrees_for_seeds": disagree,
+        "tf_disagrees_for_seeds": tf_disagree,
         "truncated": [r["seed"] for r in rows if r.get("status") == "truncated"],
         "rows": rows,
     }
@@ -248,6 +304,10 @@ def format_inspection(info: dict[str, Any]) -> str:
                      f"({info['start_t_s']:.2f}-{info['end_t_s']:.2f}), {info['messages']} messages, "
                      f"{size_kb:.0f} KiB" + (f" ({rate / 1024:.0f} KiB per sim s)" if rate else ""))
         lines.append(f"outcome: {_fmt_outcome(info['outcome'])}")
+        rec = info.get("success_from_tf")
+        if rec is not None:
+            objs = ", ".join(f"{k} {'on' if v else 'off'}" for k, v in rec["objects"].items())
+            lines.append(f"success recomputed from /tf: {rec['success']} ({objs})")
         lines.append("topics:")
         w = max((len(t["topic"]) for t in info["topics"]), default=5)
         for t in info["topics"]:
@@ -279,10 +339,13 @@ def format_inspection(info: dict[str, Any]) -> str:
         lines.append(f"no {SUMMARY_FILE} in the folder")
     if info["summary_disagrees_for_seeds"]:
         lines.append(f"WARNING: summary.json disagrees with the episode files for seeds {info['summary_disagrees_for_seeds']}")
-    lines.append(f"  {'seed':>6}  {'status':<10}  {'result':<8}  {'sim_s':>7}  {'wall_s':>7}  failure")
+    if info["tf_disagrees_for_seeds"]:
+        lines.append(f"WARNING: success recomputed from /tf disagrees with /hsim/episode for seeds {info['tf_disagrees_for_seeds']}")
+    lines.append(f"  {'seed':>6}  {'status':<10}  {'result':<8}  {'from tf':<7}  {'sim_s':>7}  {'wall_s':>7}  failure")
     for r in info["rows"]:
         result = {True: "success", False: "failure", None: "-"}[None if r.get("success") is None else bool(r["success"])]
-        lines.append(f"  {_fmt(r['seed']):>6}  {r['status']:<10}  {result:<8}  {_fmt(r.get('sim_s'), 2):>7}  "
+        tf = {True: "success", False: "failure", None: "-"}[r.get("success_from_tf")]
+        lines.append(f"  {_fmt(r['seed']):>6}  {r['status']:<10}  {result:<8}  {tf:<7}  {_fmt(r.get('sim_s'), 2):>7}  "
                      f"{_fmt(r.get('wall_s'), 1):>7}  {r.get('failure') or ''}")
         if r.get("status") in ("truncated", "unreadable"):
             lines.append(f"          {r.get('error')}")
@@ -394,6 +457,6 @@ def write_frames(path: str | Path, out_dir: str | Path, camera: str | None = Non
 
 
 __all__ = [
-    "camera_frames", "count_video_frames", "decision_timeline",
+    "camera_frames", "success_from_log", "count_video_frames", "decision_timeline",
     "format_inspection", "inspect_episode", "inspect_path", "inspect_run", "write_frames", "write_video",
 ]

@@ -115,3 +115,33 @@ def test_write_video_reports_read_back(run_dir, tmp_path):
     assert v["frames"] == v["frames_read_back"] == 7 and v["fps"] == pytest.approx(4.0)
     f = write_frames(run_dir / "episode_1.mcap", tmp_path / "f")
     assert f["frames"] == 7
+
+
+@pytest.mark.parametrize("ee_offset_m, nut_dz_m, expected", [(0.2, 0.0, True), (0.02, 0.0, False), (0.2, 0.1, False)])
+def test_success_recomputed_from_tf(tmp_path, ee_offset_m, nut_dz_m, expected):
+    """robosuite's rule on the last /tf poses: nuts on their pegs, low, gripper clear."""
+    import numpy as np
+
+    from hsim.inspect_log import success_from_log
+    from hsim.mcap_log import EpisodeLogger
+    from hsim.mcap_read import read_episode
+    from hsim.task import load_task, task_path_for
+
+    scene = Path(__file__).resolve().parents[1] / "scenes" / "nut_assembly.xml"
+    task = load_task(task_path_for(scene))
+    unit = np.array([1.0, 0.0, 0.0, 0.0])
+    pegs = {"peg1": np.array([0.23, 0.1, 0.85]), "peg2": np.array([0.23, -0.1, 0.85])}
+    z = task.table_top_z_m + 0.01 + nut_dz_m
+    with EpisodeLogger(tmp_path, 0, scene=str(scene)) as log:
+        log.log_transforms(0.0, {k: (v, unit) for k, v in pegs.items()})  # static, once
+        log.log_transforms(0.0, {"SquareNut_main": (np.zeros(3), unit), "RoundNut_main": (np.ones(3), unit),
+                                 "ee": (np.zeros(3), unit)})
+        final = {"SquareNut_main": (pegs["peg1"] * [1, 1, 0] + [0.01, 0, z], unit),
+                 "RoundNut_main": (pegs["peg2"] * [1, 1, 0] + [0, 0.01, z], unit)}
+        final["ee"] = (final["SquareNut_main"][0] + [0, 0, ee_offset_m], unit)
+        log.log_transforms(5.0, final)
+        log.close({"success": expected, "failure": None})
+    rec = success_from_log(read_episode(log.path), task)
+    assert rec is not None and rec["success"] is expected
+    info = inspect_path(tmp_path)
+    assert info["rows"][0]["success_from_tf"] is expected and info["tf_disagrees_for_seeds"] == []
