@@ -311,7 +311,8 @@ def format_inspection(info: dict[str, Any]) -> str:
         lines.append("topics:")
         w = max((len(t["topic"]) for t in info["topics"]), default=5)
         for t in info["topics"]:
-            lines.append(f"  {t['topic']:<{w}}  {t['count']:>6}  {t['rate_hz']:>7.2f} Hz  {t['schema']}")
+            rate = f"{t['rate_hz']:>7.2f} Hz" if t["count"] >= 3 else f"{'-':>7}   "
+            lines.append(f"  {t['topic']:<{w}}  {t['count']:>6}  {rate}  {t['schema']}")
         if info["events"]:
             lines.append("events: " + ", ".join(f"{k} x{v}" for k, v in sorted(info["events"].items())))
         lines.append(f"decisions ({len(info['decisions'])}):")

@@ -292,19 +292,25 @@ def draw_overlay(
     if len(names) != len(pts):
         raise ValueError(f"{len(pts)} keypoints but {len(names)} labels")
     scale = max(h, w) / 256.0
-    radius = max(2, int(round(4 * scale)))
+    radius = max(4, int(round(6 * scale)))
     thickness = max(1, int(round(scale)))
-    font_scale = max(0.25, 0.35 * scale)
+    font, font_scale = cv2.FONT_HERSHEY_SIMPLEX, max(0.3, 0.4 * scale)
     palette = [(255, 60, 60), (60, 255, 60), (60, 140, 255), (255, 220, 0), (255, 0, 255), (0, 255, 255)]
     for i, ((u, v), name) in enumerate(zip(pts, names)):
         if not (math.isfinite(u) and math.isfinite(v)):
             continue
         c = palette[i % len(palette)]
         centre = (int(round(u)), int(round(v)))
+        cv2.circle(out, centre, radius + thickness, (0, 0, 0), 1, lineType=cv2.LINE_AA)
         cv2.circle(out, centre, radius, c, thickness, lineType=cv2.LINE_AA)
-        cv2.drawMarker(out, centre, c, cv2.MARKER_CROSS, radius, 1)
-        cv2.putText(out, name, (centre[0] + radius + 1, centre[1] - radius), cv2.FONT_HERSHEY_SIMPLEX,
-                    font_scale, c, 1, cv2.LINE_AA)
+        if 0 <= centre[0] < w and 0 <= centre[1] < h:
+            out[centre[1], centre[0]] = c  # the keypoint pixel itself
+        (tw, th), _ = cv2.getTextSize(name, font, font_scale, 1)
+        x = centre[0] + radius + 2 if centre[0] + radius + 2 + tw < w else centre[0] - radius - 2 - tw
+        y = centre[1] - radius if centre[1] - radius - th >= 0 else centre[1] + radius + th
+        org = (max(0, x), y)
+        cv2.putText(out, name, org, font, font_scale, (0, 0, 0), 2, cv2.LINE_AA)
+        cv2.putText(out, name, org, font, font_scale, c, 1, cv2.LINE_AA)
     return out
 
 
