@@ -7,8 +7,11 @@ the arm torque is
 
 with ``M_aa`` the arm block of MuJoCo's joint-space inertia (``mj_fullM`` of
 ``data.qM``, armature included) and ``bias_a`` the arm entries of
-``data.qfrc_bias`` (gravity, Coriolis, centrifugal), both as left by the last
-physics step. Torques are clipped to the actuators' ctrlrange (each clipped
+``data.qfrc_bias`` (gravity, Coriolis, centrifugal) minus ``data.qfrc_passive``
+(joint damping and fluid drag), all as left by the last physics step. The
+fluid term matters: robosuite's scenes set air density 1.2 and its Panda
+fingertip bodies (0.01 kg with 0.01 kg m^2 inertia) get metre-sized
+equivalent fluid boxes, ~11 N m of drag on joint 7 (limit 12 N m) at 1.3 rad/s. Torques are clipped to the actuators' ctrlrange (each clipped
 control step is counted) and held for the physics steps of the control
 period; the gripper's ctrl is held at the commanded value.
 
@@ -110,7 +113,11 @@ class TrackingResult:
 
 def computed_torque(M_arm: np.ndarray, bias_arm: np.ndarray, q: np.ndarray, qd: np.ndarray,
                     q_des: np.ndarray, qd_des: np.ndarray, qdd_des: np.ndarray, kp: float, kd: float) -> np.ndarray:
-    """tau = M (qdd_des + kp e + kd ed) + bias, all (n,) / (n, n), SI units (rad, N m)."""
+    """tau = M (qdd_des + kp e + kd ed) + bias, all (n,) / (n, n), SI units (rad, N m).
+
+    ``bias`` is every velocity/position-dependent generalised force to cancel:
+    ``qfrc_bias - qfrc_passive`` in MuJoCo's terms.
+    """
     return M_arm @ (qdd_des + kp * (q_des - q) + kd * (qd_des - qd)) + bias_arm
 
 
@@ -142,8 +149,8 @@ class Tracker:
         q = data.qpos[r.arm_qpos_adr]
         qd = data.qvel[r.arm_dof_adr]
         mujoco.mj_fullM(model, self._M, data.qM)
-        tau = computed_torque(self._M[self._ix], data.qfrc_bias[r.arm_dof_adr], q, qd, q_des, qd_des, qdd_des,
-                              self.config.kp, self.config.kd)
+        bias = data.qfrc_bias[r.arm_dof_adr] - data.qfrc_passive[r.arm_dof_adr]
+        tau = computed_torque(self._M[self._ix], bias, q, qd, q_des, qd_des, qdd_des, self.config.kp, self.config.kd)
         ratio = float(np.max(np.abs(tau) / self._lim))
         res.max_torque_ratio = max(res.max_torque_ratio, ratio)
         if ratio > 1.0:

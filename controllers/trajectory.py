@@ -4,7 +4,9 @@ Limits are Franka Emika's datasheet values for the Panda ("Robot and interface
 specifications", Franka Control Interface documentation): joint velocity
 ``qd_max``, acceleration ``qdd_max`` and jerk ``qddd_max`` per joint, scaled
 down by :class:`TrajectoryConfig` so that the simulated torque motors track
-them smoothly (robosuite's Panda actuators are clipped at 80 / 12 N m).
+them smoothly (robosuite's Panda actuators are clipped at 80 / 12 N m, and
+the scene's fluid drag on the wrist grows with the square of its speed; see
+:mod:`controllers.tracking`).
 
 ruckig's intermediate-waypoint feature is not used (its free version sends
 those problems to a remote service): a path through several configurations is
@@ -57,7 +59,7 @@ class TrajectoryConfig:
     qd_max_rad_s: tuple[float, ...] = PANDA_QD_MAX_RAD_S
     qdd_max_rad_s2: tuple[float, ...] = PANDA_QDD_MAX_RAD_S2
     qddd_max_rad_s3: tuple[float, ...] = PANDA_QDDD_MAX_RAD_S3
-    velocity_scale: float = 0.5
+    velocity_scale: float = 0.35
     acceleration_scale: float = 0.3
     jerk_scale: float = 0.05
     rate_hz: float = 100.0
