@@ -12,6 +12,8 @@ topic                          schema                         what
 ``/camera/<name>/depth``       ``foxglove.RawImage``          32FC1 depth, metres (z_cam)
 ``/camera/<name>/calibration`` ``foxglove.CameraCalibration`` K, P, size; frame = camera
 ``/camera/<name>/overlay``     ``foxglove.CompressedImage``   decision frame, keypoints drawn
+``/camera/<name>/keypoints``   ``foxglove.ImageAnnotations``  the decision's keypoints, for
+                                                              Foxglove's image panel
 ``/tf``                        ``foxglove.FrameTransforms``   world -> body / ee / target / camera
 ``/joint_states``              ``foxglove.JointStates``       name, position, velocity, effort
 ``/hsim/decision``             ``hsim.Decision`` (JSON)       sub-task, pixels, 3D target
@@ -57,19 +59,25 @@ from foxglove.channels import (
     CameraCalibrationChannel,
     CompressedImageChannel,
     FrameTransformsChannel,
+    ImageAnnotationsChannel,
     JointStatesChannel,
     RawImageChannel,
 )
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from foxglove.messages import (
     CameraCalibration,
+    CircleAnnotation,
+    Color,
     CompressedImage,
     FrameTransform,
     FrameTransforms,
     JointState,
     JointStates,
+    ImageAnnotations,
+    Point2,
     Quaternion,
     RawImage,
+    TextAnnotation,
     Timestamp,
     Vector3,
 )
@@ -88,7 +96,7 @@ _EPS_S = 1e-9
 
 
 def camera_topic(camera: str, kind: str) -> str:
-    """``/camera/<camera>/<kind>``, kind one of image, depth, calibration, overlay."""
+    """``/camera/<camera>/<kind>``, kind one of image, depth, calibration, overlay, keypoints."""
     return f"/camera/{camera}/{kind}"
 
 
@@ -430,7 +438,8 @@ class EpisodeLogger:
         ch = self._camera_channels.get(key)
         if ch is None:
             cls = {"image": CompressedImageChannel, "overlay": CompressedImageChannel,
-                   "depth": RawImageChannel, "calibration": CameraCalibrationChannel}[kind]
+                   "depth": RawImageChannel, "calibration": CameraCalibrationChannel,
+                   "keypoints": ImageAnnotationsChannel}[kind]
             ch = self._camera_channels[key] = cls(key, context=self._ctx)
         return ch
 
@@ -578,7 +587,36 @@ class EpisodeLogger:
         if "sub_task" not in decision:
             raise ValueError(f"a decision needs a 'sub_task', got keys {sorted(decision)}")
         self._log_json(self._decision, TOPIC_DECISION, t_s, decision)
+        if decision.get("camera") and decision.get("pixels_uv") is not None:
+            self.log_keypoints(t_s, str(decision["camera"]), decision["pixels_uv"], decision.get("labels"))
         self.flush()
+
+    def log_keypoints(self, t_s: float, camera: str, pixels_uv: np.ndarray | Sequence[Sequence[float]],
+                      labels: Sequence[str] | None = None) -> None:
+        """Log keypoints as ``/camera/<camera>/keypoints`` (ImageAnnotations: circles + labels).
+
+        :meth:`log_decision` calls this when the decision names its ``camera`` and
+        ``pixels_uv``. Pixels are OpenCV's (the centre of pixel (r, c) at (c, r));
+        Foxglove puts the origin at the top-left pixel's corner, hence the +0.5.
+        """
+        self._check_open()
+        pts = np.asarray(pixels_uv, dtype=np.float64).reshape(-1, 2)
+        names = list(labels) if labels is not None else [str(i) for i in range(len(pts))]
+        t_ns = seconds_to_ns(t_s)
+        stamp = _stamp(t_ns)
+        colour = Color(r=1.0, g=0.2, b=0.2, a=1.0)
+        circles, texts = [], []
+        for (u, v), name in zip(pts, names):
+            if not (math.isfinite(u) and math.isfinite(v)):
+                continue
+            x, y = float(u) + 0.5, float(v) + 0.5
+            circles.append(CircleAnnotation(timestamp=stamp, position=Point2(x=x, y=y), diameter=8.0, thickness=1.5,
+                                            outline_color=colour, fill_color=Color(r=0.0, g=0.0, b=0.0, a=0.0)))
+            texts.append(TextAnnotation(timestamp=stamp, position=Point2(x=x + 6.0, y=y - 6.0),
+                                        text=str(name), font_size=10.0, text_color=colour,
+                                        background_color=Color(r=0.0, g=0.0, b=0.0, a=0.5)))
+        self._camera(camera, "keypoints").log(ImageAnnotations(circles=circles, texts=texts), log_time=t_ns)
+        self._logged(camera_topic(camera, "keypoints"), t_ns)
 
     def log_event(self, t_s: float, event: Mapping[str, Any]) -> None:
         """Log a discrete event on ``/hsim/event``.

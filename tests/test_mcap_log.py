@@ -131,6 +131,7 @@ def test_schemas_are_foxglove_well_known(episode):
         camera_topic(cam, "overlay"): "foxglove.CompressedImage",
         camera_topic(cam, "depth"): "foxglove.RawImage",
         camera_topic(cam, "calibration"): "foxglove.CameraCalibration",
+        camera_topic(cam, "keypoints"): "foxglove.ImageAnnotations",
         "/tf": "foxglove.FrameTransforms",
         "/joint_states": "foxglove.JointStates",
         "/hsim/decision": "hsim.Decision",
@@ -158,6 +159,21 @@ def test_every_protobuf_topic_decodes_with_plain_mcap(episode):
                 json.loads(message.data)
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts["/tf"] == len(episode.poses) + 1  # + the camera's pose with the calibration
+
+
+def test_decision_keypoints_as_foxglove_image_annotations(episode):
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(episode.path, "rb") as f:
+        msgs = list(make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+            topics=[camera_topic(episode.camera, "keypoints")]))
+    assert len(msgs) == len(episode.decisions)
+    for (_s, _c, m, ann), (t, d) in zip(msgs, episode.decisions):
+        assert m.log_time == round(t * 1e9)
+        got = [(c.position.x, c.position.y) for c in ann.circles]
+        np.testing.assert_allclose(got, np.asarray(d["pixels_uv"]) + 0.5)  # Foxglove: origin at a pixel corner
+        assert [x.text for x in ann.texts] == d["labels"]
 
 
 def test_transforms_and_joint_states_round_trip_exactly(episode):
