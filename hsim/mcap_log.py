@@ -572,7 +572,7 @@ class EpisodeLogger:
     def _log_json(self, channel: foxglove.Channel, topic: str, t_s: float, message: Mapping[str, Any]) -> None:
         self._check_open()
         t_ns = seconds_to_ns(t_s)
-        data = json.dumps(to_jsonable(message), allow_nan=False).encode("utf-8")
+        data = json.dumps(to_jsonable(message), allow_nan=False, default=str).encode("utf-8")
         channel.log(data, log_time=t_ns)
         self._logged(topic, t_ns)
 
@@ -673,7 +673,7 @@ class EpisodeLogger:
         record = to_jsonable(record)
         try:
             # Last message: at the last logged time, so it sorts last in log-time order too.
-            data = json.dumps(record).encode("utf-8")
+            data = json.dumps(record, allow_nan=False, default=str).encode("utf-8")
             self._episode.log(data, log_time=self._last_t_ns)
         finally:
             self._closed = True

@@ -36,7 +36,7 @@ from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
 from hsim.errors import McapReadError, TruncatedMcap
-from hsim.mcap_log import TOPIC_DECISION, TOPIC_EPISODE, TOPIC_EVENT, TOPIC_JOINT_STATES, TOPIC_TF, WORLD_FRAME
+from hsim.mcap_log import TOPIC_DECISION, TOPIC_EPISODE, TOPIC_EVENT, WORLD_FRAME
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
