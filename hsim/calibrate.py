@@ -56,6 +56,7 @@ from perception.camera import CameraModel, invert_transform
 BOARD_BODY = "hsim_calibration_board"
 BOARD_MATERIALS = {"white": "hsim_calibration_white", "black": "hsim_calibration_black"}
 BOARD_GEOM_GROUP = 1  # visible (group 0, collision, is hidden by the renderer)
+BOARD_TABLE_CLEARANCE_M = 0.02  # views that put the board lower than this above the table are rejected
 
 # The issue's bar for `hsim calibrate` against the scene's own camera.
 TOLERANCES = {
@@ -91,7 +92,8 @@ class CalibrationConfig:
         max_roll_deg: largest rotation of the board about the viewing axis, degrees.
         max_tries_per_pose: give up after ``num_poses * max_tries_per_pose`` rendered
             configurations.
-        min_views: fewest accepted views to attempt a calibration, >= 5.
+        min_views: fewest usable views to attempt a calibration, 5..num_poses; ``None`` =
+            min(8, num_poses).
         max_homography_residual_px: a view is rejected when a detected corner is further
             than this from the best board-to-image homography (a detector slip), pixels of
             the calibration image.
@@ -115,11 +117,11 @@ class CalibrationConfig:
     board_pos_m: tuple[float, float, float] = (0.0, 0.15, 0.0)
     board_quat_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     view_qpos: tuple[float, ...] | None = None
-    board_width_fraction: tuple[float, float] = (0.35, 0.6)
+    board_width_fraction: tuple[float, float] = (0.4, 0.65)
     max_tilt_deg: float = 35.0
     max_roll_deg: float = 30.0
     max_tries_per_pose: int = 6
-    min_views: int = 8
+    min_views: int | None = None
     max_homography_residual_px: float = 1.0
     max_view_rms_factor: float = 3.0
     min_board_fraction: float = 0.995
@@ -149,6 +151,8 @@ class CalibrationConfig:
             raise InvalidConfig(f"calibration max_roll_deg must be in [0, 90], got {self.max_roll_deg!r}")
         if not isinstance(self.max_tries_per_pose, int) or self.max_tries_per_pose < 1:
             raise InvalidConfig(f"calibration max_tries_per_pose must be an integer >= 1, got {self.max_tries_per_pose!r}")
+        if self.min_views is None:
+            object.__setattr__(self, "min_views", min(8, self.num_poses))
         if not isinstance(self.min_views, int) or not 5 <= self.min_views <= self.num_poses:
             raise InvalidConfig(f"calibration min_views must be an integer in 5..num_poses ({self.num_poses}), got {self.min_views!r}")
         if not self.max_homography_residual_px > 0:
@@ -260,6 +264,45 @@ def _board_unoccluded_fraction(corners_uv: np.ndarray, board: Checkerboard, seg_
     return float(np.mean(seg_body[inside] == board_body_id))
 
 
+def _subtree_bodies(model: mujoco.MjModel, root_id: int) -> np.ndarray:
+    """(nbody,) bool: the bodies at or below ``root_id`` in the kinematic tree."""
+    inside = np.zeros(model.nbody, dtype=bool)
+    for b in range(model.nbody):
+        a = b
+        while a > 0 and a != root_id:
+            a = model.body_parentid[a]
+        inside[b] = a == root_id
+    return inside
+
+
+def _robot_in_contact(model: mujoco.MjModel, data: mujoco.MjData, robot_bodies: np.ndarray, depth_m: float = 1e-4) -> bool:
+    """Whether a robot geom penetrates something outside the robot (after ``mj_forward``)."""
+    for i in range(data.ncon):
+        con = data.contact[i]
+        b1, b2 = model.geom_bodyid[con.geom1], model.geom_bodyid[con.geom2]
+        if robot_bodies[b1] != robot_bodies[b2] and con.dist < -depth_m:
+            return True
+    return False
+
+
+def _board_mask_clear(seg_body: np.ndarray, board_body_id: int, min_pixels: int = 200, min_solidity: float = 0.98) -> bool:
+    """A cheap first look at the segmentation: the board is in view and nothing cuts it.
+
+    The board's pixels must be many and fill their own convex hull (a link in front
+    of the board leaves a gap in it). Whether its corners are covered is checked after
+    detection (:func:`_board_unoccluded_fraction`).
+    """
+    import cv2
+
+    mask = (seg_body == board_body_id).astype(np.uint8)
+    n = int(mask.sum())
+    if n < min_pixels:
+        return False
+    pts = cv2.findNonZero(mask)
+    hull_area = cv2.contourArea(cv2.convexHull(pts))
+    return hull_area <= 0 or n / (hull_area + 1e-9) >= min_solidity
+
+
 def _rotation(axis: np.ndarray, angle_rad: float) -> np.ndarray:
     import cv2
 
@@ -345,7 +388,7 @@ def _solve_ik(model: mujoco.MjModel, data: mujoco.MjData, body_id: int, T_world_
 
 
 def collect_views(scene: Scene, model: mujoco.MjModel, config: CalibrationConfig, width_px: int, height_px: int,
-                  progress: bool = False) -> tuple[list[BoardView], int]:
+                  progress: bool = False) -> tuple[list[BoardView], dict[str, int]]:
     """Render the board at random arm configurations; keep the views where it is seen whole.
 
     Each configuration comes from a random board pose in front of the camera
@@ -356,8 +399,10 @@ def collect_views(scene: Scene, model: mujoco.MjModel, config: CalibrationConfig
 
     Returns:
         views: the accepted views (up to ``config.num_poses``).
-        rejected: how many configurations were rejected (unreachable, board not found
-            whole, or covered).
+        rejected: how many configurations were rejected, by reason: ``unreachable`` (the
+            arm cannot put the board there), ``not_found`` (the board is not detected
+            whole), ``detector_slip`` (a corner off the board's homography),
+            ``occluded`` (something covers the board).
     """
     from tqdm import tqdm
 
@@ -382,7 +427,11 @@ def collect_views(scene: Scene, model: mujoco.MjModel, config: CalibrationConfig
 
     rng = np.random.default_rng(config.seed)
     views: list[BoardView] = []
-    rejected = 0
+    rejected = {"unreachable": 0, "collision": 0, "hidden": 0, "not_found": 0, "detector_slip": 0, "occluded": 0}
+    robot_bodies = _subtree_bodies(model, base_id)
+    x0, y0, x1, y1 = config.board.plate_rect_m()
+    c = config.board.centre_m()
+    plate_corners = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]]) - c  # board body frame
     max_tries = config.num_poses * config.max_tries_per_pose
     bar = tqdm(total=config.num_poses, desc="calibration views", unit="view", file=sys.stderr, disable=not progress, leave=False)
     try:
@@ -393,18 +442,28 @@ def collect_views(scene: Scene, model: mujoco.MjModel, config: CalibrationConfig
                 T_cam_target = sample_board_target(rng, nominal.K, width_px, height_px, config.board, config)
                 q, pos_err_m, rot_err_rad = _solve_ik(model, data, board_id, nominal.T_world_cam @ T_cam_target,
                                                       qadr, dofadr, q_view, lo, hi)
+                reason = None
                 if pos_err_m > 0.01 or rot_err_rad > math.radians(5.0):
-                    rejected += 1
-                    bar.set_postfix(rejected=rejected)
-                    continue
-                data.qpos[qadr] = q
-                mujoco.mj_forward(model, data)
-                rgb = renderer.rgb(data)
-                corners = detect_corners(rgb, config.board, method=config.corner_method)
-                if corners is None or homography_residual_px(corners, config.board) > config.max_homography_residual_px or _board_unoccluded_fraction(
-                        corners, config.board, renderer.segmentation_body(data), board_id) < config.min_board_fraction:
-                    rejected += 1
-                    bar.set_postfix(rejected=rejected)
+                    reason = "unreachable"
+                else:
+                    data.qpos[qadr] = q
+                    mujoco.mj_forward(model, data)
+                    T_world_board = _body_pose(data, board_id)
+                    board_low_z = float(np.min(plate_corners @ T_world_board[:3, :3].T[:, 2] + T_world_board[2, 3]))
+                    seg = None
+                    if board_low_z < task.table_top_z_m + BOARD_TABLE_CLEARANCE_M or _robot_in_contact(model, data, robot_bodies):
+                        reason = "collision"
+                    elif not _board_mask_clear(seg := renderer.segmentation_body(data), board_id):
+                        reason = "hidden"
+                    elif (corners := detect_corners(renderer.rgb(data), config.board, method=config.corner_method)) is None:
+                        reason = "not_found"
+                    elif homography_residual_px(corners, config.board) > config.max_homography_residual_px:
+                        reason = "detector_slip"
+                    elif _board_unoccluded_fraction(corners, config.board, seg, board_id) < config.min_board_fraction:
+                        reason = "occluded"
+                if reason is not None:
+                    rejected[reason] += 1
+                    bar.set_postfix(rejected=sum(rejected.values()))
                     continue
                 T_base_gripper = invert_transform(_body_pose(data, base_id)) @ _body_pose(data, mount_id)
                 views.append(BoardView(qpos_arm=q.copy(), T_base_gripper=T_base_gripper, corners_uv=corners))
@@ -461,7 +520,7 @@ def calibrate_scene(scene_path: str | Path, out_path: str | Path = "runs/calibra
     views, rejected = collect_views(scene, model, config, W, H, progress=progress)
     if len(views) < config.min_views:
         raise CalibrationError(
-            f"only {len(views)} of {len(views) + rejected} board views were usable (need {config.min_views}); "
+            f"only {len(views)} of {len(views) + sum(rejected.values())} board views were usable (need {config.min_views}); "
             f"the board is not seen whole by camera {scene.task.camera.name!r}: adjust view_qpos, board_width_fraction or board_pos_m"
         )
     obj = config.board.object_points()
@@ -473,7 +532,7 @@ def calibrate_scene(scene_path: str | Path, out_path: str | Path = "runs/calibra
         keep = view_rms <= config.max_view_rms_factor * float(np.median(view_rms))
         if not keep.all():  # drop views that fit much worse than the rest, re-estimate
             views = [v for v, k in zip(views, keep) if k]
-            rejected += int((~keep).sum())
+            rejected["poor_fit"] = int((~keep).sum())
             if len(views) < config.min_views:
                 raise CalibrationError(f"only {len(views)} board views fit the camera model (need {config.min_views})")
             image_points = [v.corners_uv for v in views]
@@ -515,7 +574,8 @@ def calibrate_scene(scene_path: str | Path, out_path: str | Path = "runs/calibra
         "projection_rms_px": dev["rms_px"],
         "hand_eye_rms_px": hand_eye_rms_px,
         "num_views_used": len(views),
-        "num_views_rejected": rejected,
+        "num_views_rejected": sum(rejected.values()),
+        "rejected_by_reason": rejected,
         "image_size": [w, h],
         "calibration_image_size": [W, H],
         "K": measured.K.tolist(),
