@@ -48,6 +48,9 @@ class CameraRenderer:
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, width_px)
         model.vis.global_.offheight = max(model.vis.global_.offheight, height_px)
         self._renderer = mujoco.Renderer(model, height=height_px, width=width_px)
+        # The table's reflection pass renders the scene twice; without it RGB is ~3x
+        # faster in software GL and differs by ~0.2/255 on average.
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         self._option = mujoco.MjvOption()
         for g in HIDDEN_GEOM_GROUPS:
             self._option.geomgroup[g] = 0
