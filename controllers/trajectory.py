@@ -54,6 +54,11 @@ class TrajectoryConfig:
         velocity_scale / acceleration_scale / jerk_scale: fractions in (0, 1] of
             those limits actually used.
         rate_hz: sampling rate of the planned trajectory (the control rate).
+        max_speed_sum_rad_s: bound on sum_i |qd_i| along the trajectory, which bounds the
+            hand's angular speed (every joint axis is a unit vector); a plan exceeding it is
+            slowed down uniformly. None: no bound. robosuite's scene puts ~2 m fluid boxes
+            on the Panda's fingertips, so the hand's angular speed costs wrist torque
+            quadratically (see :mod:`controllers.tracking`).
     """
 
     qd_max_rad_s: tuple[float, ...] = PANDA_QD_MAX_RAD_S
@@ -63,6 +68,7 @@ class TrajectoryConfig:
     acceleration_scale: float = 0.3
     jerk_scale: float = 0.05
     rate_hz: float = 100.0
+    max_speed_sum_rad_s: float | None = 1.5
 
     def __post_init__(self) -> None:
         for name in ("qd_max_rad_s", "qdd_max_rad_s2", "qddd_max_rad_s3"):
@@ -74,6 +80,11 @@ class TrajectoryConfig:
             object.__setattr__(self, name, _scale(getattr(self, name), name))
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise InvalidConfig(f"TrajectoryConfig.rate_hz must be positive, got {self.rate_hz!r}")
+        if self.max_speed_sum_rad_s is not None and not (
+                math.isfinite(self.max_speed_sum_rad_s) and self.max_speed_sum_rad_s > 0):
+            raise InvalidConfig(
+                f"TrajectoryConfig.max_speed_sum_rad_s must be positive or None, got {self.max_speed_sum_rad_s!r}"
+            )
 
     @property
     def dofs(self) -> int:
@@ -101,7 +112,7 @@ class JointTrajectory:
         t_s: (N,) sample times from the segment start, s; t_s[0] = 0, t_s[-1] = duration.
         q_rad (N, n), qd_rad_s (N, n), qdd_rad_s2 (N, n): positions, velocities, accelerations.
         duration_s: ruckig's exact duration, s.
-        plan_wall_s: wall time of ruckig's calculate, s.
+        plan_wall_s: wall time of ruckig's calculate (all attempts), s.
     """
 
     t_s: np.ndarray
@@ -148,9 +159,28 @@ def plan(q_start: np.ndarray, q_goal: np.ndarray, config: TrajectoryConfig | Non
     inp.target_position = q1.tolist()
     inp.target_velocity = [0.0] * n
     inp.target_acceleration = [0.0] * n
-    inp.max_velocity = cfg.qd_limit_rad_s.tolist()
-    inp.max_acceleration = cfg.qdd_limit_rad_s2.tolist()
-    inp.max_jerk = cfg.qddd_limit_rad_s3.tolist()
+    wall = 0.0
+    slow = 1.0
+    for _ in range(4):
+        traj, dt = _calculate(inp, cfg, slow, q0, q1)
+        wall += dt
+        out = sample(traj, cfg.rate_hz, wall)
+        if cfg.max_speed_sum_rad_s is None:
+            return out
+        peak = float(np.max(np.sum(np.abs(out.qd_rad_s), axis=1)))
+        if peak <= cfg.max_speed_sum_rad_s * 1.001:
+            return out
+        # Time scaling by k slows velocities by k, accelerations by k^2, jerks by k^3.
+        slow *= 0.98 * cfg.max_speed_sum_rad_s / peak
+    return out
+
+
+def _calculate(inp: ruckig.InputParameter, cfg: TrajectoryConfig, slow: float, q0: np.ndarray,
+               q1: np.ndarray) -> tuple[ruckig.Trajectory, float]:
+    n = cfg.dofs
+    inp.max_velocity = (cfg.qd_limit_rad_s * slow).tolist()
+    inp.max_acceleration = (cfg.qdd_limit_rad_s2 * slow**2).tolist()
+    inp.max_jerk = (cfg.qddd_limit_rad_s3 * slow**3).tolist()
     otg = ruckig.Ruckig(n)
     traj = ruckig.Trajectory(n)
     t0 = time.perf_counter()
@@ -161,7 +191,7 @@ def plan(q_start: np.ndarray, q_goal: np.ndarray, config: TrajectoryConfig | Non
     wall = time.perf_counter() - t0
     if result not in (ruckig.Result.Working, ruckig.Result.Finished):
         raise InvalidTarget(f"ruckig could not plan from {np.round(q0, 4).tolist()} to {np.round(q1, 4).tolist()}: {result}")
-    return sample(traj, cfg.rate_hz, wall)
+    return traj, wall
 
 
 def sample(traj: ruckig.Trajectory, rate_hz: float, plan_wall_s: float = 0.0) -> JointTrajectory:

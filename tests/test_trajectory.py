@@ -50,7 +50,7 @@ def test_limits_respected_and_goal_reached(scale):
 
 def test_time_optimal_single_joint_duration():
     """A long single-joint move cruises at v_max: duration ~ d / v + v / a + a / j."""
-    cfg = TrajectoryConfig(velocity_scale=1.0, acceleration_scale=1.0, jerk_scale=1.0)
+    cfg = TrajectoryConfig(velocity_scale=1.0, acceleration_scale=1.0, jerk_scale=1.0, max_speed_sum_rad_s=None)
     q0 = np.zeros(7)
     q1 = q0.copy()
     q1[0] = 2.0
