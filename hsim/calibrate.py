@@ -518,6 +518,7 @@ def calibrate_scene(scene_path: str | Path, out_path: str | Path = "runs/calibra
     s = config.render_scale
     W, H = w * s, h * s
     views, rejected = collect_views(scene, model, config, W, H, progress=progress)
+    rejected["poor_fit"] = 0
     if len(views) < config.min_views:
         raise CalibrationError(
             f"only {len(views)} of {len(views) + sum(rejected.values())} board views were usable (need {config.min_views}); "
@@ -542,11 +543,10 @@ def calibrate_scene(scene_path: str | Path, out_path: str | Path = "runs/calibra
         T_base_gripper = [v.T_base_gripper for v in views]
         T_base_cam = hand_eye_eye_to_hand(T_base_gripper, T_cam_board, method=config.hand_eye_method)
         T_gripper_board = gripper_board_from_hand_eye(T_base_gripper, T_cam_board, T_base_cam)
-        if config.refine:
-            T_base_cam, T_gripper_board, hand_eye_rms_px = refine_eye_to_hand(
-                T_base_gripper, image_points, obj, K_cal, dist, T_base_cam, T_gripper_board)
-        else:
-            hand_eye_rms_px = float("nan")
+        # iterations=0 only measures the closed-form solution's reprojection error.
+        T_base_cam, T_gripper_board, hand_eye_rms_px = refine_eye_to_hand(
+            T_base_gripper, image_points, obj, K_cal, dist, T_base_cam, T_gripper_board,
+            iterations=20 if config.refine else 0)
     except CalibrationMathError as exc:
         raise CalibrationError(f"calibration of camera {scene.task.camera.name!r} failed: {exc}") from None
 
@@ -573,6 +573,7 @@ def calibrate_scene(scene_path: str | Path, out_path: str | Path = "runs/calibra
         **figures,
         "projection_rms_px": dev["rms_px"],
         "hand_eye_rms_px": hand_eye_rms_px,
+        "hand_eye_method": config.hand_eye_method + (" + reprojection refinement" if config.refine else ""),
         "num_views_used": len(views),
         "num_views_rejected": sum(rejected.values()),
         "rejected_by_reason": rejected,
