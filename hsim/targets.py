@@ -38,7 +38,9 @@ def back_project_keypoints(decision: Decision, task: Task, camera: CameraModel, 
     """Back-project the pixels of ``names`` (default: the chosen sub-task's keypoints).
 
     Keypoints with a ``plane_z_m`` in the task (no surface at their pixel) meet
-    that plane along their viewing ray; the others use the rendered depth.
+    that plane along their viewing ray; the others use the rendered depth, and
+    those with ``below_surface_m`` then meet the plane that far below the
+    surface depth found.
     """
     if names is None:
         if decision.subtask is None:
@@ -53,6 +55,9 @@ def back_project_keypoints(decision: Decision, task: Task, camera: CameraModel, 
         if kp.plane_z_m is not None:
             pts[i] = ray_plane_point(uv, kp.plane_z_m, camera.K, camera.T_world_cam)[0]
         else:
-            pts[i] = camera.back_project(uv, sample_depth(depth_m, uv))[0]
+            surface = camera.back_project(uv, sample_depth(depth_m, uv))[0]
+            if kp.below_surface_m and np.all(np.isfinite(surface)):
+                surface = ray_plane_point(uv, float(surface[2]) - kp.below_surface_m, camera.K, camera.T_world_cam)[0]
+            pts[i] = surface
     valid = np.isfinite(pts).all(axis=1)
     return Targets3D(tuple(names), pts, valid)

@@ -103,6 +103,11 @@ class KeypointSpec:
     # Visible when the segmentation shows the keypoint's body within this many
     # pixels of its projection (larger for a keypoint in a hole).
     visibility_window_px: int = 1
+    # The keypoint lies this far below the surface the camera sees at its pixel
+    # (a nut's handle site is at mid-thickness, 1 cm under the handle's top face):
+    # back-projection finds the surface height from depth, then meets the ray
+    # with the plane this much lower.
+    below_surface_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -238,7 +243,8 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
             KeypointSpec(name=str(k["name"]), body=str(k["body"]), site=k.get("site"),
                          offset_m=tuple(float(v) for v in k.get("offset_m", (0.0, 0.0, 0.0))),  # type: ignore[arg-type]
                          plane_z_m=None if k.get("plane_z_m") is None else float(k["plane_z_m"]),
-                         visibility_window_px=int(k.get("visibility_window_px", 1)))
+                         visibility_window_px=int(k.get("visibility_window_px", 1)),
+                         below_surface_m=float(k.get("below_surface_m", 0.0)))
             for k in _require(raw, "keypoints", where)
         )
         subtasks = tuple(
