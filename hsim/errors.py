@@ -48,6 +48,10 @@ class ControlFailure(HsimError):
     """A motion primitive could not be carried out (unreachable target, missed grasp, ...)."""
 
 
+class StudyError(HsimError):
+    """A perception study was asked for an unknown dataset, preset or model, or could not run."""
+
+
 class TruncatedMcap(McapReadError):
     """An MCAP file was cut short (a hard kill, a full disk, a partial copy).
 

@@ -1,0 +1,183 @@
+"""SEA Net: the multi-output pick network plus a classification head (thesis ch. 3 and 5).
+
+The hourglass (:mod:`perception.backbone`) gives k logit maps, one image-wide
+softmax each (the multi-output pick head, eq. 3.3). A classification head
+branches from the bottleneck (stage 5, stride 8): global pooling then one
+fully connected layer, k classes; class c selects channel c (eq. 5.1-5.2).
+
+Also the shared I/O types of every pick model in ``perception``:
+:class:`Batch` (what a model trains on) and :class:`PickPrediction` (what it
+answers). All pixel coordinates are (u, v) = (column, row) in the frame of
+the model's input image, pixel centres at integers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+from perception.backbone import BackboneConfig, ResNet43Hourglass
+from perception.losses import sea_net_loss
+
+
+@dataclass
+class Batch:
+    """A training batch in the model-input frame.
+
+    Attributes:
+        images: (N, 3, H, W) float32 in [0, 1], RGB.
+        keypoints_uv: (N, k, 2) float32 pixels, model-input frame.
+        labels: (N,) int64 class label (the channel that matters now).
+        visible: (N, k) bool per-keypoint visibility.
+    """
+
+    images: torch.Tensor
+    keypoints_uv: torch.Tensor
+    labels: torch.Tensor
+    visible: torch.Tensor
+
+    @property
+    def target_uv(self) -> torch.Tensor:
+        """(N, 2) the keypoint of the labelled class."""
+        idx = self.labels.view(-1, 1, 1).expand(-1, 1, 2)
+        return self.keypoints_uv.gather(1, idx).squeeze(1)
+
+
+@dataclass
+class PickPrediction:
+    """What a pick model answers, per image (model-input frame unless rescaled).
+
+    Attributes:
+        pick_uv: (N, 2) float, the chosen pick pixel.
+        chosen: (N,) int64, the chosen channel / class.
+        confidence: (N,) float in [0, 1] (SEA Net: class probability of the
+            chosen class times the pixel probability within the read-out window).
+        class_probs: (N, k) float, rows sum to 1 (one-hot for models without a head).
+        channel_uv: (N, k, 2) float, every channel's argmax pixel (or NaN where a
+            model has no such channel).
+    """
+
+    pick_uv: torch.Tensor
+    chosen: torch.Tensor
+    confidence: torch.Tensor
+    class_probs: torch.Tensor
+    channel_uv: torch.Tensor
+
+    def rescaled(self, scale_u: float, scale_v: float) -> "PickPrediction":
+        """Map pixels to another frame: u' = (u + 0.5) * scale_u - 0.5 (same for v)."""
+        s = torch.tensor([scale_u, scale_v], dtype=self.pick_uv.dtype)
+        f = lambda uv: (uv + 0.5) * s - 0.5  # noqa: E731
+        return PickPrediction(f(self.pick_uv), self.chosen, self.confidence,
+                              self.class_probs, f(self.channel_uv))
+
+
+def argmax_uv(logits: torch.Tensor, subpixel_radius: int | None = None
+              ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-channel image-wide softmax read-out.
+
+    Args:
+        logits: (N, k, H, W) float.
+        subpixel_radius: None -> the integer argmax pixel; r -> the
+            probability-weighted mean (soft-argmax) over the (2r+1)^2 window
+            centred at the argmax.
+
+    Returns:
+        uv (N, k, 2) float pixels; mass (N, k) softmax probability inside the
+        window (the argmax pixel's own probability when r is None).
+    """
+    n, k, h, w = logits.shape
+    prob = F.softmax(logits.reshape(n, k, h * w).float(), dim=-1).reshape(n, k, h, w)
+    flat = prob.reshape(n, k, h * w).argmax(-1)
+    v0, u0 = (flat // w), (flat % w)
+    if subpixel_radius is None:
+        mass = prob.reshape(n, k, h * w).gather(-1, flat[..., None]).squeeze(-1)
+        return torch.stack([u0, v0], -1).float(), mass
+    r = int(subpixel_radius)
+    offs = torch.arange(-r, r + 1)
+    du, dv = torch.meshgrid(offs, offs, indexing="xy")  # (2r+1, 2r+1)
+    uu = (u0[..., None, None] + du).clamp(0, w - 1)
+    vv = (v0[..., None, None] + dv).clamp(0, h - 1)
+    win = prob.reshape(n, k, h * w).gather(-1, (vv * w + uu).reshape(n, k, -1))
+    mass = win.sum(-1).clamp_min(1e-12)
+    u = (win * uu.reshape(n, k, -1).float()).sum(-1) / mass
+    v = (win * vv.reshape(n, k, -1).float()).sum(-1) / mass
+    return torch.stack([u, v], -1), mass
+
+
+@dataclass(frozen=True)
+class SeaNetConfig:
+    """SEA Net hyper-parameters.
+
+    Attributes:
+        num_keypoints: k, output channels = classes.
+        width: hourglass width multiplier (1.0 = paper).
+        batchnorm: batch norm in the hourglass (off in the paper).
+        pooling: "avg" or "max" global pooling in the classification head.
+        lam: weight of the class cross-entropy (eq. 5.3; 1 in the thesis).
+        target_sigma_px: None = one-hot pixel targets (paper); else Gaussian.
+        subpixel_radius: None = integer argmax (paper); else soft-argmax window radius.
+        classify: False gives the plain multi-output pick network (ch. 3):
+            no head, the labelled channel is read out, class loss off.
+    """
+
+    num_keypoints: int = 2
+    width: float = 1.0
+    batchnorm: bool = False
+    pooling: str = "avg"
+    lam: float = 1.0
+    target_sigma_px: float | None = None
+    subpixel_radius: int | None = None
+    classify: bool = True
+
+    def __post_init__(self) -> None:
+        if self.num_keypoints < 1:
+            raise ValueError(f"num_keypoints must be >= 1, got {self.num_keypoints}")
+        if self.pooling not in ("avg", "max"):
+            raise ValueError(f"pooling must be 'avg' or 'max', got {self.pooling!r}")
+        if self.lam < 0:
+            raise ValueError(f"lam must be >= 0, got {self.lam}")
+        if self.target_sigma_px is not None and self.target_sigma_px <= 0:
+            raise ValueError(f"target_sigma_px must be > 0 or None, got {self.target_sigma_px}")
+        if self.subpixel_radius is not None and self.subpixel_radius < 1:
+            raise ValueError(f"subpixel_radius must be >= 1 or None, got {self.subpixel_radius}")
+        BackboneConfig(self.num_keypoints, self.width, self.batchnorm)
+
+
+class SeaNet(nn.Module):
+    """SEA Net. forward(images (N,3,H,W) float [0,1]) -> (logits (N,k,H,W), class_logits (N,k))."""
+
+    kind = "sea_net"
+
+    def __init__(self, config: SeaNetConfig = SeaNetConfig()) -> None:
+        super().__init__()
+        self.config = config
+        self.hourglass = ResNet43Hourglass(BackboneConfig(config.num_keypoints, config.width, config.batchnorm))
+        self.classifier = nn.Linear(self.hourglass.bottleneck_channels, config.num_keypoints)
+
+    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        logits, z = self.hourglass.forward_features(images)
+        pooled = z.mean((2, 3)) if self.config.pooling == "avg" else z.amax((2, 3))
+        return logits, self.classifier(pooled)
+
+    def loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
+        logits, class_logits = self(batch.images)
+        cfg = self.config
+        lam = cfg.lam if cfg.classify else 0.0
+        return sea_net_loss(logits, class_logits, batch.keypoints_uv, batch.labels, batch.visible,
+                            lam, cfg.target_sigma_px)
+
+    @torch.no_grad()
+    def predict(self, images: torch.Tensor, labels: torch.Tensor | None = None) -> PickPrediction:
+        """Inference. ``labels`` is used only when ``classify`` is False (oracle channel choice)."""
+        logits, class_logits = self(images)
+        uv, mass = argmax_uv(logits, self.config.subpixel_radius)
+        probs = F.softmax(class_logits.float(), -1)
+        if self.config.classify or labels is None:
+            chosen = probs.argmax(-1)
+        else:
+            chosen = labels.long()
+        idx = torch.arange(len(chosen))
+        return PickPrediction(uv[idx, chosen], chosen, probs[idx, chosen] * mass[idx, chosen], probs, uv)

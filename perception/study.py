@@ -1,0 +1,396 @@
+"""The thesis's studies (sections 4.2, 6.2 and 6.4), reproduced: train, test, tabulate.
+
+``run_study(dataset, preset, out_dir)`` trains and tests every model on the
+thesis's protocol and writes markdown tables beside the thesis's numbers plus
+box-plot PNGs under ``out_dir``:
+
+* ``dual-target``: 1000 training images used in stages of 10/30/50/70/90 %,
+  500 test images; SEA Net, the regression model and the YOLO-like detector
+  at every stage (Tables 6.3-6.5), SEA Net's stage 5 as Table 6.1's Dual
+  Target row, and the Transporter pick net (section 4.2) with the paired test
+  of Fig. 4.2: pairs of images that differ only in the cue shape; the
+  "same target" rate is the fraction of pairs where a model picks the same
+  object in both images of a pair (a model that ignores the cue scores 100 %,
+  a perfect one 0 %).
+* ``sequential``: 200 demonstrations of 18 frames, tested on 10; SEA Net
+  (Table 6.1's Sequential row, plus per-head accuracies).
+* ``simplified-sequential``: 100 demonstrations of 10 frames (1000 images) in
+  the same stages, 500 test images; Tables 6.6-6.8.
+
+Each (model, stage) cell's result is cached as JSON under
+``runs/study_cache/<dataset>/<preset>/`` keyed by a hash of its settings, so
+an interrupted study resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import platform
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+DATASETS = ("dual-target", "sequential", "simplified-sequential")
+MODELS = ("sea_net", "transporter", "regression", "yolo")
+STAGE_FRACTIONS = (0.1, 0.3, 0.5, 0.7, 0.9)
+CACHE_DIR = Path("runs/study_cache")
+DATA_SEED = 20240501
+
+# The thesis's own numbers, percent.
+THESIS = {
+    "6.1": {"dual-target": (100.0, 100.0, 100.0), "sequential": (86.2, 64.0, 85.0)},  # class, 2 px, 20 px
+    "6.3": {"regression": (0, 0.2, 1.2, 1.2, 2.6), "yolo": (14, 10.6, 18.4, 10.8, 21.6),
+            "sea_net": (18, 53.2, 92.2, 100, 100)},
+    "6.4": {"regression": (4.8, 6.6, 39.6, 40.6, 42.6), "yolo": (100, 100, 100, 100, 100),
+            "sea_net": (86.4, 90.8, 100, 100, 100)},
+    "6.5": [(100, 22.2, 18.8, 18), (99.8, 60.8, 42.8, 53.2), (100, 96.6, 85.2, 92.2), (100, 100, 100, 100),
+            (100, 100, 100, 100)],  # class, head 1, head 2, overall (2 px)
+    "6.6": {"regression": (0, 1, 1, 4, 6), "yolo": (14, 12, 17.4, 14.8, 22.3), "sea_net": (15, 26, 31, 35, 70)},
+    "6.7": {"regression": (7, 40, 49, 54, 78), "yolo": (100, 100, 100, 100, 100), "sea_net": (59, 62, 71, 80, 87)},
+    "6.8": [(98, 55, 14), (98, 63, 20), (99, 61, 38), (100, 58, 57), (100, 70, 97)],  # class, head 1, head 2
+}
+MODEL_TITLES = {"sea_net": "SEA Net", "transporter": "Transporter pick net", "regression": "Regression Model",
+                "yolo": "Modified YOLO Network"}
+
+
+@dataclass(frozen=True)
+class StudyPreset:
+    """Training settings shared by every cell of a study.
+
+    Attributes:
+        name: "cpu" or "thesis".
+        input_hw: model input size; images are resized from 224x224 and every
+            metric is computed back in 224x224 pixel coordinates.
+        width: hourglass / encoder width multiplier; regression_width for ResNet-50.
+        epochs, min_steps, max_steps, batch_size, lr, cosine: see TrainConfig.
+        target_sigma_px: None = one-hot pixel targets (the thesis) else Gaussian.
+        subpixel_radius: None = integer argmax (the thesis) else soft-argmax radius.
+        shift_px: translation augmentation (0 = off, the thesis).
+        num_threads, channels_last: CPU execution settings.
+        pooling: SEA Net head pooling.
+    """
+
+    name: str
+    input_hw: tuple[int, int]
+    width: float
+    regression_width: float
+    epochs: int
+    min_steps: int
+    max_steps: int
+    batch_size: int
+    lr: float
+    cosine: bool
+    target_sigma_px: float | None
+    subpixel_radius: int | None
+    shift_px: int
+    num_threads: int | None
+    channels_last: bool
+    pooling: str = "avg"
+    transporter_all_stages: bool = True
+    sequential_steps: int = 0
+
+    def __post_init__(self) -> None:
+        if self.name not in PRESETS_NAMES:
+            raise ValueError(f"preset name must be one of {PRESETS_NAMES}, got {self.name!r}")
+
+
+PRESETS_NAMES = ("cpu", "thesis")
+
+
+def preset(name: str) -> StudyPreset:
+    """The named preset. thesis: 224x224, full width, 75 epochs, Adam 1e-4, one-hot, argmax."""
+    if name == "thesis":
+        return StudyPreset("thesis", (224, 224), 1.0, 1.0, 75, 0, 0, 8, 1e-4, False, None, None, 0, None, True)
+    if name == "cpu":
+        return StudyPreset("cpu", (112, 112), 0.25, 0.25, 1, 600, 600, 8, 1e-3, True, None, 1, 0, 1, True,
+                           pooling="max", transporter_all_stages=False, sequential_steps=1500)
+    raise ValueError(f"unknown preset {name!r}; choose one of {PRESETS_NAMES}")
+
+
+def _datasets(dataset: str):
+    from perception import synthetic
+    if dataset == "dual-target":
+        return synthetic.dual_target(1000, DATA_SEED), synthetic.dual_target(500, DATA_SEED + 1)
+    if dataset == "sequential":
+        return synthetic.sequential(200, DATA_SEED + 2), synthetic.sequential(10, DATA_SEED + 3)
+    if dataset == "simplified-sequential":
+        return synthetic.simplified_sequential(100, DATA_SEED + 4), synthetic.simplified_sequential(50, DATA_SEED + 5)
+    raise ValueError(f"unknown dataset {dataset!r}; choose one of {DATASETS}")
+
+
+def _stage_subset(train, fraction: float):
+    """First fraction of the training data, by whole demonstrations when the set has them."""
+    groups = train.groups
+    if (groups >= 0).all() and len(np.unique(groups)) < len(groups):
+        ids = np.unique(groups)
+        keep = ids[: int(round(fraction * len(ids)))]
+        return train.subset(np.nonzero(np.isin(groups, keep))[0])
+    return train.subset(np.arange(int(round(fraction * len(train)))))
+
+
+def _cells(dataset: str, models: list[str], p: StudyPreset) -> list[tuple[str, int]]:
+    """(model, stage) pairs; stage 0 = the full training set (Table 6.1 / sequential)."""
+    cells: list[tuple[str, int]] = []
+    if dataset == "sequential":
+        return [(m, 0) for m in models if m == "sea_net"]
+    for m in models:
+        if m == "transporter":
+            if dataset != "dual-target":
+                continue
+            stages = range(1, 6) if p.transporter_all_stages else [5]
+        else:
+            stages = range(1, 6)
+        cells += [(m, s) for s in stages]
+    return cells
+
+
+def _build(model: str, k: int, p: StudyPreset):
+    from perception.baselines import (RegressionConfig, RegressionNet, TransporterConfig, TransporterPickNet,
+                                      YoloConfig, YoloDetector)
+    from perception.sea_net import SeaNet, SeaNetConfig
+    if model == "sea_net":
+        return SeaNet(SeaNetConfig(k, p.width, False, p.pooling, 1.0, p.target_sigma_px, p.subpixel_radius))
+    if model == "transporter":
+        return TransporterPickNet(TransporterConfig(k, p.width, False, p.target_sigma_px, p.subpixel_radius))
+    if model == "regression":
+        return RegressionNet(RegressionConfig(k, p.regression_width))
+    if model == "yolo":
+        return YoloDetector(YoloConfig(k, p.width, False, 25.0 * p.input_hw[1] / 224.0))
+    raise ValueError(f"unknown model {model!r}; choose from {MODELS}")
+
+
+def _cell_key(dataset: str, model: str, stage: int, p: StudyPreset) -> str:
+    blob = json.dumps({"dataset": dataset, "model": model, "stage": stage, "preset": dataclasses.asdict(p),
+                       "data_seed": DATA_SEED, "v": 1}, sort_keys=True)
+    return hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+
+def _nearest_keypoint(pick_uv: np.ndarray, keypoints_uv: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(keypoints_uv - pick_uv[:, None], axis=-1).argmin(-1)
+
+
+def _paired_test(model, p: StudyPreset) -> dict:
+    """Fig. 4.2's test on 100 pairs that differ only in the cue (square vs circle)."""
+    from perception import synthetic
+    from perception.training import predict_dataset
+    pairs = synthetic.dual_target(200, DATA_SEED + 7, paired=True)
+    pred = predict_dataset(model, pairs, p.input_hw)
+    obj = _nearest_keypoint(pred.pick_uv.numpy(), pairs.keypoints_uv)
+    same = float((obj[0::2] == obj[1::2]).mean())
+    correct_object = float((obj == pairs.labels).mean())
+    return {"pairs": len(pairs) // 2, "same_target_rate": same, "correct_object_rate": correct_object,
+            "picks_pentagon_rate": float((obj == 0).mean())}
+
+
+def run_cell(dataset: str, model_name: str, stage: int, p: StudyPreset, train, test, progress: bool = True) -> dict:
+    """Train one model on one stage's training subset and test it; returns a JSON-able dict."""
+    import torch
+    from perception.training import TrainConfig, evaluate, train_model
+    subset = train if stage == 0 else _stage_subset(train, STAGE_FRACTIONS[stage - 1])
+    torch.manual_seed(stage)
+    model = _build(model_name, train.num_keypoints, p)
+    min_steps, max_steps = p.min_steps, p.max_steps
+    if dataset == "sequential" and p.sequential_steps:
+        min_steps = max_steps = p.sequential_steps
+    cfg = TrainConfig(epochs=p.epochs, min_steps=min_steps, max_steps=max_steps, batch_size=p.batch_size,
+                      lr=p.lr, cosine=p.cosine, input_hw=p.input_hw, shift_px=p.shift_px,
+                      num_threads=p.num_threads, channels_last=p.channels_last, seed=stage, progress=progress)
+    res = train_model(model, subset, cfg)
+    t0 = time.perf_counter()
+    metrics, pred = evaluate(model, test, p.input_hw)
+    out = {"dataset": dataset, "model": model_name, "stage": stage, "train_images": len(subset),
+           "test_images": len(test), "train_wall_s": res.wall_s, "test_wall_s": time.perf_counter() - t0,
+           "steps": res.steps, "epochs": res.epochs, "losses": res.losses, "metrics": metrics.as_dict(),
+           "object_accuracy": float((_nearest_keypoint(pred.pick_uv.numpy(), test.keypoints_uv)
+                                     == test.labels).mean())}
+    if dataset == "dual-target" and model_name in ("sea_net", "transporter"):
+        out["paired"] = _paired_test(model, p)
+    return out
+
+
+def _pct(x: float) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}"
+
+
+def _row(name: str, values) -> str:
+    return "| " + " | ".join([name] + [str(v) for v in values]) + " |"
+
+
+def _stage_table(title: str, results: dict, models: list[str], key: str, thesis: dict) -> list[str]:
+    lines = [f"### {title}", "", _row("model", [f"stage {s} ({int(f * 100)} %)" for s, f in
+                                              zip(range(1, 6), STAGE_FRACTIONS)]),
+             "|" + "---|" * 6]
+    for m in models:
+        if m in thesis:
+            lines.append(_row(f"{MODEL_TITLES[m]} (thesis)", [f"{v:g}" for v in thesis[m]]))
+        vals = [_pct(results[(m, s)]["metrics"][key]) if (m, s) in results else "not run" for s in range(1, 6)]
+        lines.append(_row(f"**{MODEL_TITLES[m]} (hsim)**", vals))
+    return lines + [""]
+
+
+def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wall_s: float,
+                  command: str) -> Path:
+    from perception.metrics import save_box_plot
+    out_dir.mkdir(parents=True, exist_ok=True)
+    slug = dataset.replace("-", "_")
+    lines = [f"# {dataset} study, preset `{p.name}`", "",
+             f"Made by `{command}` on {platform.node() or 'this machine'} "
+             f"({platform.processor() or platform.machine()}), study wall time of the cells in this run "
+             f"{wall_s / 60:.1f} min (cached cells not re-timed; per-cell training times below).", "",
+             "All accuracies in percent, OKS with gamma 0.5 (eq. 2.19), distances in 224x224 pixels. "
+             "Thesis numbers are copied from the thesis; hsim numbers are measured.", "",
+             "Preset: " + ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(p).items()), "",
+             "Beyond the paper in this preset: "
+             + ("soft-argmax read-out (radius %s px at the model input); " % p.subpixel_radius
+                if p.subpixel_radius else "none; ")
+             + (f"Gaussian targets sigma {p.target_sigma_px} px; " if p.target_sigma_px else "one-hot targets; ")
+             + (f"shift augmentation {p.shift_px} px; " if p.shift_px else "no augmentation; ")
+             + ("cosine learning-rate decay." if p.cosine else "constant learning rate."), ""]
+    models = sorted({m for m, _ in results}, key=MODELS.index)
+    if dataset in ("dual-target", "simplified-sequential"):
+        t_strict, t_len, t_heads = ("6.3", "6.4", "6.5") if dataset == "dual-target" else ("6.6", "6.7", "6.8")
+        stage_models = [m for m in models if m != "transporter" or p.transporter_all_stages]
+        lines += _stage_table(f"Table {t_strict}: accuracy at sigma = 2 px", results, stage_models,
+                              "overall_strict", THESIS[t_strict])
+        lines += _stage_table(f"Table {t_len}: accuracy at sigma = 20 px", results, stage_models,
+                              "overall_lenient", THESIS[t_len])
+        lines += [f"### Table {t_heads}: SEA Net per head (sigma = 2 px)", "",
+                  _row("stage", ["classification", "head 1 (2 px)", "head 2 (2 px)", "overall (2 px)",
+                                 "head 1 (20 px)", "head 2 (20 px)", "overall (20 px)"]), "|" + "---|" * 8]
+        for s in range(1, 6):
+            th = THESIS[t_heads][s - 1]
+            th_vals = [f"{v:g}" for v in th] + ["-"] * (7 - len(th))
+            if dataset == "simplified-sequential":
+                th_vals = [f"{th[0]:g}", f"{th[1]:g}", f"{th[2]:g}", f"{THESIS['6.6']['sea_net'][s - 1]:g}", "-", "-",
+                           f"{THESIS['6.7']['sea_net'][s - 1]:g}"]
+            lines.append(_row(f"stage {s} (thesis)", th_vals))
+            r = results.get(("sea_net", s))
+            if r:
+                mt = r["metrics"]
+                lines.append(_row(f"**stage {s} (hsim)**", [_pct(mt["classification"]),
+                                                           *[_pct(x) for x in mt["per_head_strict"]],
+                                                           _pct(mt["overall_strict"]),
+                                                           *[_pct(x) for x in mt["per_head_lenient"]],
+                                                           _pct(mt["overall_lenient"])]))
+        lines.append("")
+    if dataset in ("dual-target", "sequential"):
+        s_full = 5 if dataset == "dual-target" else 0
+        r = results.get(("sea_net", s_full))
+        th = THESIS["6.1"][dataset]
+        lines += [f"### Table 6.1: SEA Net, {dataset}" + (" (stage 5, 900 training images)" if s_full else ""), "",
+                  _row("", ["classification", "overall, sigma 2 px", "overall, sigma 20 px"]), "|---|---|---|---|",
+                  _row("thesis", [f"{v:g}" for v in th])]
+        if r:
+            mt = r["metrics"]
+            lines.append(_row("**hsim**", [_pct(mt["classification"]), _pct(mt["overall_strict"]),
+                                           _pct(mt["overall_lenient"])]))
+            names = {"sequential": ["square", "pentagon", "star", "triangle"]}.get(dataset, ["pentagon", "triangle"])
+            lines += ["", "Per head (each channel's argmax against its own keypoint):", "",
+                      _row("head", ["sigma 2 px", "sigma 20 px"]), "|---|---|---|"]
+            for i, nm in enumerate(names):
+                lines.append(_row(nm, [_pct(mt["per_head_strict"][i]), _pct(mt["per_head_lenient"][i])]))
+        lines.append("")
+    if dataset == "dual-target":
+        lines += ["### Section 4.2: the Transporter pick net's failure, and SEA Net's head removing it", "",
+                  "Paired test (Fig. 4.2): 100 pairs of images identical but for the cue (square vs circle). "
+                  "*Same target* = the model picks the same object in both images of a pair (ignores the cue); "
+                  "*correct object* = the pick is nearest the labelled target's keypoint.", "",
+                  _row("model (stage)", ["same target", "correct object", "picks pentagon", "2 px (test set)",
+                                         "20 px (test set)"]), "|---|---|---|---|---|---|"]
+        for m in ("transporter", "sea_net"):
+            for s in range(1, 6):
+                r = results.get((m, s))
+                if r and "paired" in r:
+                    pr = r["paired"]
+                    lines.append(_row(f"{MODEL_TITLES[m]} ({s})", [_pct(pr["same_target_rate"]),
+                                                                   _pct(pr["correct_object_rate"]),
+                                                                   _pct(pr["picks_pentagon_rate"]),
+                                                                   _pct(r["metrics"]["overall_strict"]),
+                                                                   _pct(r["metrics"]["overall_lenient"])]))
+        lines.append("")
+    lines += ["### Cells", "", _row("model", ["stage", "train images", "steps", "epochs", "train s", "test s",
+                                             "final loss"]), "|" + "---|" * 8]
+    for (m, s), r in sorted(results.items(), key=lambda kv: (MODELS.index(kv[0][0]), kv[0][1])):
+        lines.append(_row(MODEL_TITLES[m], [s, r["train_images"], r["steps"], r["epochs"],
+                                            f"{r['train_wall_s']:.0f}", f"{r['test_wall_s']:.1f}",
+                                            f"{r['losses'][-1]:.4f}" if r["losses"] else "-"]))
+    lines.append("")
+    plots = []
+    for m in models:
+        groups = {(f"stage {s}" if s else "all"): np.array(r["metrics"]["distances_px"])
+                  for (mm, s), r in sorted(results.items()) if mm == m}
+        if groups:
+            path = out_dir / f"{slug}_{p.name}_{m}_boxplot.png"
+            save_box_plot(path, groups, f"{dataset}: {MODEL_TITLES[m]}, distance to ground truth")
+            plots.append(path)
+    if plots:
+        lines += ["### Box plots (Figs. 6.12-6.13)", ""] + [f"![{pl.stem}]({pl.name})" for pl in plots] + [""]
+    md = out_dir / f"{slug}_{p.name}.md"
+    md.write_text("\n".join(lines))
+    return md
+
+
+def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None = None,
+              progress: bool = True, cache_dir: Path = CACHE_DIR, command: str | None = None) -> dict:
+    """Run (or resume) a study and write its markdown report and plots.
+
+    Args:
+        dataset: "dual-target", "sequential" or "simplified-sequential".
+        preset: "cpu" or "thesis".
+        out_dir: where the markdown and PNGs go (docs/results in the repository).
+        models: subset of MODELS (default: all that the dataset uses).
+        progress: tqdm bars.
+        cache_dir: per-cell JSON cache.
+
+    Returns:
+        {"dataset", "preset", "report" (path str), "cells": [cell dicts], "wall_s"}.
+    """
+    if dataset not in DATASETS:
+        raise ValueError(f"unknown dataset {dataset!r}; choose one of {DATASETS}")
+    p = globals()["preset"](preset) if isinstance(preset, str) else preset
+    models = list(MODELS if models is None else models)
+    for m in models:
+        if m not in MODELS:
+            raise ValueError(f"unknown model {m!r}; choose from {MODELS}")
+    cells = _cells(dataset, models, p)
+    cache = Path(cache_dir) / dataset / p.name
+    cache.mkdir(parents=True, exist_ok=True)
+    results: dict[tuple[str, int], dict] = {}
+    todo = []
+    for m, s in cells:
+        f = cache / f"{m}_stage{s}_{_cell_key(dataset, m, s, p)}.json"
+        if f.exists():
+            results[(m, s)] = json.loads(f.read_text())
+        else:
+            todo.append((m, s, f))
+    t0 = time.perf_counter()
+    if todo:
+        train, test = _datasets(dataset)
+        bar = None
+        if progress:
+            from tqdm import tqdm
+            bar = tqdm(total=len(todo), desc=f"{dataset} cells", dynamic_ncols=True)
+        for m, s, f in todo:
+            r = run_cell(dataset, m, s, p, train, test, progress)
+            tmp = f.with_suffix(".tmp")
+            tmp.write_text(json.dumps(r))
+            tmp.replace(f)
+            results[(m, s)] = r
+            _write_report(dataset, p, results, Path(out_dir), time.perf_counter() - t0,
+                          command or f"python -m hsim study {dataset} --preset {p.name}")
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(last=f"{m}/{s}: {100 * r['metrics']['overall_strict']:.0f}%@2px")
+        if bar is not None:
+            bar.close()
+    md = _write_report(dataset, p, results, Path(out_dir), time.perf_counter() - t0,
+                       command or f"python -m hsim study {dataset} --preset {p.name}")
+    return {"dataset": dataset, "preset": p.name, "report": str(md), "wall_s": time.perf_counter() - t0,
+            "cells": [{k: v for k, v in r.items() if k not in ("losses",)} |
+                      {"metrics": {k: v for k, v in r["metrics"].items() if k != "distances_px"}}
+                      for _, r in sorted(results.items(), key=lambda kv: (MODELS.index(kv[0][0]), kv[0][1]))]}

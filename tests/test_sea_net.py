@@ -1,0 +1,132 @@
+"""SEA Net, its backbone, losses and baselines: shapes, normalisation, hand-computed losses."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from perception.backbone import BackboneConfig, ResNet43Hourglass
+from perception.baselines import (RegressionConfig, RegressionNet, TransporterConfig, TransporterPickNet,
+                                  YoloConfig, YoloDetector)
+from perception.losses import multi_output_pick_loss, pixel_targets, sea_net_loss
+from perception.sea_net import Batch, SeaNet, SeaNetConfig, argmax_uv
+
+torch.set_num_threads(1)
+W = 0.125  # tiny width for speed
+
+
+def _batch(n: int = 2, k: int = 3, h: int = 32, w: int = 40) -> Batch:
+    g = torch.Generator().manual_seed(0)
+    kps = torch.rand(n, k, 2, generator=g) * torch.tensor([w - 1, h - 1])
+    return Batch(torch.rand(n, 3, h, w, generator=g), kps, torch.arange(n) % k, torch.ones(n, k, dtype=torch.bool))
+
+
+@pytest.mark.parametrize("hw", [(32, 40), (24, 16)])
+def test_hourglass_shapes_any_multiple_of_8(hw):
+    net = ResNet43Hourglass(BackboneConfig(out_channels=3, width=W))
+    x = torch.rand(2, 3, *hw)
+    logits, z = net.forward_features(x)
+    assert logits.shape == (2, 3, *hw)
+    assert z.shape == (2, net.bottleneck_channels, hw[0] // 8, hw[1] // 8)
+
+
+def test_hourglass_full_width_channels_and_no_batchnorm_by_default():
+    net = ResNet43Hourglass(BackboneConfig(out_channels=1))
+    assert net.bottleneck_channels == 512
+    assert net.stem[0].out_channels == 64
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
+    bn = ResNet43Hourglass(BackboneConfig(out_channels=1, width=W, batchnorm=True))
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in bn.modules())
+
+
+def test_hourglass_rejects_bad_sizes_and_configs():
+    net = ResNet43Hourglass(BackboneConfig(out_channels=1, width=W))
+    with pytest.raises(ValueError, match="divisible by 8"):
+        net(torch.rand(1, 3, 30, 32))
+    with pytest.raises(ValueError, match="-1"):
+        BackboneConfig(out_channels=1, width=-1)
+    with pytest.raises(ValueError, match="'median'"):
+        SeaNetConfig(pooling="median")
+
+
+@pytest.mark.parametrize("radius", [None, 1])
+def test_sea_net_outputs_shapes_and_normalisation(radius):
+    k = 3
+    net = SeaNet(SeaNetConfig(num_keypoints=k, width=W, subpixel_radius=radius))
+    b = _batch(k=k)
+    logits, class_logits = net(b.images)
+    assert logits.shape == (2, k, 32, 40) and class_logits.shape == (2, k)
+    p = F.softmax(logits.flatten(2), -1)
+    torch.testing.assert_close(p.sum(-1), torch.ones(2, k))
+    pred = net.predict(b.images)
+    assert pred.pick_uv.shape == (2, 2) and pred.channel_uv.shape == (2, k, 2)
+    assert pred.class_probs.shape == (2, k) and pred.chosen.shape == (2,) and pred.confidence.shape == (2,)
+    torch.testing.assert_close(pred.class_probs.sum(-1), torch.ones(2))
+    idx = torch.arange(2)
+    torch.testing.assert_close(pred.pick_uv, pred.channel_uv[idx, pred.chosen])
+    assert ((pred.confidence >= 0) & (pred.confidence <= 1)).all()
+    assert (pred.channel_uv[..., 0] <= 39).all() and (pred.channel_uv[..., 1] <= 31).all()
+
+
+def test_argmax_and_soft_argmax_read_out():
+    logits = torch.full((1, 1, 8, 8), -30.0)
+    logits[0, 0, 3, 5] = 0.0  # v=3, u=5
+    uv, mass = argmax_uv(logits)
+    assert uv.tolist() == [[[5.0, 3.0]]]
+    logits[0, 0, 3, 6] = 0.0  # equal mass at u=6: soft-argmax halfway
+    uv, mass = argmax_uv(logits, subpixel_radius=1)
+    torch.testing.assert_close(uv, torch.tensor([[[5.5, 3.0]]]))
+    assert abs(float(mass) - 1.0) < 1e-6
+
+
+def test_pick_loss_against_hand_computed_value():
+    # 1 image, 2 channels, 2x2 pixels. Channel 0 logits [0, ln 3 | 0, 0], target pixel (u=1, v=0):
+    # p = 3 / 6 -> CE = ln 2. Channel 1 uniform, target anywhere: CE = ln 4.
+    logits = torch.tensor([[[[0.0, math.log(3.0)], [0.0, 0.0]], [[0.0, 0.0], [0.0, 0.0]]]])
+    kps = torch.tensor([[[1.0, 0.0], [0.0, 1.0]]])
+    loss = multi_output_pick_loss(logits, kps)
+    assert abs(float(loss) - (math.log(2.0) + math.log(4.0))) < 1e-6
+    # invisible channel 1 drops out
+    loss_vis = multi_output_pick_loss(logits, kps, torch.tensor([[True, False]]))
+    assert abs(float(loss_vis) - math.log(2.0)) < 1e-6
+    # eq. 5.3, lambda = 1: class logits [0, 0] -> CE ln 2
+    total, parts = sea_net_loss(logits, torch.zeros(1, 2), kps, torch.tensor([1]))
+    assert abs(float(total) - (math.log(2.0) + math.log(4.0) + math.log(2.0))) < 1e-6
+    assert abs(parts["class"] - math.log(2.0)) < 1e-6
+    total2, _ = sea_net_loss(logits, torch.zeros(1, 2), kps, torch.tensor([1]), lam=0.5)
+    assert abs(float(total2) - (math.log(8.0) + 0.5 * math.log(2.0))) < 1e-6
+
+
+def test_gaussian_targets_normalised_and_centred():
+    t = pixel_targets(torch.tensor([[[4.0, 2.5]]]), 8, 10, sigma_px=1.0).reshape(8, 10)
+    assert abs(float(t.sum()) - 1.0) < 1e-6
+    vs, us = torch.meshgrid(torch.arange(8.0), torch.arange(10.0), indexing="ij")
+    assert abs(float((t * us).sum()) - 4.0) < 1e-3 and abs(float((t * vs).sum()) - 2.5) < 1e-2
+    one_hot = pixel_targets(torch.tensor([[[4.0, 2.4]]]), 8, 10).reshape(8, 10)
+    assert one_hot[2, 4] == 1.0 and one_hot.sum() == 1.0
+
+
+def test_baselines_shapes_and_losses():
+    b = _batch(k=2, h=32, w=32)
+    for net in (TransporterPickNet(TransporterConfig(2, W)), RegressionNet(RegressionConfig(2, W)),
+                YoloDetector(YoloConfig(2, W, box_px=12.5))):
+        loss, parts = net.loss(b)
+        assert loss.ndim == 0 and torch.isfinite(loss) and parts
+        pred = net.predict(b.images)
+        assert pred.pick_uv.shape == (2, 2) and pred.channel_uv.shape == (2, 2, 2)
+        assert (pred.chosen == -1).all() and torch.isnan(pred.class_probs).all()
+    assert TransporterPickNet(TransporterConfig(2, W))(b.images).shape == (2, 1, 32, 32)
+    yolo = YoloDetector(YoloConfig(2, W, box_px=12.5))
+    assert yolo(b.images).shape == (2, 3, 4, 4)
+    boxes = yolo.boxes_uv(yolo.predict(b.images))
+    torch.testing.assert_close(boxes[:, 2:] - boxes[:, :2], torch.full((2, 2), 12.5))
+
+
+def test_resnet50_has_the_paper_block_layout():
+    net = RegressionNet(RegressionConfig(2, 1.0))
+    assert net.backbone.out_channels == 2048
+    convs = sum(isinstance(m, torch.nn.Conv2d) for m in net.backbone.modules())
+    assert convs == 1 + 3 * 16 + 4  # stem + 3 per bottleneck + 4 projections

@@ -1,0 +1,71 @@
+"""The study's plumbing (stages, caching, report) on a tiny preset; the CLI parses."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+
+import pytest
+
+from perception import study
+
+
+def _tiny_preset() -> study.StudyPreset:
+    return dataclasses.replace(study.preset("cpu"), input_hw=(32, 32), width=0.125, regression_width=0.125,
+                               min_steps=2, max_steps=2, batch_size=4)
+
+
+def test_presets_and_errors():
+    assert study.preset("thesis").input_hw == (224, 224) and study.preset("thesis").epochs == 75
+    assert study.preset("thesis").lr == 1e-4 and study.preset("thesis").width == 1.0
+    with pytest.raises(ValueError, match="'gpu'"):
+        study.preset("gpu")
+    with pytest.raises(ValueError, match="'nope'"):
+        study.run_study("nope", "cpu", "out")
+
+
+def test_stage_subsets_by_demonstration():
+    from perception.synthetic import simplified_sequential
+    train = simplified_sequential(10, 0, size=32)
+    sub = study._stage_subset(train, 0.3)
+    assert len(sub) == 30 and len(set(sub.groups.tolist())) == 3
+
+
+def test_run_study_tiny_resumes_from_cache(tmp_path, monkeypatch):
+    from perception import synthetic
+    small = {"dual-target": (synthetic.dual_target(10, 0, size=64), synthetic.dual_target(4, 1, size=64))}
+    monkeypatch.setattr(study, "_datasets", lambda name: small[name])
+    monkeypatch.setattr(study, "_paired_test", lambda model, p: {"pairs": 0, "same_target_rate": 0.0,
+                                                                 "correct_object_rate": 1.0,
+                                                                 "picks_pentagon_rate": 0.5})
+    p = _tiny_preset()
+    monkeypatch.setattr(study, "preset", lambda name: p)
+    out = tmp_path / "results"
+    r1 = study.run_study("dual-target", "cpu", out, models=["sea_net", "transporter"], progress=False,
+                         cache_dir=tmp_path / "cache")
+    assert len(r1["cells"]) == 6  # SEA Net at 5 stages + the Transporter at stage 5
+    md = (out / "dual_target_cpu.md").read_text()
+    assert "Table 6.3" in md and "| SEA Net (thesis) | 18 | 53.2 | 92.2 | 100 | 100 |" in md
+    assert (out / "dual_target_cpu_sea_net_boxplot.png").exists()
+    cached = list((tmp_path / "cache" / "dual-target" / "cpu").glob("*.json"))
+    assert len(cached) == 6 and json.loads(cached[0].read_text())["test_images"] == 4
+    monkeypatch.setattr(study, "run_cell", lambda *a, **k: pytest.fail("cached cell re-run"))
+    r2 = study.run_study("dual-target", "cpu", out, models=["sea_net", "transporter"], progress=False,
+                         cache_dir=tmp_path / "cache")
+    assert json.dumps(r2["cells"]) == json.dumps(r1["cells"])
+
+
+def test_cli_parses_and_reports_errors():
+    from hsim import cli_study
+    from hsim.errors import HsimError, StudyError
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers(dest="cmd")
+    cli_study.add_parser(sub)
+    args = parser.parse_args(["study", "simplified-sequential", "--preset", "thesis", "--models", "sea_net",
+                              "--json"])
+    assert args.dataset == "simplified-sequential" and args.preset == "thesis" and args.models == ["sea_net"]
+    assert args.json and callable(args.func)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["study", "mnist"])
+    assert issubclass(StudyError, HsimError)
