@@ -208,6 +208,13 @@ def run_cell(dataset: str, model_name: str, stage: int, p: StudyPreset, train, t
            "steps": res.steps, "epochs": res.epochs, "losses": res.losses, "metrics": metrics.as_dict(),
            "object_accuracy": float((_nearest_keypoint(pred.pick_uv.numpy(), test.keypoints_uv)
                                      == test.labels).mean())}
+    if model_name in ("sea_net", "transporter") and p.subpixel_radius is not None:
+        # the same weights read out with the paper's integer argmax (no sub-pixel refinement)
+        cfg_subpixel = model.config
+        model.config = dataclasses.replace(cfg_subpixel, subpixel_radius=None)
+        out["metrics_argmax"] = {k: v for k, v in evaluate(model, test, p.input_hw)[0].as_dict().items()
+                                 if k != "distances_px"}
+        model.config = cfg_subpixel
     if dataset == "dual-target" and model_name in ("sea_net", "transporter"):
         out["paired"] = _paired_test(model, p)
     return out
@@ -312,6 +319,17 @@ def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wa
                                                                    _pct(pr["picks_pentagon_rate"]),
                                                                    _pct(r["metrics"]["overall_strict"]),
                                                                    _pct(r["metrics"]["overall_lenient"])]))
+        lines.append("")
+    argmax_rows = [(m, s, r) for (m, s), r in sorted(results.items()) if "metrics_argmax" in r]
+    if argmax_rows:
+        lines += ["### Read-out ablation: the same weights, soft-argmax vs the paper's integer argmax", "",
+                  _row("model (stage)", ["2 px soft-argmax", "2 px argmax", "20 px soft-argmax", "20 px argmax"]),
+                  "|---|---|---|---|---|"]
+        for m, s, r in argmax_rows:
+            lines.append(_row(f"{MODEL_TITLES[m]} ({s})", [_pct(r["metrics"]["overall_strict"]),
+                                                           _pct(r["metrics_argmax"]["overall_strict"]),
+                                                           _pct(r["metrics"]["overall_lenient"]),
+                                                           _pct(r["metrics_argmax"]["overall_lenient"])]))
         lines.append("")
     lines += ["### Cells", "", _row("model", ["stage", "train images", "steps", "epochs", "train s", "test s",
                                              "final loss"]), "|" + "---|" * 8]
