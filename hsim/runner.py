@@ -182,21 +182,46 @@ def _mat_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
     return q
 
 
+class Resources:
+    """What episodes of one run share in a process: the compiled scene, the
+    renderer (an OpenGL context is slow to create) and the controllers."""
+
+    def __init__(self, config: RunConfig, scene: Scene | None = None) -> None:
+        self.scene = scene or load(config.scene)
+        t = self.scene.task
+        self.renderer = CameraRenderer(self.scene.model, t.camera.name, t.camera.width, t.camera.height)
+        data = mujoco.MjData(self.scene.model)
+        self.scene.reset(data, 0)
+        self.robot = bind(robot_config(t), self.scene.model)
+        self.primitives = MotionPrimitives(self.robot, Workspace.for_robot(self.robot, data, t.table_top_z_m))
+        self.policy: PerceptionPolicy | None = None  # a learned policy is loaded once per process
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def __enter__(self) -> "Resources":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 class Episode:
     """One seeded episode of a scene under a perception policy."""
 
-    def __init__(self, config: RunConfig, scene: Scene, seed: int) -> None:
+    def __init__(self, config: RunConfig, resources: Resources, seed: int) -> None:
         self.config = config
-        self.scene = scene
+        self.resources = resources
+        self.scene = scene = resources.scene
         self.task = scene.task
         self.seed = seed
         self.model = scene.model
         self.data = mujoco.MjData(scene.model)
         scene.reset(self.data, seed)
         self.camera = perception_camera(scene, self.data, config.calibration)
-        self.robot = bind(robot_config(self.task), self.model)
-        self.primitives = MotionPrimitives(
-            self.robot, Workspace.for_robot(self.robot, self.data, self.task.table_top_z_m))
+        self.robot = resources.robot
+        self.primitives = resources.primitives
+        self.renderer = resources.renderer
         self.stats = EpisodeStats()
         self.logger = None
         self.target_world: np.ndarray | None = None
@@ -416,17 +441,24 @@ def _sigterm_to_interrupt(_signum: int, _frame: Any) -> None:
     raise KeyboardInterrupt("SIGTERM")
 
 
-def run_episode(config: RunConfig, seed: int, scene: Scene | None = None,
+def _policy_for(config: RunConfig, ep: Episode) -> PerceptionPolicy:
+    if config.perception == "oracle":
+        return make_policy(config, ep.scene, ep.data, ep.camera)  # reads this episode's state
+    if ep.resources.policy is None:
+        ep.resources.policy = make_policy(config, ep.scene, ep.data, ep.camera)
+    return ep.resources.policy
+
+
+def run_episode(config: RunConfig, seed: int, resources: Resources | None = None,
                 policy_factory: Callable[[Episode], PerceptionPolicy] | None = None) -> dict[str, Any]:
     """Run one episode; returns its summary.json entry."""
-    scene = scene or load(config.scene)
-    wall0 = time.perf_counter()
-    ep = Episode(config, scene, seed)
-    mcap_path = config.out_dir / f"episode_{seed}.mcap"
-    t = scene.task
     with ExitStack() as stack:
-        ep.renderer = stack.enter_context(CameraRenderer(scene.model, t.camera.name, t.camera.width, t.camera.height))
-        policy = policy_factory(ep) if policy_factory else make_policy(config, scene, ep.data, ep.camera)
+        if resources is None:
+            resources = stack.enter_context(Resources(config))
+        wall0 = time.perf_counter()
+        ep = Episode(config, resources, seed)
+        mcap_path = config.out_dir / f"episode_{seed}.mcap"
+        policy = policy_factory(ep) if policy_factory else _policy_for(config, ep)
         checkpoint = getattr(policy, "checkpoint_path", None)
         if config.log:
             from hsim.mcap_log import EpisodeLogger, LogRates
@@ -459,11 +491,23 @@ def run_episode(config: RunConfig, seed: int, scene: Scene | None = None,
     return entry
 
 
-def _worker(args: tuple[RunConfig, int]) -> dict[str, Any]:
-    config, seed = args
+_WORKER_RESOURCES: Resources | None = None
+
+
+def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    return run_episode(config, seed)
+
+
+def _worker(args: tuple[RunConfig, int]) -> dict[str, Any]:
+    global _WORKER_RESOURCES
+    config, seed = args
+    if _WORKER_RESOURCES is None:
+        import atexit
+
+        _WORKER_RESOURCES = Resources(config)
+        atexit.register(_WORKER_RESOURCES.close)
+    return run_episode(config, seed, _WORKER_RESOURCES)
 
 
 def format_episode_line(entry: dict[str, Any]) -> str:
@@ -537,10 +581,11 @@ def run_episodes(config: RunConfig, progress: bool = True,
     previous = signal.getsignal(signal.SIGTERM)
     signal.signal(signal.SIGTERM, _sigterm_to_interrupt)
     bar = tqdm(total=len(seeds), desc=f"{config.perception} episodes", unit="ep", disable=not progress, leave=False)
+    resources = Resources(config, scene) if config.workers == 1 else None
     try:
-        if config.workers == 1:
+        if resources is not None:
             for seed in seeds:
-                entry = run_episode(config, seed, scene)
+                entry = run_episode(config, seed, resources)
                 entries.append(entry)
                 _write_summary(config, entries, interrupted=False)
                 bar.update(1)
@@ -549,7 +594,7 @@ def run_episodes(config: RunConfig, progress: bool = True,
                     on_episode(entry)
         else:
             ctx = mp.get_context("spawn")
-            with ctx.Pool(config.workers) as pool:
+            with ctx.Pool(config.workers, initializer=_worker_init) as pool:
                 for entry in pool.imap(_worker, [(config, s) for s in seeds]):
                     entries.append(entry)
                     _write_summary(config, entries, interrupted=False)
@@ -563,6 +608,8 @@ def run_episodes(config: RunConfig, progress: bool = True,
         raise RunInterrupted(summary) from None
     finally:
         bar.close()
+        if resources is not None:
+            resources.close()
         signal.signal(signal.SIGTERM, previous)
     return _write_summary(config, entries, interrupted=False)
 
