@@ -16,6 +16,7 @@ from controllers.errors import (
 )
 from controllers.gripper import GraspCheckConfig, GraspState, check_grasp, finger_contacts, finger_opening_m
 from controllers.ik import IKConfig, IKResult, IKSolver, Workspace
+from controllers.primitives import GraspRecord, MotionPrimitives, PrimitiveConfig, PrimitiveResult
 from controllers.robot import BoundRobot, RobotConfig, bind
 from controllers.tracking import StepHook, Tracker, TrackingConfig, TrackingResult
 from controllers.trajectory import (
@@ -29,7 +30,8 @@ from controllers.trajectory import (
 )
 
 __all__ = [
-    "BoundRobot", "ControllerError", "GraspCheckConfig", "GraspFailed", "GraspState", "IKConfig", "IKResult",
+    "BoundRobot", "ControllerError", "GraspCheckConfig", "GraspFailed", "GraspRecord", "GraspState", "IKConfig",
+    "IKResult", "MotionPrimitives", "PrimitiveConfig", "PrimitiveResult",
     "IKSolver", "InvalidConfig", "InvalidTarget", "JointTrajectory", "PANDA_QDDD_MAX_RAD_S3", "PANDA_QDD_MAX_RAD_S2",
     "PANDA_QD_MAX_RAD_S", "RobotConfig", "SimulationDiverged", "StepHook", "TargetUnreachable", "Tracker",
     "TrackingAborted", "TrackingConfig", "TrackingResult", "TrajectoryConfig", "bind", "check_grasp",
