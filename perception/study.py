@@ -107,8 +107,8 @@ def preset(name: str) -> StudyPreset:
     if name == "thesis":
         return StudyPreset("thesis", (224, 224), 1.0, 1.0, 75, 0, 0, 8, 1e-4, False, None, None, 0, None, True)
     if name == "cpu":
-        return StudyPreset("cpu", (112, 112), 0.25, 0.25, 1, 600, 600, 8, 1e-3, True, None, 1, 0, 1, True,
-                           pooling="max", transporter_all_stages=False, sequential_steps=1500)
+        return StudyPreset("cpu", (112, 112), 0.25, 0.25, 1, 300, 300, 8, 1e-3, True, None, 1, 0, 1, True,
+                           pooling="max", transporter_all_stages=False, sequential_steps=1000)
     raise ValueError(f"unknown preset {name!r}; choose one of {PRESETS_NAMES}")
 
 
@@ -406,6 +406,10 @@ def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None
                 bar.set_postfix(last=f"{m}/{s}: {100 * r['metrics']['overall_strict']:.0f}%@2px")
         if bar is not None:
             bar.close()
+    for m, s in _cells(dataset, list(MODELS), p):  # cells another process (or an earlier run) cached
+        f = cache / f"{m}_stage{s}_{_cell_key(dataset, m, s, p)}.json"
+        if (m, s) not in results and f.exists():
+            results[(m, s)] = json.loads(f.read_text())
     md = _write_report(dataset, p, results, Path(out_dir), time.perf_counter() - t0,
                        command or f"python -m hsim study {dataset} --preset {p.name}")
     return {"dataset": dataset, "preset": p.name, "report": str(md), "wall_s": time.perf_counter() - t0,
