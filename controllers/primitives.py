@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -177,7 +178,8 @@ class PrimitiveResult:
         success: the motion completed (and, for pick, the grasp holds).
         failure: reason, None on success.
         failure_kind: the exception class name behind ``failure`` (e.g. 'GraspFailed').
-        ik: every IK solve of the primitive's waypoints (all converged when success).
+        ik: the IK solve of every waypoint used (all converged when success; wrist-branch
+            candidates that were not chosen are not listed).
         ruckig_wall_s: ruckig ``calculate`` wall time per segment, s.
         segment_durations_s: planned duration per segment, s.
         sim_s / wall_s: simulated / wall time of the primitive, s.
@@ -308,7 +310,8 @@ class MotionPrimitives:
               hook: StepHook | None, res: PrimitiveResult) -> None:
         res.tracking.merge(self.tracker.hold(data, q, duration_s, gripper_ctrl, hook))
 
-    def _run(self, name: str, data: mujoco.MjData, body) -> PrimitiveResult:  # noqa: ANN001
+    def _run(self, name: str, data: mujoco.MjData, body: Callable[[PrimitiveResult], None]) -> PrimitiveResult:
+        """Run ``body`` (which fills ``res``); a ControllerError becomes a failed result with its reason."""
         res = PrimitiveResult(name=name)
         t0, sim0 = time.perf_counter(), data.time
         try:
