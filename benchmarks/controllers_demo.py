@@ -6,7 +6,7 @@ perception. Success is robosuite's NutAssembly rule: each nut within 3 cm of
 its peg in x and y, centre below table + 5 cm (z < 0.87), grip site more than
 ~4.2 cm from the nut (1 - tanh(10 d) < 0.6).
 
-    python benchmarks/controllers_demo.py --seeds 50 [--start 0] [--retries 2]
+    python benchmarks/controllers_demo.py --seeds 50 [--start 0] [--retries 2] [--keypoint-noise-m 0.002]
 """
 
 from __future__ import annotations
@@ -50,6 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--start", type=int, default=0)
     ap.add_argument("--retries", type=int, default=2, help="extra pick attempts after a missed grasp")
     ap.add_argument("--json", type=Path, default=None, help="write per-seed results here")
+    ap.add_argument("--keypoint-noise-m", type=float, default=0.0,
+                    help="std of Gaussian noise added to every keypoint coordinate (stand-in for perception error)")
     args = ap.parse_args(argv)
 
     from hsim.scene import load  # the demo uses hsim only to load and reset the scene
@@ -64,11 +66,15 @@ def main(argv: list[str] | None = None) -> int:
     prims = MotionPrimitives(robot, Workspace.for_robot(robot, data, task["table"]["top_z_m"]))
     kp = {k["name"]: k for k in task["keypoints"]}
 
+    noise_rng = np.random.default_rng(12345)
+
     def keypoint(name: str) -> np.ndarray:
         k = kp[name]
         if k.get("site"):
-            return data.site_xpos[model.site(k["site"]).id].copy()
-        return data.xpos[model.body(k["body"]).id] + np.array(k.get("offset_m", [0, 0, 0]))
+            p = data.site_xpos[model.site(k["site"]).id].copy()
+        else:
+            p = data.xpos[model.body(k["body"]).id] + np.array(k.get("offset_m", [0, 0, 0]))
+        return p + noise_rng.normal(0.0, args.keypoint_noise_m, 3) if args.keypoint_noise_m > 0 else p
 
     rows = []
     all_ik: list[float] = []
