@@ -1,0 +1,156 @@
+"""The closed loop with the oracle: seeded episodes, summary.json, MCAP logs, failures, interrupts."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import mujoco
+import numpy as np
+import pytest
+
+from hsim.inspect_log import success_from_log
+from hsim.mcap_read import read_episode
+from hsim.runner import Episode, Resources, RunConfig, run_episode, run_episodes
+from perception.policy import Decision
+
+from .conftest import NUT_SCENE, REPO
+
+
+@pytest.fixture(scope="module")
+def oracle_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("oracle_run")
+    config = RunConfig(scene=NUT_SCENE, perception="oracle", episodes=3, seed=0, out_dir=out)
+    return config, run_episodes(config, progress=False)
+
+
+@pytest.mark.slow
+def test_oracle_solves_seeded_episodes(oracle_run) -> None:
+    _config, summary = oracle_run
+    assert summary["episodes"] == 3 and [e["seed"] for e in summary["episodes_list"]] == [0, 1, 2]
+    assert summary["successes"] == 3, [e["failure"] for e in summary["episodes_list"]]
+    assert summary["max_ik_pos_err_mm"] <= 2.0 and summary["max_ik_rot_err_deg"] <= 1.0
+    assert summary["max_joint_limit_violation_rad"] <= 0.0 and not summary["any_nan"]
+    for key in ("scene", "perception", "episodes", "successes", "success_rate", "episodes_list"):
+        assert key in summary
+    for e in summary["episodes_list"]:
+        assert set(e) >= {"seed", "success", "wall_s", "sim_s", "mcap", "failure"}
+
+
+@pytest.mark.slow
+def test_log_recomputes_success_and_final_state(oracle_run) -> None:
+    config, summary = oracle_run
+    from hsim.scene import load
+
+    scene = load(NUT_SCENE)
+    on_disk = json.loads((config.out_dir / "summary.json").read_text())
+    assert on_disk["successes"] == summary["successes"]
+    for entry in summary["episodes_list"]:
+        log = read_episode(entry["mcap"])
+        assert log.outcome["success"] == entry["success"] and log.outcome["interrupted"] is False
+        recomputed = success_from_log(log, scene.task)
+        assert recomputed is not None and recomputed["success"] == entry["success"]
+        assert log.decisions and log.decisions[0].data["sub_task"] == "pick_SquareNut"
+
+
+@pytest.mark.slow
+def test_final_tf_equals_simulator_state(tmp_path) -> None:
+    """Run one episode by hand, keep its final MjData, compare with the last /tf."""
+    config = RunConfig(scene=NUT_SCENE, perception="oracle", episodes=1, seed=5, out_dir=tmp_path)
+    captured = {}
+
+    def factory(ep: Episode):
+        captured["ep"] = ep
+        from hsim.oracle import OraclePolicy
+
+        return OraclePolicy(ep.scene, ep.data, ep.camera)
+
+    with Resources(config) as res:
+        entry = run_episode(config, 5, res, policy_factory=factory)
+    ep = captured["ep"]
+    poses = read_episode(entry["mcap"]).final_poses()
+    for obj in ep.task.objects:
+        bid = ep.scene.body_id(obj.body)
+        np.testing.assert_allclose(poses[obj.body].pos_m, ep.data.xpos[bid], atol=1e-6)
+        np.testing.assert_allclose(poses[obj.body].quat_wxyz, ep.data.xquat[bid], atol=1e-6)
+
+
+@pytest.mark.slow
+def test_workers_match_serial(tmp_path) -> None:
+    serial = run_episodes(RunConfig(scene=NUT_SCENE, perception="oracle", episodes=2, seed=3,
+                                    out_dir=tmp_path / "a", log=False), progress=False)
+    parallel = run_episodes(RunConfig(scene=NUT_SCENE, perception="oracle", episodes=2, seed=3,
+                                      out_dir=tmp_path / "b", log=False, workers=2), progress=False)
+    for a, b in zip(serial["episodes_list"], parallel["episodes_list"]):
+        assert (a["seed"], a["success"], a["sim_s"], a["failure"]) == (b["seed"], b["success"], b["sim_s"], b["failure"])
+
+
+class _NonsensePolicy:
+    """Points every keypoint at one pixel of the floor behind the table: targets below the table, out of reach."""
+
+    name = "nonsense"
+
+    def __init__(self, task, pixel_uv):
+        self.task, self.pixel_uv = task, pixel_uv
+
+    def decide(self, observation):
+        k = len(self.task.keypoints)
+        return Decision(subtask=0, subtask_name=self.task.subtasks[0].name,
+                        keypoints_uv=np.tile(np.asarray(self.pixel_uv, float), (k, 1)),
+                        keypoint_confidence=np.ones(k), confidence=1.0)
+
+
+@pytest.mark.parametrize("pixel_uv", [(0.0, 0.0), (127.0, 2.0)])  # the floor behind the table
+def test_nonsense_target_is_a_recorded_failure(tmp_path, pixel_uv) -> None:
+    config = RunConfig(scene=NUT_SCENE, perception="oracle", episodes=1, seed=0, out_dir=tmp_path, log=False)
+    with Resources(config) as res:
+        entry = run_episode(config, 0, res, policy_factory=lambda ep: _NonsensePolicy(ep.task, pixel_uv))
+    assert entry["success"] is False
+    assert entry["failure"] and entry["failure"].startswith("pick failed"), entry["failure"]
+
+
+def test_invalid_depth_makes_the_runner_look_again(tmp_path) -> None:
+    config = RunConfig(scene=NUT_SCENE, perception="oracle", episodes=1, seed=0, out_dir=tmp_path, log=False,
+                       max_looks=2)
+    with Resources(config) as res:
+        entry = run_episode(config, 0, res, policy_factory=lambda ep: _NonsensePolicy(ep.task, (np.nan, 5.0)))
+    assert entry["failure"].startswith("perception: no valid depth"), entry["failure"]
+    assert entry["stats"]["decisions"] == 2
+
+
+def test_run_config_validates() -> None:
+    from hsim.errors import InvalidConfig
+
+    with pytest.raises(InvalidConfig, match="perception"):
+        RunConfig(scene=NUT_SCENE, perception="magic")
+    with pytest.raises(InvalidConfig, match="episodes"):
+        RunConfig(scene=NUT_SCENE, episodes=0)
+
+
+@pytest.mark.slow
+def test_sigint_during_third_episode_keeps_finished_ones(tmp_path) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hsim", "run", str(NUT_SCENE), "--perception", "oracle", "--episodes", "5",
+         "--seed", "0", "--out", str(out), "--json"],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        summary_path = out / "summary.json"
+        if summary_path.exists() and json.loads(summary_path.read_text())["episodes"] == 2 \
+                and (out / "episode_2.mcap").exists():
+            break
+        time.sleep(0.2)
+    time.sleep(2.0)  # well into episode 3
+    proc.send_signal(signal.SIGINT)
+    _stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode != 0 and "Traceback" not in stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True and [e["seed"] for e in summary["episodes_list"]] == [0, 1]
+    for seed in (0, 1):
+        assert read_episode(out / f"episode_{seed}.mcap").outcome["interrupted"] is False
+    third = read_episode(out / "episode_2.mcap")
+    assert third.outcome["interrupted"] is True
