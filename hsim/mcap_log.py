@@ -90,6 +90,7 @@ TOPIC_JOINT_STATES = "/joint_states"
 TOPIC_DECISION = "/hsim/decision"
 TOPIC_EVENT = "/hsim/event"
 TOPIC_EPISODE = "/hsim/episode"
+TOPIC_LABEL = "/hsim/label"
 IMAGE_FORMATS = ("png", "jpeg")
 EPISODE_SCHEMA_VERSION = 1
 _EPS_S = 1e-9
@@ -128,6 +129,22 @@ DECISION_SCHEMA: dict[str, Any] = {
         },
     },
     "required": ["sub_task"],
+}
+
+LABEL_SCHEMA: dict[str, Any] = {
+    "title": "hsim.Label",
+    "type": "object",
+    "description": "Ground truth logged with a demonstration frame (same timestamp as the image), "
+                   "from which training labels are made: keypoint world poses, their visibility in the "
+                   "rendered segmentation, and the gripper actuation command.",
+    "properties": {
+        "camera": {"type": "string"},
+        "keypoint_names": {"type": "array", "items": {"type": "string"}},
+        "keypoints_world_m": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
+        "visible": {"type": "array", "items": {"type": "boolean"}},
+        "gripper_closed": {"type": "boolean", "description": "the gripper actuation command at this frame"},
+    },
+    "required": ["camera", "keypoint_names", "keypoints_world_m", "visible", "gripper_closed"],
 }
 
 EVENT_SCHEMA: dict[str, Any] = {
@@ -393,6 +410,7 @@ class EpisodeLogger:
         self._event = foxglove.Channel(TOPIC_EVENT, schema=EVENT_SCHEMA, context=self._ctx)
         self._episode = foxglove.Channel(TOPIC_EPISODE, schema=EPISODE_SCHEMA, context=self._ctx)
         self._camera_channels: dict[str, Any] = {}
+        self._label: foxglove.Channel | None = None  # created on first use (demonstrations only)
 
         self._closed = False
         self._wall_start = time.perf_counter()
@@ -617,6 +635,12 @@ class EpisodeLogger:
                                         background_color=Color(r=0.0, g=0.0, b=0.0, a=0.5)))
         self._camera(camera, "keypoints").log(ImageAnnotations(circles=circles, texts=texts), log_time=t_ns)
         self._logged(camera_topic(camera, "keypoints"), t_ns)
+
+    def log_label(self, t_s: float, label: Mapping[str, Any]) -> None:
+        """Log a demonstration frame's ground truth on ``/hsim/label`` (see ``LABEL_SCHEMA``)."""
+        if self._label is None:
+            self._label = foxglove.Channel(TOPIC_LABEL, schema=LABEL_SCHEMA, context=self._ctx)
+        self._log_json(self._label, TOPIC_LABEL, t_s, label)
 
     def log_event(self, t_s: float, event: Mapping[str, Any]) -> None:
         """Log a discrete event on ``/hsim/event``.

@@ -36,7 +36,7 @@ from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
 from hsim.errors import McapReadError, TruncatedMcap
-from hsim.mcap_log import TOPIC_DECISION, TOPIC_EPISODE, TOPIC_EVENT, WORLD_FRAME
+from hsim.mcap_log import TOPIC_DECISION, TOPIC_EPISODE, TOPIC_EVENT, TOPIC_LABEL, WORLD_FRAME
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -148,6 +148,14 @@ class DecisionRecord:
 
 
 @dataclass(frozen=True)
+class LabelRecord:
+    """One ``/hsim/label`` (demonstrations): keypoint world poses, visibility, gripper command."""
+
+    t_s: float
+    data: dict[str, Any]
+
+
+@dataclass(frozen=True)
 class EventRecord:
     """One ``/hsim/event``: ``kind`` and the whole message in ``data``."""
 
@@ -165,7 +173,7 @@ class EpisodeRecord:
 
 
 Record = Union[ImageRecord, DepthRecord, CalibrationRecord, TransformsRecord, JointStatesRecord,
-               DecisionRecord, EventRecord, EpisodeRecord]
+               DecisionRecord, EventRecord, EpisodeRecord, LabelRecord]
 
 
 @dataclass
@@ -199,6 +207,7 @@ class EpisodeLog:
     joint_states: list[JointStatesRecord] = field(default_factory=list)
     decisions: list[DecisionRecord] = field(default_factory=list)
     events: list[EventRecord] = field(default_factory=list)
+    labels: list[LabelRecord] = field(default_factory=list)
     outcome: dict[str, Any] | None = None
     truncated: bool = False
     message_count: int = 0
@@ -243,6 +252,8 @@ class EpisodeLog:
             self.decisions.append(rec)
         elif isinstance(rec, EventRecord):
             self.events.append(rec)
+        elif isinstance(rec, LabelRecord):
+            self.labels.append(rec)
         elif isinstance(rec, EpisodeRecord):
             self.outcome = rec.data
 
@@ -295,6 +306,8 @@ class _Decoders:
                     return EventRecord(t_s, str(data.get("kind", "")), data)
                 if topic == TOPIC_EPISODE:
                     return EpisodeRecord(t_s, data)
+                if topic == TOPIC_LABEL:
+                    return LabelRecord(t_s, data)
                 return None
             return json_record
         if channel.message_encoding != "protobuf" or schema is None:

@@ -66,6 +66,11 @@ class RunConfig:
         min_confidence: decisions below this make the runner look again.
         image_rate_hz: rate of the logged camera stream (decision frames are always logged).
         state_rate_hz: rate of /tf and /joint_states in the log.
+        demo_frame_rate_hz: when set (``hsim collect``), the camera stream runs at this
+            rate through the whole episode and every streamed frame also gets a
+            ``/hsim/label`` message: keypoint world poses, their visibility in the
+            rendered segmentation and the gripper command, from which training
+            labels are made.
     """
 
     scene: Path
@@ -82,6 +87,7 @@ class RunConfig:
     min_confidence: float = 0.5
     image_rate_hz: float = 2.0
     state_rate_hz: float = 50.0
+    demo_frame_rate_hz: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scene", Path(self.scene))
@@ -95,6 +101,10 @@ class RunConfig:
             raise InvalidConfig(f"seed must be >= 0, got {self.seed}")
         if not 0.0 <= self.min_confidence <= 1.0:
             raise InvalidConfig(f"min_confidence must be in [0, 1], got {self.min_confidence}")
+        if self.demo_frame_rate_hz is not None:
+            if not self.demo_frame_rate_hz > 0:
+                raise InvalidConfig(f"demo_frame_rate_hz must be positive, got {self.demo_frame_rate_hz}")
+            object.__setattr__(self, "image_rate_hz", float(self.demo_frame_rate_hz))
 
 
 @dataclass
@@ -224,6 +234,10 @@ class Episode:
         self.renderer = resources.renderer
         self.stats = EpisodeStats()
         self.logger = None
+        self._gripper_closed = False
+        self._last_close_t = 0.0
+        self._last_open_t = 0.0
+        self._expert_phase = 0
         self.target_world: np.ndarray | None = None
         self._free_bodies = [o.body for o in self.task.objects]
         self._static_bodies = [t for _o, t in self.task.success.pairs]
@@ -260,11 +274,20 @@ class Episode:
         over = float(np.max(np.maximum(self._q_lo - q, q - self._q_hi)))
         self.stats.joint_limit_violation_rad = max(self.stats.joint_limit_violation_rad, over)
         t = float(data.time)
+        closed = bool(data.ctrl[self.robot.gripper_actuator_ids[0]] < 0.5 * self.robot.open_ctrl[0])
+        if closed != self._gripper_closed:
+            self._gripper_closed = closed
+            if closed:
+                self._last_close_t = t
+            else:
+                self._last_open_t = t
         if self.logger is not None:
             if self.logger.due_state(t):
                 self._log_state()
             if self.logger.due_image(t):
                 self.logger.log_image(t, self.camera.name, self.renderer.rgb(data))
+                if self.config.demo_frame_rate_hz is not None:
+                    self._log_label(t)
         if t > self.task.time_limit_s:
             raise EpisodeTimeout(f"timeout: time limit {self.task.time_limit_s:.0f} s of simulated time reached")
         return True
@@ -304,6 +327,28 @@ class Episode:
         overlay = draw_overlay(obs.rgb, decision.keypoints_uv[idx] if idx else np.zeros((0, 2)), chosen,
                                heatmap=decision.heatmap)
         self.logger.log_overlay(t, self.camera.name, overlay)
+
+    def _log_label(self, t: float) -> None:
+        """Ground truth for a demonstration frame (same timestamp as its image)."""
+        from hsim.keypoints import keypoint_body_ids, keypoint_visibility
+
+        kp = keypoints_world(self.model, self.data, self.task)
+        uv, z = self.camera.project(kp)
+        seg = self.renderer.segmentation_body(self.data)
+        windows = np.array([k.visibility_window_px for k in self.task.keypoints])
+        visible = keypoint_visibility(uv, z, keypoint_body_ids(self.model, self.task), seg, windows)
+        self.logger.log_label(t, {"camera": self.camera.name, "keypoint_names": list(self.task.keypoint_names),
+                                  "keypoints_world_m": kp.tolist(), "visible": visible.tolist(),
+                                  "gripper_closed": self._gripper_closed})
+
+    def _expert_boundary(self, t: float) -> None:
+        """The expert finished a sub-task at ``t`` (a grasp that held, a release on the peg)."""
+        self._expert_phase += 1
+        self._event_at(t, "expert_phase", phase=self._expert_phase)
+
+    def _event_at(self, t: float, kind: str, **fields: Any) -> None:
+        if self.logger is not None:
+            self.logger.log_event(t, {"kind": kind, **fields})
 
     def _event(self, kind: str, **fields: Any) -> None:
         if self.logger is not None:
@@ -376,6 +421,7 @@ class Episode:
                 self._event("grasp", object=st.object, success=res.success, reason=res.failure)
                 if res.success and res.grasp is not None:
                     grasps[st.object] = res.grasp
+                    self._expert_boundary(self._last_close_t)
                     continue
                 if res.failure_kind == "GraspFailed":
                     grasp_failures += 1
@@ -400,6 +446,7 @@ class Episode:
             if not res.success:
                 failure = f"place failed: {res.failure}"
                 break
+            self._expert_boundary(self._last_open_t)
             park = self.park()
             if not park.success:
                 failure = f"park failed: {park.failure}"
