@@ -118,8 +118,11 @@ class PrimitiveConfig:
 
     Attributes:
         approach_height_m: pre-grasp height of the grip site above the grasp point.
-        grasp_height_m: grip site height above the handle keypoint when closing
-            (the fingertips reach ~9 mm below the Panda's grip site).
+        grasp_height_m: grip site height above the object's keypoint height (the mean of the
+            handle and centre keypoints' z, which lie on one flat object) when closing.
+        fingertip_depth_m: how far the fingertips reach below the grip site (~9 mm on the
+            Panda gripper); with a workspace, the grasp is kept ``fingertip_depth_m + 2 mm``
+            above its floor (the table) whatever the perceived height.
         lift_height_m: grip site height above the grasp point after lifting.
         close_s / open_s: time the arm holds still while the fingers close / open.
         peg_clearance_m: nut centre height above the peg-top keypoint before descending.
@@ -132,6 +135,7 @@ class PrimitiveConfig:
 
     approach_height_m: float = 0.10
     grasp_height_m: float = 0.004
+    fingertip_depth_m: float = 0.0092
     lift_height_m: float = 0.17
     close_s: float = 0.5
     open_s: float = 0.3
@@ -148,7 +152,7 @@ class PrimitiveConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InvalidConfig(f"PrimitiveConfig.{name} must be a positive number, got {v!r}")
-        for name in ("grasp_height_m", "release_depth_m", "place_handle_yaw_world_rad", "q7_margin_rad"):
+        for name in ("grasp_height_m", "fingertip_depth_m", "release_depth_m", "place_handle_yaw_world_rad", "q7_margin_rad"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise InvalidConfig(f"PrimitiveConfig.{name} must be a finite number, got {v!r}")
@@ -375,7 +379,10 @@ class MotionPrimitives:
                     f"are closer than {cfg.min_handle_distance_m} m: no handle direction"
                 )
             p_grasp, u = grasp_point_world_m(handle, center, grasp_offset_m)
-            p_grasp[2] = handle[2] + cfg.grasp_height_m
+            p_grasp[2] = 0.5 * (handle[2] + center[2]) + cfg.grasp_height_m
+            if self.ik.workspace is not None:
+                self.ik.workspace.check(p_grasp)
+                p_grasp[2] = max(p_grasp[2], self.ik.workspace.min_z_world_m + cfg.fingertip_depth_m + 0.002)
             p_pre = p_grasp + np.array([0.0, 0.0, cfg.approach_height_m])
             p_lift = p_grasp + np.array([0.0, 0.0, cfg.lift_height_m])
             if self.ik.workspace is not None:
