@@ -121,6 +121,8 @@ class SeaNetConfig:
         subpixel_radius: None = integer argmax (paper); else soft-argmax window radius.
         classify: False gives the plain multi-output pick network (ch. 3):
             no head, the labelled channel is read out, class loss off.
+        head_lr_scale: the classification head's learning rate relative to the
+            hourglass's (1 = one learning rate, as in the paper).
     """
 
     num_keypoints: int = 2
@@ -131,8 +133,11 @@ class SeaNetConfig:
     target_sigma_px: float | None = None
     subpixel_radius: int | None = None
     classify: bool = True
+    head_lr_scale: float = 1.0
 
     def __post_init__(self) -> None:
+        if not self.head_lr_scale > 0:
+            raise ValueError(f"head_lr_scale must be > 0, got {self.head_lr_scale}")
         if self.num_keypoints < 1:
             raise ValueError(f"num_keypoints must be >= 1, got {self.num_keypoints}")
         if self.pooling not in ("avg", "max"):
@@ -161,6 +166,11 @@ class SeaNet(nn.Module):
         logits, z = self.hourglass.forward_features(images)
         pooled = z.mean((2, 3)) if self.config.pooling == "avg" else z.amax((2, 3))
         return logits, self.classifier(pooled)
+
+    def optimizer_groups(self, lr: float) -> list[dict]:
+        """Adam parameter groups: the hourglass at ``lr``, the head at ``lr * head_lr_scale``."""
+        return [{"params": list(self.hourglass.parameters()), "lr": lr},
+                {"params": list(self.classifier.parameters()), "lr": lr * self.config.head_lr_scale}]
 
     def loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
         logits, class_logits = self(batch.images)

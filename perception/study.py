@@ -93,6 +93,7 @@ class StudyPreset:
     pooling: str = "avg"
     transporter_all_stages: bool = True
     sequential_steps: int = 0
+    head_lr_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.name not in PRESETS_NAMES:
@@ -108,7 +109,8 @@ def preset(name: str) -> StudyPreset:
         return StudyPreset("thesis", (224, 224), 1.0, 1.0, 75, 0, 0, 8, 1e-4, False, None, None, 0, None, True)
     if name == "cpu":
         return StudyPreset("cpu", (112, 112), 0.25, 0.25, 1, 300, 300, 8, 1e-3, True, None, 1, 0, 1, True,
-                           pooling="max", transporter_all_stages=False, sequential_steps=1000)
+                           pooling="max", transporter_all_stages=False, sequential_steps=600,
+                           head_lr_scale=10.0)
     raise ValueError(f"unknown preset {name!r}; choose one of {PRESETS_NAMES}")
 
 
@@ -154,7 +156,8 @@ def _build(model: str, k: int, p: StudyPreset):
                                       YoloConfig, YoloDetector)
     from perception.sea_net import SeaNet, SeaNetConfig
     if model == "sea_net":
-        return SeaNet(SeaNetConfig(k, p.width, False, p.pooling, 1.0, p.target_sigma_px, p.subpixel_radius))
+        return SeaNet(SeaNetConfig(k, p.width, False, p.pooling, 1.0, p.target_sigma_px, p.subpixel_radius,
+                                   head_lr_scale=p.head_lr_scale))
     if model == "transporter":
         return TransporterPickNet(TransporterConfig(k, p.width, False, p.target_sigma_px, p.subpixel_radius))
     if model == "regression":

@@ -195,7 +195,8 @@ def train_model(model: torch.nn.Module, train_set: KeypointDataset | KeypointDat
     if config.channels_last:
         model.to(memory_format=torch.channels_last)
     step_fn = torch.compile(model.loss) if config.compile else model.loss
-    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+    groups = model.optimizer_groups(config.lr) if hasattr(model, "optimizer_groups") else model.parameters()
+    opt = torch.optim.Adam(groups, lr=config.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, steps)) if config.cosine else None
     model.train()
     losses: list[float] = []

@@ -130,3 +130,13 @@ def test_resnet50_has_the_paper_block_layout():
     assert net.backbone.out_channels == 2048
     convs = sum(isinstance(m, torch.nn.Conv2d) for m in net.backbone.modules())
     assert convs == 1 + 3 * 16 + 4  # stem + 3 per bottleneck + 4 projections
+
+
+def test_head_learning_rate_groups():
+    net = SeaNet(SeaNetConfig(2, width=W, head_lr_scale=10.0))
+    groups = net.optimizer_groups(1e-3)
+    assert [g["lr"] for g in groups] == [1e-3, 1e-2]
+    n_params = sum(p.numel() for g in groups for p in g["params"])
+    assert n_params == sum(p.numel() for p in net.parameters())
+    with pytest.raises(ValueError, match="0.0"):
+        SeaNetConfig(head_lr_scale=0.0)
