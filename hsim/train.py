@@ -1,0 +1,103 @@
+"""``hsim train``: SEA Net from self-labelled demonstrations, checkpoint with its provenance."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hsim import __version__
+from hsim.errors import HsimError
+from hsim.labelling import DEFAULT_WINDOW_S, demo_files, label_demo, label_report, to_dataset
+from hsim.scene import load
+from hsim.seanet_policy import task_meta
+
+VAL_FRACTION = 0.2
+
+
+def train_from_demos(scene_path: Path, demos_dir: Path, out_path: Path, config: Any = None,
+                     max_demos: int | None = None, window_s: float = DEFAULT_WINDOW_S,
+                     progress: bool = True) -> dict[str, Any]:
+    """Label ``demos_dir``, hold out the last 20% of demonstrations, train, write the checkpoint.
+
+    Returns a report: label agreement, frame counts, validation metrics per
+    epoch and of the kept model, wall times.
+    """
+    from perception.task_training import TaskTrainConfig, train_on_task
+    from perception.training import save_checkpoint
+
+    config = config or TaskTrainConfig(progress=progress)
+    t0 = time.perf_counter()
+    scene = load(scene_path)
+    task = scene.task
+    files = demo_files(demos_dir)
+    demos = []
+    iterator = files
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(files, desc="label demonstrations", unit="demo", leave=False)
+    for f in iterator:
+        d = label_demo(f, task, window_s)
+        if d.success:
+            demos.append(d)
+    if max_demos is not None:
+        demos = demos[:max_demos]
+    if len(demos) < 2:
+        raise HsimError(f"{demos_dir}: need at least 2 successful demonstrations to train and validate, found {len(demos)}")
+    n_val = max(1, int(round(VAL_FRACTION * len(demos))))
+    train_demos, val_demos = demos[:-n_val], demos[-n_val:]
+    labelling_s = time.perf_counter() - t0
+    train_set, val_set = to_dataset(train_demos, task), to_dataset(val_demos, task)
+    subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
+    result = train_on_task(train_set, val_set, subtask_keypoints, config)
+    meta = {
+        **task_meta(task),
+        "scene": str(scene_path),
+        "hsim_version": __version__,
+        "train_seeds": [d.seed for d in train_demos],
+        "val_seeds": [d.seed for d in val_demos],
+        "train_frames": len(train_set),
+        "val_frames": len(val_set),
+        "train_config": asdict(config),
+        "val_metrics": result.best.as_dict() if result.best else None,
+        "best_epoch": result.best_epoch,
+        "labelling": label_report(demos),
+    }
+    save_checkpoint(out_path, result.model, meta)
+    report = {
+        "checkpoint": str(out_path),
+        "checkpoint_mb": round(out_path.stat().st_size / 1e6, 2),
+        "demonstrations": len(demos),
+        "train_demos": len(train_demos),
+        "val_demos": len(val_demos),
+        "labelling": meta["labelling"],
+        "history": result.history,
+        "best_epoch": result.best_epoch,
+        "stopped_early": result.stopped_early,
+        "val_metrics": meta["val_metrics"],
+        "labelling_s": round(labelling_s, 1),
+        "training_s": round(result.wall_s, 1),
+        "total_s": round(time.perf_counter() - t0, 1),
+    }
+    report_path = out_path.with_suffix(".report.json")
+    report_path.write_text(json.dumps(report, indent=2, default=float))
+    return report
+
+
+def format_train_report(report: dict[str, Any]) -> str:
+    m = report["val_metrics"] or {}
+    lab = report["labelling"]
+    heads = ", ".join(f"{100 * h:.0f}%" for h in m.get("per_head_strict", []))
+    return "\n".join([
+        f"wrote {report['checkpoint']} ({report['checkpoint_mb']} MB), best epoch {report['best_epoch']}",
+        f"demonstrations: {report['train_demos']} train, {report['val_demos']} validation; "
+        f"{lab['frames']} frames; segmentation agrees with the expert on {100 * lab['segmentation_agreement']:.2f}% of frames",
+        f"validation: overall {100 * m.get('overall_strict', np.nan):.1f}% at 2 px, {100 * m.get('overall_lenient', np.nan):.1f}% at 20 px, "
+        f"classification {100 * m.get('classification', np.nan):.1f}%; per head at 2 px: {heads}",
+        f"time: labelling {report['labelling_s']} s, training {report['training_s']} s",
+    ])

@@ -1,0 +1,81 @@
+"""SEA Net behind the perception interface: one frame in, one decision out.
+
+The classification head picks the next sub-task (or done); every keypoint
+channel's image-wide softmax gives that keypoint's pixel (soft-argmax around
+the peak). The decision's confidence is the class probability; a keypoint
+channel whose peak window holds little probability mass marks its keypoint
+as unknown (NaN), so the runner looks again instead of acting on it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from perception.policy import DONE, Decision, Observation
+from perception.sea_net import SeaNet, argmax_uv
+from perception.training import _to_tensor
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Attributes:
+        min_keypoint_mass: a needed keypoint whose read-out window holds less
+            softmax mass than this is reported as unknown.
+        num_threads: torch threads for inference.
+    """
+
+    min_keypoint_mass: float = 0.05
+    num_threads: int = 2
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.min_keypoint_mass <= 1.0:
+            raise ValueError(f"min_keypoint_mass must be in [0, 1], got {self.min_keypoint_mass}")
+
+
+class SeaNetPolicy:
+    """A trained SEA Net deciding sub-tasks and keypoint pixels.
+
+    Args:
+        model: the network (eval mode).
+        subtask_names: the task's sub-tasks, class order (class S is done).
+        subtask_keypoints: keypoint indices each sub-task uses.
+        image_hw: (H, W) the network expects (the camera's resolution).
+    """
+
+    name = "seanet"
+
+    def __init__(self, model: SeaNet, subtask_names: list[str], subtask_keypoints: list[list[int]],
+                 image_hw: tuple[int, int], config: PolicyConfig = PolicyConfig(),
+                 checkpoint_path: str | None = None) -> None:
+        self.model = model.eval()
+        self.subtask_names = list(subtask_names)
+        self.subtask_keypoints = [list(k) for k in subtask_keypoints]
+        self.image_hw = tuple(image_hw)
+        self.config = config
+        self.checkpoint_path = checkpoint_path
+        torch.set_num_threads(config.num_threads)
+
+    @torch.no_grad()
+    def decide(self, observation: Observation) -> Decision:
+        rgb = observation.rgb
+        if rgb.shape[:2] != self.image_hw:
+            raise ValueError(f"frame is {rgb.shape[:2]} but the network was trained on {self.image_hw} images")
+        logits, class_logits = self.model(_to_tensor(rgb[None], False))
+        n_cls = len(self.subtask_names) + 1
+        probs = F.softmax(class_logits[0, :n_cls].float(), -1).numpy()
+        uv, mass = argmax_uv(logits, self.model.config.subpixel_radius)
+        uv, mass = uv[0].numpy().astype(np.float64), mass[0].numpy().astype(np.float64)
+        c = int(probs.argmax())
+        known = mass >= self.config.min_keypoint_mass
+        uv = np.where(known[:, None], uv, np.nan)
+        if c == len(self.subtask_names):
+            return Decision(subtask=None, subtask_name=DONE, keypoints_uv=uv, keypoint_confidence=mass,
+                            confidence=float(probs[c]), class_probs=probs)
+        channel = self.subtask_keypoints[c][0]
+        heatmap = F.softmax(logits[0, channel].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
+        return Decision(subtask=c, subtask_name=self.subtask_names[c], keypoints_uv=uv, keypoint_confidence=mass,
+                        confidence=float(probs[c]), class_probs=probs, heatmap=heatmap)

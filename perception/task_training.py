@@ -1,0 +1,220 @@
+"""Training SEA Net on a robot task's self-labelled demonstrations.
+
+The thesis's SEA Net has one output channel per keypoint and a
+classification head that says which sub-task comes next. Here the channels
+are the task's keypoints (nut handle, nut centre, peg top, ...) and the
+classes are the task's sub-tasks plus "done"; the head keeps one output per
+channel (as :class:`~perception.sea_net.SeaNet` builds it) and classes index
+its first ``S + 1`` outputs, so ``S + 1 <= K`` is required.
+
+Everything here is torch and numpy on a :class:`KeypointDataset`; the
+simulator never appears.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from perception.keypoint_data import KeypointDataset
+from perception.metrics import SIGMA_LENIENT_PX, SIGMA_STRICT_PX, keypoint_similarity
+from perception.sea_net import Batch, SeaNet, SeaNetConfig, argmax_uv
+from perception.training import _to_tensor
+
+GAMMA = 0.5
+
+
+@dataclass(frozen=True)
+class TaskTrainConfig:
+    """Hyper-parameters of SEA Net training on demonstrations.
+
+    Attributes:
+        width: hourglass width multiplier (0.25: 16..128 filters, sized for two CPU cores).
+        epochs: most passes over the training frames.
+        patience: stop after this many epochs without a better validation score.
+        batch_size / lr: Adam settings.
+        target_sigma_px: Gaussian pixel targets (None: the thesis's one-hot).
+        subpixel_radius: soft-argmax read-out window (None: integer argmax, the thesis's).
+        num_threads: torch threads.
+        seed: initialisation and batch order.
+        progress: tqdm bars.
+    """
+
+    width: float = 0.25
+    epochs: int = 12
+    patience: int = 3
+    batch_size: int = 16
+    lr: float = 1e-3
+    target_sigma_px: float | None = 1.0
+    subpixel_radius: int | None = 2
+    num_threads: int | None = None
+    seed: int = 0
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.width > 0:
+            raise ValueError(f"width must be > 0, got {self.width}")
+        if self.epochs < 1 or self.patience < 1 or self.batch_size < 1:
+            raise ValueError(f"epochs, patience and batch_size must be >= 1, got {self.epochs}, {self.patience}, {self.batch_size}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+
+
+@dataclass
+class TaskMetrics:
+    """Offline accuracy on demonstration frames (the thesis's Table 6.2 protocol).
+
+    Attributes:
+        overall_strict / overall_lenient: frames whose class is right and, for a
+            sub-task, every keypoint it uses lies within the OKS threshold
+            (sigma 2 px / 20 px, gamma 0.5); evaluated on frames where those
+            keypoints are visible.
+        classification: class accuracy over all frames.
+        per_head_strict: OKS accuracy (sigma 2 px) of each keypoint channel on
+            the frames where it is visible.
+        median_error_px: median pixel error of each channel (visible frames).
+        frames: frames evaluated.
+    """
+
+    overall_strict: float
+    overall_lenient: float
+    classification: float
+    per_head_strict: list[float]
+    median_error_px: list[float]
+    frames: int
+
+    def as_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items()}
+
+
+def build_task_model(num_keypoints: int, config: TaskTrainConfig) -> SeaNet:
+    return SeaNet(SeaNetConfig(num_keypoints=num_keypoints, width=config.width,
+                               target_sigma_px=config.target_sigma_px, subpixel_radius=config.subpixel_radius))
+
+
+@torch.no_grad()
+def predict_frames(model: SeaNet, images_rgb: np.ndarray, num_classes: int, batch_size: int = 32
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Returns class probabilities (N, C), every channel's pixel (N, K, 2), and its window mass (N, K)."""
+    model.eval()
+    probs, uvs, masses = [], [], []
+    for b in range(0, len(images_rgb), batch_size):
+        logits, class_logits = model(_to_tensor(images_rgb[b:b + batch_size], False))
+        uv, mass = argmax_uv(logits, model.config.subpixel_radius)
+        probs.append(F.softmax(class_logits[:, :num_classes].float(), -1).numpy())
+        uvs.append(uv.numpy())
+        masses.append(mass.numpy())
+    return np.concatenate(probs), np.concatenate(uvs), np.concatenate(masses)
+
+
+def task_metrics(class_probs: np.ndarray, channel_uv: np.ndarray, data: KeypointDataset,
+                 subtask_keypoints: list[list[int]]) -> TaskMetrics:
+    """The thesis's metrics for a task with sub-tasks ``subtask_keypoints`` (keypoint indices each uses)."""
+    pred = class_probs.argmax(1)
+    labels = data.labels
+    done = len(subtask_keypoints)
+    ks_s = keypoint_similarity(channel_uv, data.keypoints_uv, SIGMA_STRICT_PX)  # (N, K)
+    ks_l = keypoint_similarity(channel_uv, data.keypoints_uv, SIGMA_LENIENT_PX)
+    ok_s, ok_l, counted = [], [], []
+    for i, c in enumerate(labels):
+        if c == done:
+            counted.append(True)
+            ok_s.append(pred[i] == done)
+            ok_l.append(pred[i] == done)
+            continue
+        kps = subtask_keypoints[c]
+        if not data.visible[i, kps].all():
+            counted.append(False)
+            continue
+        counted.append(True)
+        ok_s.append(pred[i] == c and bool((ks_s[i, kps] > GAMMA).all()))
+        ok_l.append(pred[i] == c and bool((ks_l[i, kps] > GAMMA).all()))
+    heads, med = [], []
+    for j in range(data.keypoints_uv.shape[1]):
+        m = data.visible[:, j]
+        heads.append(float((ks_s[m, j] > GAMMA).mean()) if m.any() else float("nan"))
+        err = np.linalg.norm(channel_uv[m, j] - data.keypoints_uv[m, j], axis=-1)
+        med.append(float(np.median(err)) if m.any() else float("nan"))
+    return TaskMetrics(overall_strict=float(np.mean(ok_s)), overall_lenient=float(np.mean(ok_l)),
+                       classification=float((pred == labels).mean()), per_head_strict=heads,
+                       median_error_px=med, frames=int(sum(counted)))
+
+
+@dataclass
+class TaskTrainResult:
+    model: SeaNet
+    history: list[dict] = field(default_factory=list)
+    best_epoch: int = 0
+    best: TaskMetrics | None = None
+    wall_s: float = 0.0
+    stopped_early: bool = False
+
+
+def train_on_task(train: KeypointDataset, val: KeypointDataset, subtask_keypoints: list[list[int]],
+                  config: TaskTrainConfig = TaskTrainConfig()) -> TaskTrainResult:
+    """Train SEA Net with per-epoch validation and early stopping on the strict overall accuracy."""
+    num_classes = len(subtask_keypoints) + 1
+    k = train.keypoints_uv.shape[1]
+    if num_classes > k:
+        raise ValueError(f"{num_classes} classes need at least as many keypoint channels, got {k}")
+    if config.num_threads is not None:
+        torch.set_num_threads(config.num_threads)
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    model = build_task_model(k, config)
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+    per_epoch = math.ceil(len(train) / config.batch_size)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, per_epoch * config.epochs)
+    result = TaskTrainResult(model=model)
+    best_score, best_state, since_best = -1.0, None, 0
+    t0 = time.perf_counter()
+    bar = None
+    if config.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=per_epoch * config.epochs, desc="train SEA Net", unit="step", dynamic_ncols=True)
+    kps_all = train.keypoints_uv.astype(np.float32)
+    for epoch in range(config.epochs):
+        model.train()
+        order = rng.permutation(len(train))
+        total = 0.0
+        for b in range(per_epoch):
+            idx = np.sort(order[b * config.batch_size:(b + 1) * config.batch_size])
+            batch = Batch(_to_tensor(train.images_rgb[idx], False), torch.from_numpy(kps_all[idx]),
+                          torch.from_numpy(train.labels[idx]), torch.from_numpy(train.visible[idx]))
+            loss, _parts = model.loss(batch)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            total += float(loss.detach()) * len(idx)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(epoch=epoch + 1, loss=f"{float(loss.detach()):.3f}")
+        probs, uv, _mass = predict_frames(model, val.images_rgb, num_classes)
+        m = task_metrics(probs, uv, val, subtask_keypoints)
+        result.history.append({"epoch": epoch + 1, "train_loss": total / len(train), **m.as_dict()})
+        if bar is not None:
+            bar.write(f"epoch {epoch + 1}: loss {total / len(train):.3f}  val overall@2px {100 * m.overall_strict:.1f}%  "
+                      f"class {100 * m.classification:.1f}%")
+        if m.overall_strict > best_score:
+            best_score, best_state, since_best = m.overall_strict, copy.deepcopy(model.state_dict()), 0
+            result.best_epoch, result.best = epoch + 1, m
+        else:
+            since_best += 1
+            if since_best >= config.patience:
+                result.stopped_early = True
+                break
+    if bar is not None:
+        bar.close()
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    model.eval()
+    result.wall_s = time.perf_counter() - t0
+    return result

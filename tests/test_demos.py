@@ -1,0 +1,106 @@
+"""Demonstrations: collection, self-labelling from the log, checkpoints for the right task."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from hsim.collect import collect_demos
+from hsim.errors import CheckpointError, InvalidConfig
+from hsim.labelling import label_demo, to_dataset
+from hsim.scene import load
+from hsim.seanet_policy import check_meta, load_for_task, task_meta
+
+from .conftest import NUT_SCENE, REPO
+
+
+@pytest.fixture(scope="module")
+def demo_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demos")
+    summary = collect_demos(NUT_SCENE, episodes=1, seed=3, out_dir=out, frame_rate_hz=4.0, progress=False)
+    assert summary["successes"] == 1
+    return out
+
+
+@pytest.mark.slow
+def test_labels_from_the_log_alone(demo_dir) -> None:
+    scene = load(NUT_SCENE)
+    demo = label_demo(demo_dir / "episode_3.mcap", scene.task)
+    n = len(demo.labels)
+    assert n >= 60  # ~4 frames per simulated second over ~22 s
+    # classes go through every sub-task in order and end with done
+    assert list(np.unique(demo.labels)) == [0, 1, 2, 3, 4]
+    assert np.all(np.diff(demo.labels) >= 0)
+    # the gripper-state segmentation agrees with the expert's own phases
+    assert np.mean(demo.labels == demo.expert_phase) >= 0.99
+    # keypoints of the nuts resting on the table at the start project where a fresh reset projects them
+    data = mujoco.MjData(scene.model)
+    scene.reset(data, 3)
+    from hsim.keypoints import keypoints_world
+
+    uv, _ = scene.camera_model(data).project(keypoints_world(scene.model, data, scene.task))
+    first = demo.visible[0]
+    np.testing.assert_allclose(demo.keypoints_uv[0][first], uv[first], atol=0.5)  # the arm barely moved yet
+    ds = to_dataset([demo], scene.task)
+    assert ds.images_rgb.shape == (n, 128, 128, 3) and ds.visible.mean() > 0.8
+
+
+def test_collect_refuses_evaluation_seeds(tmp_path) -> None:
+    with pytest.raises(InvalidConfig, match="evaluation seeds"):
+        collect_demos(NUT_SCENE, episodes=5, seed=9998, out_dir=tmp_path, progress=False)
+
+
+def _tiny_checkpoint(path, meta):
+    from perception.task_training import TaskTrainConfig, build_task_model
+    from perception.training import save_checkpoint
+
+    model = build_task_model(6, TaskTrainConfig(width=0.125))
+    return save_checkpoint(path, model, meta)
+
+
+def test_checkpoint_for_another_task_is_refused(tmp_path) -> None:
+    task = load(NUT_SCENE).task
+    good = _tiny_checkpoint(tmp_path / "good.pt", task_meta(task))
+    model, meta, _ = load_for_task(good, task)
+    assert meta["keypoints"] == list(task.keypoint_names)
+    other = dict(task_meta(task), task="pick_place_can")
+    bad = _tiny_checkpoint(tmp_path / "bad.pt", other)
+    with pytest.raises(CheckpointError, match="pick_place_can"):
+        load_for_task(bad, task)
+    with pytest.raises(CheckpointError, match="keypoints"):
+        check_meta(dict(task_meta(task), keypoints=["a"]), task, good)
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError):
+        load_for_task(tmp_path / "junk.pt", task)
+
+
+def test_cli_wrong_checkpoint_is_one_line(tmp_path) -> None:
+    task = load(NUT_SCENE).task
+    bad = _tiny_checkpoint(tmp_path / "bad.pt", dict(task_meta(task), task="pick_place_can"))
+    proc = subprocess.run([sys.executable, "-m", "hsim", "run", str(NUT_SCENE), "--episodes", "1",
+                           "--checkpoint", str(bad), "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "pick_place_can" in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_sea_net_policy_decides_in_pixels(tmp_path) -> None:
+    """A (untrained) checkpoint behind the interface: shapes, class probabilities, NaN for weak keypoints."""
+    from hsim.seanet_policy import SeaNetPolicy
+    from perception.policy import Observation
+
+    task = load(NUT_SCENE).task
+    path = _tiny_checkpoint(tmp_path / "tiny.pt", task_meta(task))
+    policy = SeaNetPolicy.from_checkpoint(path, task)
+    obs = Observation(rgb=np.zeros((128, 128, 3), np.uint8), depth_m=np.ones((128, 128), np.float32), time_s=0.0)
+    d = policy.decide(obs)
+    assert d.keypoints_uv.shape == (6, 2) and d.class_probs.shape == (5,)
+    assert abs(d.class_probs.sum() - 1) < 1e-5 and 0 <= d.confidence <= 1
+    with pytest.raises(ValueError, match="trained on"):
+        policy.decide(Observation(rgb=np.zeros((64, 64, 3), np.uint8), depth_m=np.ones((64, 64)), time_s=0.0))
