@@ -248,6 +248,10 @@ class MotionPrimitives:
                 f"trajectory rate {self.trajectory_config.rate_hz} Hz differs from the tracker's "
                 f"{self.tracker.config.rate_hz} Hz"
             )
+        if self.trajectory_config.dofs != robot.n_arm:
+            raise InvalidConfig(
+                f"trajectory limits are for {self.trajectory_config.dofs} joints, the arm has {robot.n_arm}"
+            )
         self.grasp_config = grasp_config or GraspCheckConfig()
         data = mujoco.MjData(robot.model)
         mujoco.mj_kinematics(robot.model, data)
