@@ -16,7 +16,7 @@ def _handler(args: argparse.Namespace) -> int:
     config = TaskTrainConfig(width=args.width, epochs=args.epochs, patience=args.patience, batch_size=args.batch_size,
                              lr=args.lr, seed=args.seed, num_threads=args.threads, progress=not args.json)
     report = train_from_demos(args.scene, args.demos, args.out, config, max_demos=args.max_demos,
-                              progress=not args.json)
+                              frame_stride=args.frame_stride, progress=not args.json)
     if args.json:
         sys.stdout.write(json.dumps(report, indent=2, default=float) + "\n")
     else:
@@ -37,8 +37,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--demos", type=Path, default=Path("runs/demos"), help="folder written by hsim collect")
     p.add_argument("--out", type=Path, default=Path("runs/seanet.pt"), help="checkpoint to write")
     p.add_argument("--max-demos", type=int, default=None, help="use only the first N successful demonstrations")
+    p.add_argument("--frame-stride", type=int, default=2,
+                   help="train on every n-th frame of each demonstration (default 2; validation uses all)")
     p.add_argument("--width", type=float, default=0.25, help="hourglass width multiplier (default 0.25)")
-    p.add_argument("--epochs", type=int, default=12)
+    p.add_argument("--epochs", type=int, default=8)
     p.add_argument("--patience", type=int, default=3, help="early stopping patience in epochs")
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--lr", type=float, default=1e-3)

@@ -21,7 +21,7 @@ VAL_FRACTION = 0.2
 
 def train_from_demos(scene_path: Path, demos_dir: Path, out_path: Path, config: Any = None,
                      max_demos: int | None = None, window_s: float = DEFAULT_WINDOW_S,
-                     progress: bool = True) -> dict[str, Any]:
+                     frame_stride: int = 1, progress: bool = True) -> dict[str, Any]:
     """Label ``demos_dir``, hold out the last 20% of demonstrations, train, write the checkpoint.
 
     Returns a report: label agreement, frame counts, validation metrics per
@@ -52,7 +52,15 @@ def train_from_demos(scene_path: Path, demos_dir: Path, out_path: Path, config: 
     n_val = max(1, int(round(VAL_FRACTION * len(demos))))
     train_demos, val_demos = demos[:-n_val], demos[-n_val:]
     labelling_s = time.perf_counter() - t0
+    if frame_stride < 1:
+        raise HsimError(f"frame stride must be >= 1, got {frame_stride}")
     train_set, val_set = to_dataset(train_demos, task), to_dataset(val_demos, task)
+    if frame_stride > 1:  # neighbouring frames are near duplicates; validation keeps every frame
+        from perception.keypoint_data import KeypointDataset
+
+        keep = np.arange(0, len(train_set), frame_stride)
+        train_set = KeypointDataset(train_set.images_rgb[keep], train_set.keypoints_uv[keep], train_set.labels[keep],
+                                    train_set.visible[keep], train_set.groups[keep], train_set.keypoint_names)
     subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
     result = train_on_task(train_set, val_set, subtask_keypoints, config)
     meta = {
@@ -62,6 +70,7 @@ def train_from_demos(scene_path: Path, demos_dir: Path, out_path: Path, config: 
         "train_seeds": [d.seed for d in train_demos],
         "val_seeds": [d.seed for d in val_demos],
         "train_frames": len(train_set),
+        "frame_stride": frame_stride,
         "val_frames": len(val_set),
         "train_config": asdict(config),
         "val_metrics": result.best.as_dict() if result.best else None,

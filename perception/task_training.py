@@ -47,7 +47,7 @@ class TaskTrainConfig:
     """
 
     width: float = 0.25
-    epochs: int = 12
+    epochs: int = 8
     patience: int = 3
     batch_size: int = 16
     lr: float = 1e-3
