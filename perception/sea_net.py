@@ -123,6 +123,11 @@ class SeaNetConfig:
             no head, the labelled channel is read out, class loss off.
         head_lr_scale: the classification head's learning rate relative to the
             hourglass's (1 = one learning rate, as in the paper).
+        head_norm: batch-normalise the pooled features before the fully
+            connected layer (off in the paper). Max- or average-pooled
+            bottleneck features vary little from image to image (measured: a
+            spread across a batch ~5 % of their mean early in training), so
+            without it the class head learns slowly.
     """
 
     num_keypoints: int = 2
@@ -134,6 +139,7 @@ class SeaNetConfig:
     subpixel_radius: int | None = None
     classify: bool = True
     head_lr_scale: float = 1.0
+    head_norm: bool = False
 
     def __post_init__(self) -> None:
         if not self.head_lr_scale > 0:
@@ -160,17 +166,20 @@ class SeaNet(nn.Module):
         super().__init__()
         self.config = config
         self.hourglass = ResNet43Hourglass(BackboneConfig(config.num_keypoints, config.width, config.batchnorm))
-        self.classifier = nn.Linear(self.hourglass.bottleneck_channels, config.num_keypoints)
+        c = self.hourglass.bottleneck_channels
+        self.head_norm = nn.BatchNorm1d(c) if config.head_norm else nn.Identity()
+        self.classifier = nn.Linear(c, config.num_keypoints)
 
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         logits, z = self.hourglass.forward_features(images)
         pooled = z.mean((2, 3)) if self.config.pooling == "avg" else z.amax((2, 3))
-        return logits, self.classifier(pooled)
+        return logits, self.classifier(self.head_norm(pooled))
 
     def optimizer_groups(self, lr: float) -> list[dict]:
         """Adam parameter groups: the hourglass at ``lr``, the head at ``lr * head_lr_scale``."""
         return [{"params": list(self.hourglass.parameters()), "lr": lr},
-                {"params": list(self.classifier.parameters()), "lr": lr * self.config.head_lr_scale}]
+                {"params": list(self.classifier.parameters()) + list(self.head_norm.parameters()),
+                 "lr": lr * self.config.head_lr_scale}]
 
     def loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
         logits, class_logits = self(batch.images)

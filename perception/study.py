@@ -94,6 +94,7 @@ class StudyPreset:
     transporter_all_stages: bool = True
     sequential_steps: int = 0
     head_lr_scale: float = 1.0
+    head_norm: bool = False
 
     def __post_init__(self) -> None:
         if self.name not in PRESETS_NAMES:
@@ -109,8 +110,8 @@ def preset(name: str) -> StudyPreset:
         return StudyPreset("thesis", (224, 224), 1.0, 1.0, 75, 0, 0, 8, 1e-4, False, None, None, 0, None, True)
     if name == "cpu":
         return StudyPreset("cpu", (112, 112), 0.25, 0.25, 1, 300, 300, 8, 1e-3, True, None, 1, 0, 1, True,
-                           pooling="max", transporter_all_stages=False, sequential_steps=600,
-                           head_lr_scale=10.0)
+                           pooling="avg", transporter_all_stages=False, sequential_steps=600,
+                           head_norm=True)
     raise ValueError(f"unknown preset {name!r}; choose one of {PRESETS_NAMES}")
 
 
@@ -157,7 +158,7 @@ def _build(model: str, k: int, p: StudyPreset):
     from perception.sea_net import SeaNet, SeaNetConfig
     if model == "sea_net":
         return SeaNet(SeaNetConfig(k, p.width, False, p.pooling, 1.0, p.target_sigma_px, p.subpixel_radius,
-                                   head_lr_scale=p.head_lr_scale))
+                                   head_lr_scale=p.head_lr_scale, head_norm=p.head_norm))
     if model == "transporter":
         return TransporterPickNet(TransporterConfig(k, p.width, False, p.target_sigma_px, p.subpixel_radius))
     if model == "regression":

@@ -140,3 +140,13 @@ def test_head_learning_rate_groups():
     assert n_params == sum(p.numel() for p in net.parameters())
     with pytest.raises(ValueError, match="0.0"):
         SeaNetConfig(head_lr_scale=0.0)
+
+
+def test_head_norm_switch_and_eval_mode():
+    plain = SeaNet(SeaNetConfig(2, width=W))
+    normed = SeaNet(SeaNetConfig(2, width=W, head_norm=True))
+    assert not any(isinstance(m, torch.nn.BatchNorm1d) for m in plain.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm1d) for m in normed.modules())
+    normed.eval()
+    pred = normed.predict(torch.rand(1, 3, 16, 16))  # a batch of one works with running statistics
+    assert pred.class_probs.shape == (1, 2)
