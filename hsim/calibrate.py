@@ -24,7 +24,6 @@ read from the model: only joint angles, images and the robot's kinematics are us
 from __future__ import annotations
 
 import math
-import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,9 +32,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from hsim.errors import CalibrationError, HsimError, InvalidConfig
+from hsim.errors import CalibrationError, HsimError, InvalidConfig, MalformedScene
 from hsim.render import CameraRenderer
-from hsim.scene import Scene, load, robosuite_assets_dir
+from hsim.scene import Scene, load, load_spec
 from perception.calibration import (
     DISTORTION_MODELS,
     HAND_EYE_METHODS,
@@ -212,12 +211,9 @@ def compile_with_board(scene_path: str | Path, config: CalibrationConfig) -> muj
     """
     path = Path(scene_path)
     try:
-        spec = mujoco.MjSpec.from_file(str(path))
-    except ValueError as exc:
-        raise CalibrationError(f"{path}: cannot parse: {str(exc).strip().splitlines()[0]}") from None
-    assets = str(robosuite_assets_dir()) + os.sep
-    spec.meshdir = assets
-    spec.texturedir = assets
+        spec = load_spec(path)
+    except MalformedScene as exc:
+        raise CalibrationError(str(exc)) from None
     add_board(spec, config.board, config.mount_body, config.board_pos_m, config.board_quat_wxyz)
     try:
         return spec.compile()

@@ -631,24 +631,22 @@ def run_episodes(config: RunConfig, progress: bool = True,
     resources = Resources(config, scene) if config.workers == 1 else None
     try:
         if resources is not None:
-            for seed in seeds:
-                entry = run_episode(config, seed, resources)
+            results = (run_episode(config, seed, resources) for seed in seeds)
+            pool = None
+        else:
+            pool = mp.get_context("spawn").Pool(config.workers, initializer=_worker_init)
+            results = pool.imap(_worker, [(config, s) for s in seeds])
+        try:
+            for entry in results:
                 entries.append(entry)
                 _write_summary(config, entries, interrupted=False)
                 bar.update(1)
                 if on_episode:
                     bar.clear()
                     on_episode(entry)
-        else:
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(config.workers, initializer=_worker_init) as pool:
-                for entry in pool.imap(_worker, [(config, s) for s in seeds]):
-                    entries.append(entry)
-                    _write_summary(config, entries, interrupted=False)
-                    bar.update(1)
-                    if on_episode:
-                        bar.clear()
-                        on_episode(entry)
+        finally:
+            if pool is not None:
+                pool.terminate()
     except KeyboardInterrupt:
         bar.close()
         summary = _write_summary(config, entries, interrupted=True)

@@ -34,7 +34,8 @@ def robosuite_assets_dir() -> Path:
     return Path(spec.origin).parent / "models" / "assets"
 
 
-def _compile(path: Path) -> mujoco.MjModel:
+def load_spec(path: Path) -> mujoco.MjSpec:
+    """Parse a scene's MJCF with its mesh and texture folders set to robosuite's assets."""
     try:
         spec = mujoco.MjSpec.from_file(str(path))
     except ValueError as exc:
@@ -42,6 +43,11 @@ def _compile(path: Path) -> mujoco.MjModel:
     assets = str(robosuite_assets_dir()) + os.sep
     spec.meshdir = assets
     spec.texturedir = assets
+    return spec
+
+
+def _compile(path: Path) -> mujoco.MjModel:
+    spec = load_spec(path)
     try:
         return spec.compile()
     except ValueError as exc:

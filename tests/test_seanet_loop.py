@@ -1,0 +1,29 @@
+"""SEA Net in the closed loop, with the checkpoint shipped beside the scene."""
+
+from __future__ import annotations
+
+import pytest
+
+from hsim.runner import RunConfig, run_episodes
+from hsim.scene import load
+from hsim.seanet_policy import default_checkpoint, load_for_task
+
+from .conftest import NUT_SCENE
+
+
+def test_default_checkpoint_is_shipped_small_and_for_this_task() -> None:
+    task = load(NUT_SCENE).task
+    path = default_checkpoint(task)
+    assert path.is_file(), f"{path} missing: train it with the command in the README"
+    assert path.stat().st_size < 25e6
+    _model, meta, _ = load_for_task(path, task)
+    assert max(meta["train_seeds"] + meta["val_seeds"]) < 10000  # never an evaluation seed
+    assert meta["val_metrics"]["classification"] >= 0.9
+
+
+@pytest.mark.slow
+def test_seanet_solves_seeded_evaluation_episodes(tmp_path) -> None:
+    config = RunConfig(scene=NUT_SCENE, perception="seanet", episodes=2, seed=10000, out_dir=tmp_path)
+    summary = run_episodes(config, progress=False)
+    assert summary["successes"] >= 1, [e["failure"] for e in summary["episodes_list"]]
+    assert all(e["stats"]["decisions"] >= 5 for e in summary["episodes_list"] if e["success"])
