@@ -41,6 +41,9 @@ class TaskTrainConfig:
         batch_size / lr: Adam settings.
         target_sigma_px: Gaussian pixel targets (None: the thesis's one-hot).
         subpixel_radius: soft-argmax read-out window (None: integer argmax, the thesis's).
+        head_norm / head_lr_scale: batch-normalised pooled features and a larger
+            learning rate for the classification head (see SeaNetConfig); off / 1
+            in the thesis.
         num_threads: torch threads.
         seed: initialisation and batch order.
         progress: tqdm bars.
@@ -53,6 +56,8 @@ class TaskTrainConfig:
     lr: float = 1e-3
     target_sigma_px: float | None = 1.0
     subpixel_radius: int | None = 2
+    head_norm: bool = True
+    head_lr_scale: float = 10.0
     num_threads: int | None = None
     seed: int = 0
     progress: bool = True
@@ -95,7 +100,8 @@ class TaskMetrics:
 
 def build_task_model(num_keypoints: int, config: TaskTrainConfig) -> SeaNet:
     return SeaNet(SeaNetConfig(num_keypoints=num_keypoints, width=config.width,
-                               target_sigma_px=config.target_sigma_px, subpixel_radius=config.subpixel_radius))
+                               target_sigma_px=config.target_sigma_px, subpixel_radius=config.subpixel_radius,
+                               head_norm=config.head_norm, head_lr_scale=config.head_lr_scale))
 
 
 @torch.no_grad()
@@ -168,7 +174,7 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset, subtask_keypoint
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     model = build_task_model(k, config)
-    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+    opt = torch.optim.Adam(model.optimizer_groups(config.lr))
     per_epoch = math.ceil(len(train) / config.batch_size)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, per_epoch * config.epochs)
     result = TaskTrainResult(model=model)
