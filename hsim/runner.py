@@ -123,6 +123,7 @@ class EpisodeStats:
     joint_limit_violation_rad: float = 0.0
     nan: bool = False
     decision_latency_s: list[dict[str, float]] = field(default_factory=list)
+    decision_checks: list[dict[str, Any]] = field(default_factory=list)
 
     def add(self, res: PrimitiveResult) -> None:
         self.primitives.append({"name": res.name, "success": res.success, "failure": res.failure,
@@ -162,6 +163,9 @@ class EpisodeStats:
             "joint_limit_violation_rad": round(self.joint_limit_violation_rad, 6),
             "nan": self.nan,
             "decision_latency_ms": lat,
+            "decisions_class_ok": sum(int(c["class_ok"]) for c in self.decision_checks),
+            "max_keypoint_px_err": max((c["max_px_err"] for c in self.decision_checks
+                                        if np.isfinite(c["max_px_err"])), default=0.0),
         }
 
 
@@ -393,6 +397,7 @@ class Episode:
             latency["back_project"] = time.perf_counter() - t0
             self.stats.decisions += 1
             self._log_decision(obs, decision, {n: targets[n].tolist() for n in targets.names})
+            self._last_check = self.check_decision(decision)
             if decision.done:
                 break
             if decision.confidence < self.config.min_confidence or not targets.all_valid:
@@ -456,7 +461,37 @@ class Episode:
             return True, None
         if failure is None:
             failure = self.diagnose()
-        return False, failure
+        return False, self.classify_failure(failure)
+
+    # -- diagnosis (after the fact; never steers) ------------------------------------
+    def check_decision(self, decision: Decision) -> dict[str, Any]:
+        """Compare a decision with ground truth: was the sub-task right, how far off were its pixels?"""
+        from hsim.oracle import next_subtask, task_progress
+
+        truth = next_subtask(self.scene, task_progress(self.scene, self.data))
+        check: dict[str, Any] = {"class_ok": truth == decision.subtask, "true_subtask": truth, "max_px_err": 0.0}
+        if decision.subtask is not None:
+            uv_true, _ = self.camera.project(keypoints_world(self.model, self.data, self.task))
+            idx = [self.task.keypoint_index(k) for k in self.task.subtasks[decision.subtask].keypoints]
+            err = np.linalg.norm(decision.keypoints_uv[idx] - uv_true[idx], axis=1)
+            check["max_px_err"] = float(np.nanmax(err)) if np.isfinite(err).any() else float("nan")
+        self.stats.decision_checks.append(check)
+        return check
+
+    KEYPOINT_OFF_PX = 3.0
+
+    def classify_failure(self, failure: str) -> str:
+        """Prefix a failure with its kind: perception class wrong / keypoint off / grasp / place / timeout."""
+        check = getattr(self, "_last_check", None)
+        kinds = ("timeout", "perception", "simulation", "park failed")
+        if check is None or failure.startswith(kinds):
+            return failure
+        if not check["class_ok"] and not failure.startswith("perception class wrong"):
+            truth = "done" if check["true_subtask"] is None else self.task.subtasks[check["true_subtask"]].name
+            return f"perception class wrong (should be {truth}): {failure}"
+        if check["max_px_err"] > self.KEYPOINT_OFF_PX:
+            return f"keypoint off by {check['max_px_err']:.1f} px: {failure}"
+        return failure
 
     def _place_hint(self, object_name: str, decision: Decision, obs: Observation) -> np.ndarray | None:
         """Where the object will go (its place sub-task's keypoint, if the policy sees it now)."""
@@ -572,7 +607,7 @@ def summarize(config: RunConfig, entries: list[dict[str, Any]], interrupted: boo
     failures: dict[str, int] = {}
     for e in entries:
         if e["failure"]:
-            kind = e["failure"].split(":")[0]
+            kind = e["failure"].split(":")[0].split(" (")[0].split(" by ")[0]
             failures[kind] = failures.get(kind, 0) + 1
     return {
         "scene": str(config.scene),

@@ -109,7 +109,8 @@ def test_nonsense_target_is_a_recorded_failure(tmp_path, pixel_uv) -> None:
     with Resources(config) as res:
         entry = run_episode(config, 0, res, policy_factory=lambda ep: _NonsensePolicy(ep.task, pixel_uv))
     assert entry["success"] is False
-    assert entry["failure"] and entry["failure"].startswith("pick failed"), entry["failure"]
+    # the failure says what went wrong and why: the keypoints were off (diagnosed against ground truth)
+    assert entry["failure"].startswith("keypoint off by") and "pick failed" in entry["failure"], entry["failure"]
 
 
 def test_invalid_depth_makes_the_runner_look_again(tmp_path) -> None:
