@@ -13,7 +13,7 @@ def _handler(args: argparse.Namespace) -> int:
     from hsim.train import format_train_report, train_from_demos
     from perception.task_training import TaskTrainConfig
 
-    config = TaskTrainConfig(width=args.width, epochs=args.epochs, patience=args.patience, batch_size=args.batch_size,
+    config = TaskTrainConfig(class_weight=args.class_weight, width=args.width, epochs=args.epochs, patience=args.patience, batch_size=args.batch_size,
                              lr=args.lr, seed=args.seed, num_threads=args.threads, progress=not args.json)
     report = train_from_demos(args.scene, args.demos, args.out, config, max_demos=args.max_demos,
                               frame_stride=args.frame_stride, progress=not args.json)
@@ -40,10 +40,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frame-stride", type=int, default=2,
                    help="train on every n-th frame of each demonstration (default 2; validation uses all)")
     p.add_argument("--width", type=float, default=0.25, help="hourglass width multiplier (default 0.25)")
-    p.add_argument("--epochs", type=int, default=8)
+    p.add_argument("--epochs", type=int, default=6)
     p.add_argument("--patience", type=int, default=3, help="early stopping patience in epochs")
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--class-weight", type=float, default=10.0, help="lambda of eq. 5.3 (thesis: 1; default 10)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     p.add_argument("--json", action="store_true")

@@ -41,6 +41,9 @@ class TaskTrainConfig:
         batch_size / lr: Adam settings.
         target_sigma_px: Gaussian pixel targets (None: the thesis's one-hot).
         subpixel_radius: soft-argmax read-out window (None: integer argmax, the thesis's).
+        class_weight: lambda of eq. 5.3 (1 in the thesis). Six keypoint
+            cross-entropies of ~log(H W) each dwarf one class cross-entropy of
+            ~log(S + 1), so the shared features learn the class slowly at 1.
         head_norm / head_lr_scale: batch-normalised pooled features and a larger
             learning rate for the classification head (see SeaNetConfig); off / 1
             in the thesis.
@@ -50,7 +53,7 @@ class TaskTrainConfig:
     """
 
     width: float = 0.25
-    epochs: int = 8
+    epochs: int = 6
     patience: int = 3
     batch_size: int = 16
     lr: float = 1e-3
@@ -58,6 +61,7 @@ class TaskTrainConfig:
     subpixel_radius: int | None = 2
     head_norm: bool = True
     head_lr_scale: float = 10.0
+    class_weight: float = 10.0
     num_threads: int | None = None
     seed: int = 0
     progress: bool = True
@@ -101,7 +105,8 @@ class TaskMetrics:
 def build_task_model(num_keypoints: int, config: TaskTrainConfig) -> SeaNet:
     return SeaNet(SeaNetConfig(num_keypoints=num_keypoints, width=config.width,
                                target_sigma_px=config.target_sigma_px, subpixel_radius=config.subpixel_radius,
-                               head_norm=config.head_norm, head_lr_scale=config.head_lr_scale))
+                               head_norm=config.head_norm, head_lr_scale=config.head_lr_scale,
+                               lam=config.class_weight))
 
 
 @torch.no_grad()
