@@ -173,6 +173,11 @@ class SeaNet(nn.Module):
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         logits, z = self.hourglass.forward_features(images)
         pooled = z.mean((2, 3)) if self.config.pooling == "avg" else z.amax((2, 3))
+        if self.training and len(pooled) == 1 and isinstance(self.head_norm, nn.BatchNorm1d):
+            norm = self.head_norm  # a batch of one has no batch statistics: use the running ones
+            normed = F.batch_norm(pooled, norm.running_mean, norm.running_var, norm.weight, norm.bias, False, 0.0,
+                                  norm.eps)
+            return logits, self.classifier(normed)
         return logits, self.classifier(self.head_norm(pooled))
 
     def optimizer_groups(self, lr: float) -> list[dict]:

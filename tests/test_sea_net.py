@@ -150,3 +150,11 @@ def test_head_norm_switch_and_eval_mode():
     normed.eval()
     pred = normed.predict(torch.rand(1, 3, 16, 16))  # a batch of one works with running statistics
     assert pred.class_probs.shape == (1, 2)
+
+
+def test_head_norm_trains_on_a_batch_of_one():
+    net = SeaNet(SeaNetConfig(2, width=W, head_norm=True))
+    b = _batch(n=1, k=2)
+    loss, _ = net.loss(b)
+    loss.backward()
+    assert torch.isfinite(loss)
