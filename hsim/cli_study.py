@@ -24,6 +24,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("docs/results"), help="report folder (default: docs/results)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--report-only", action="store_true",
+                   help="train nothing: rewrite the report from the cells already cached")
     p.set_defaults(func=run)
     return p
 
@@ -36,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     command = "python -m hsim study " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else None
     try:
         result = run_study(args.dataset, args.preset, args.out, models=args.models,
-                           progress=not args.no_progress, command=command)
+                           progress=not args.no_progress, command=command, train=not args.report_only)
     except ValueError as exc:
         raise StudyError(str(exc)) from exc
     if args.json:

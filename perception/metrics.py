@@ -141,7 +141,7 @@ def save_box_plot(path: Path, groups: dict[str, np.ndarray], title: str,
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     names = list(groups)
-    W, H, left, right, top, bottom = 120 + 110 * max(1, len(names)), 420, 70, 20, 40, 50
+    W, H, left, right, top, bottom = max(480, 120 + 110 * len(names)), 420, 70, 20, 40, 50
     img = np.full((H, W, 3), 255, np.uint8)
     vals = [np.asarray(groups[n], float) for n in names]
     vmax = max([float(np.nanmax(v)) for v in vals if v.size] + [1.0])

@@ -358,7 +358,8 @@ def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wa
 
 
 def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None = None,
-              progress: bool = True, cache_dir: Path = CACHE_DIR, command: str | None = None) -> dict:
+              progress: bool = True, cache_dir: Path = CACHE_DIR, command: str | None = None,
+              train: bool = True) -> dict:
     """Run (or resume) a study and write its markdown report and plots.
 
     Args:
@@ -368,6 +369,7 @@ def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None
         models: subset of MODELS (default: all that the dataset uses).
         progress: tqdm bars.
         cache_dir: per-cell JSON cache.
+        train: False = only rewrite the report from the cells already cached.
 
     Returns:
         {"dataset", "preset", "report" (path str), "cells": [cell dicts], "wall_s"}.
@@ -391,7 +393,7 @@ def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None
         else:
             todo.append((m, s, f))
     t0 = time.perf_counter()
-    if todo:
+    if todo and train:
         train, test = _datasets(dataset)
         bar = None
         if progress:
