@@ -71,6 +71,11 @@ class RunConfig:
             ``/hsim/label`` message: keypoint world poses, their visibility in the
             rendered segmentation and the gripper command, from which training
             labels are made.
+        gate_by_grasp: combine the policy's class probabilities with what the
+            robot knows of itself: while it holds an object only that object's
+            place sub-task is possible, and while it holds nothing no place
+            sub-task is. The most probable possible class is taken (the
+            controller's own grasp state, never the simulator's object poses).
     """
 
     scene: Path
@@ -88,6 +93,7 @@ class RunConfig:
     image_rate_hz: float = 2.0
     state_rate_hz: float = 50.0
     demo_frame_rate_hz: float | None = None
+    gate_by_grasp: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scene", Path(self.scene))
@@ -391,6 +397,8 @@ class Episode:
             obs, latency = self.observe(need_seg)
             t0 = time.perf_counter()
             decision = policy.decide(obs)
+            if self.config.gate_by_grasp:
+                decision = gate_decision(decision, task, next(iter(grasps), None))
             latency["infer"] = time.perf_counter() - t0
             t0 = time.perf_counter()
             targets = back_project_keypoints(decision, task, self.camera, obs.depth_m)
@@ -517,6 +525,33 @@ class Episode:
         states = self.object_state()
         missing = [o for o, ok in states.items() if not ok]
         return f"place failed: {', '.join(missing)} not on target at the end"
+
+
+def gate_decision(decision: Decision, task: Task, held_object: str | None) -> Decision:
+    """The most probable sub-task the robot can do given what it holds (see RunConfig.gate_by_grasp).
+
+    Decisions without class probabilities (the oracle's) pass unchanged.
+    """
+    if decision.class_probs is None:
+        return decision
+    from dataclasses import replace
+
+    from perception.policy import DONE
+
+    n = len(task.subtasks)
+    possible = np.zeros(n + 1, dtype=bool)
+    for i, st in enumerate(task.subtasks):
+        possible[i] = (st.primitive == "place" and st.object == held_object) or \
+                      (st.primitive == "pick" and held_object is None)
+    possible[n] = held_object is None
+    probs = np.where(possible, decision.class_probs, 0.0)
+    c = int(np.argmax(probs))
+    if c == (n if decision.subtask is None else decision.subtask):
+        return decision
+    confidence = float(probs[c] / max(probs.sum(), 1e-12))
+    if c == n:
+        return replace(decision, subtask=None, subtask_name=DONE, confidence=confidence)
+    return replace(decision, subtask=c, subtask_name=task.subtasks[c].name, confidence=confidence)
 
 
 def _sigterm_to_interrupt(_signum: int, _frame: Any) -> None:

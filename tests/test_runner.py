@@ -155,3 +155,22 @@ def test_sigint_during_third_episode_keeps_finished_ones(tmp_path) -> None:
         assert read_episode(out / f"episode_{seed}.mcap").outcome["interrupted"] is False
     third = read_episode(out / "episode_2.mcap")
     assert third.outcome["interrupted"] is True
+
+
+def test_grasp_gating_picks_the_most_probable_possible_subtask() -> None:
+    from hsim.runner import gate_decision
+    from hsim.scene import load
+
+    task = load(NUT_SCENE).task
+    probs = np.array([0.6, 0.3, 0.05, 0.03, 0.02])  # pick_SquareNut, place_SquareNut, pick_RoundNut, place_RoundNut, done
+    d = Decision(subtask=0, subtask_name="pick_SquareNut", keypoints_uv=np.zeros((6, 2)),
+                 keypoint_confidence=np.ones(6), confidence=0.6, class_probs=probs)
+    held = gate_decision(d, task, "SquareNut")
+    assert held.subtask_name == "place_SquareNut_peg1" and held.confidence == pytest.approx(1.0)
+    assert gate_decision(d, task, None) is d  # already possible: unchanged
+    done = Decision(subtask=None, subtask_name="done", keypoints_uv=np.zeros((6, 2)), keypoint_confidence=np.ones(6),
+                    confidence=0.6, class_probs=np.array([0.1, 0.1, 0.1, 0.1, 0.6]))
+    assert gate_decision(done, task, "RoundNut").subtask_name == "place_RoundNut_peg2"
+    oracle_like = Decision(subtask=1, subtask_name="place_SquareNut_peg1", keypoints_uv=np.zeros((6, 2)),
+                           keypoint_confidence=np.ones(6), confidence=1.0)
+    assert gate_decision(oracle_like, task, None) is oracle_like
