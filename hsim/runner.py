@@ -193,7 +193,9 @@ def make_policy(config: RunConfig, scene: Scene, data: mujoco.MjData, camera: Ca
         return OraclePolicy(scene, data, camera)
     from hsim.seanet_policy import SeaNetPolicy
 
-    return SeaNetPolicy.from_checkpoint(config.checkpoint, scene.task)
+    # one torch thread per worker process: several workers must not oversubscribe the cores
+    threads = max(1, (os.cpu_count() or 1) // config.workers)
+    return SeaNetPolicy.from_checkpoint(config.checkpoint, scene.task, num_threads=threads)
 
 
 def _mat_to_quat_wxyz(R: np.ndarray) -> np.ndarray:

@@ -72,10 +72,15 @@ class SeaNetPolicy:
         return path
 
     @staticmethod
-    def from_checkpoint(path: Path | None, task: Task):  # noqa: ANN205
+    def from_checkpoint(path: Path | None, task: Task, num_threads: int | None = None):  # noqa: ANN205
+        import os
+
+        from perception.sea_net_policy import PolicyConfig
         from perception.sea_net_policy import SeaNetPolicy as Policy
 
         model, meta, path = load_for_task(path, task)
         subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
+        threads = num_threads or min(2, os.cpu_count() or 1)
         return Policy(model, list(task.subtask_names), subtask_keypoints,
-                      (task.camera.height, task.camera.width), checkpoint_path=str(path))
+                      (task.camera.height, task.camera.width), PolicyConfig(num_threads=threads),
+                      checkpoint_path=str(path))
