@@ -1,0 +1,78 @@
+"""Per-decision latency of the SEA Net loop: render, inference, back-projection, IK.
+
+    python benchmarks/seanet_latency.py [--frames 50] [--threads 2]
+
+Renders the perception camera on seeded resets, runs the default checkpoint on
+each frame, back-projects the chosen keypoints and solves the IK of the first
+waypoint, and prints the mean and p95 of each stage in milliseconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--frames", type=int, default=50)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+
+    from controllers.primitives import R_world_grip_topdown
+    from hsim.render import CameraRenderer
+    from hsim.runner import Resources, RunConfig
+    from hsim.seanet_policy import SeaNetPolicy
+    from hsim.targets import back_project_keypoints
+    from perception.policy import Observation
+
+    config = RunConfig(scene=REPO / "scenes" / "nut_assembly.xml", perception="seanet", log=False)
+    res = Resources(config)
+    task = res.scene.task
+    policy = SeaNetPolicy.from_checkpoint(None, task, num_threads=args.threads)
+    data = mujoco.MjData(res.scene.model)
+    times: dict[str, list[float]] = {"render": [], "infer": [], "back_project": [], "ik": []}
+    renderer: CameraRenderer = res.renderer
+    for i in range(args.frames):
+        res.scene.reset(data, 20000 + i)
+        cam = res.scene.camera_model(data)
+        t0 = time.perf_counter()
+        obs = Observation(rgb=renderer.rgb(data), depth_m=renderer.depth_m(data), time_s=0.0)
+        t1 = time.perf_counter()
+        decision = policy.decide(obs)
+        t2 = time.perf_counter()
+        targets = back_project_keypoints(decision, task, cam, obs.depth_m)
+        t3 = time.perf_counter()
+        if decision.subtask is not None and targets.all_valid:
+            p = targets.pos_world_m[0] + np.array([0.0, 0.0, 0.10])
+            q0 = res.robot.arm_q(data)
+            ik = res.primitives.ik.solve(p, R_world_grip_topdown(0.0), q0, raise_on_failure=False)
+            times["ik"].append(ik.wall_s)
+        times["render"].append(t1 - t0)
+        times["infer"].append(t2 - t1)
+        times["back_project"].append(t3 - t2)
+    res.close()
+    out = {k: {"mean_ms": round(1000 * float(np.mean(v)), 2), "p95_ms": round(1000 * float(np.percentile(v, 95)), 2)}
+           for k, v in times.items() if v}
+    out["threads"] = args.threads
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        for k, v in out.items():
+            print(f"{k:<14} {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
