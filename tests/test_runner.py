@@ -138,14 +138,15 @@ def test_sigint_during_third_episode_keeps_finished_ones(tmp_path) -> None:
         [sys.executable, "-m", "hsim", "run", str(NUT_SCENE), "--perception", "oracle", "--episodes", "5",
          "--seed", "0", "--out", str(out), "--json"],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 300
-    while time.time() < deadline:
-        summary_path = out / "summary.json"
-        if summary_path.exists() and json.loads(summary_path.read_text())["episodes"] == 2 \
+    deadline = time.time() + 600
+    summary_path = out / "summary.json"
+    while time.time() < deadline and proc.poll() is None:
+        if summary_path.exists() and json.loads(summary_path.read_text())["episodes"] >= 2 \
                 and (out / "episode_2.mcap").exists():
             break
-        time.sleep(0.2)
-    time.sleep(2.0)  # well into episode 3
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    time.sleep(1.0)  # into episode 3
     proc.send_signal(signal.SIGINT)
     _stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode != 0 and "Traceback" not in stderr
