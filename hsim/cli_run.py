@@ -23,6 +23,7 @@ def _handler(args: argparse.Namespace) -> int:
         calibration=args.calibration,
         log=not args.no_log,
         gate_by_grasp=not args.no_gate,
+        image_rate_hz=args.image_rate,
     )
     summary = run_episodes(config, progress=not args.json,
                            on_episode=None if args.json else (lambda ep: print(format_episode_line(ep), flush=True)))
@@ -55,6 +56,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint", type=Path, default=None, help="SEA Net checkpoint (default: the one shipped in the package)")
     p.add_argument("--calibration", type=Path, default=None, help="camera calibration file (default: the scene's own camera)")
     p.add_argument("--no-log", action="store_true", help="do not write MCAP files")
+    p.add_argument("--image-rate", type=float, default=2.0,
+                   help="camera frames per simulated second in the log, besides every decision frame (default 2)")
     p.add_argument("--no-gate", action="store_true",
                    help="act on the network's class alone, without ruling out sub-tasks the robot's own grasp state excludes")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")

@@ -105,6 +105,8 @@ class RunConfig:
                 raise InvalidConfig(f"{name} must be >= 1, got {getattr(self, name)!r}")
         if self.seed < 0:
             raise InvalidConfig(f"seed must be >= 0, got {self.seed}")
+        if not self.image_rate_hz > 0:
+            raise InvalidConfig(f"image_rate_hz must be positive, got {self.image_rate_hz}")
         if not 0.0 <= self.min_confidence <= 1.0:
             raise InvalidConfig(f"min_confidence must be in [0, 1], got {self.min_confidence}")
         if self.demo_frame_rate_hz is not None:
