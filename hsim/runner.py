@@ -700,7 +700,10 @@ def run_episodes(config: RunConfig, progress: bool = True,
     seeds = [config.seed + i for i in range(config.episodes)]
     entries: list[dict[str, Any]] = []
     previous = signal.getsignal(signal.SIGTERM)
+    previous_int = signal.getsignal(signal.SIGINT)
     signal.signal(signal.SIGTERM, _sigterm_to_interrupt)
+    # Ctrl-C must stop a run even when the parent process left SIGINT ignored
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     bar = tqdm(total=len(seeds), desc=f"{config.perception} episodes", unit="ep", disable=not progress, leave=False)
     resources = Resources(config, scene) if config.workers == 1 else None
     try:
@@ -730,6 +733,7 @@ def run_episodes(config: RunConfig, progress: bool = True,
         if resources is not None:
             resources.close()
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
     return _write_summary(config, entries, interrupted=False)
 
 
