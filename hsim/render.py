@@ -104,3 +104,66 @@ class CameraRenderer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class BackgroundRenderer:
+    """Renders RGB frames of copied simulation states on a thread of its own.
+
+    The log's camera stream needs a frame every so often while the arm moves;
+    rendering it on the control loop's thread would stall physics for ~45 ms
+    a frame in software GL. MuJoCo releases the GIL while it renders, so a
+    second thread with its own OpenGL context renders while physics steps on.
+    ``submit`` copies the state (``mj_copyData``); ``drain`` returns the frames
+    finished so far, in submission order, as (time_s, rgb).
+    """
+
+    def __init__(self, model: mujoco.MjModel, camera: str, width_px: int, height_px: int) -> None:
+        import queue
+        import threading
+
+        self.model = model
+        self._todo: "queue.Queue[mujoco.MjData | None]" = queue.Queue()
+        self._done: "queue.Queue[tuple[float, np.ndarray] | BaseException]" = queue.Queue()
+        self._args = (camera, width_px, height_px)
+        self._thread = threading.Thread(target=self._work, name="hsim-stream-render", daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        try:
+            renderer = CameraRenderer(self.model, *self._args)
+        except BaseException as exc:  # noqa: BLE001 - reported to the submitting thread
+            self._done.put(exc)
+            return
+        try:
+            while True:
+                data = self._todo.get()
+                if data is None:
+                    return
+                self._done.put((float(data.time), renderer.rgb(data)))
+        finally:
+            renderer.close()
+
+    def submit(self, data: mujoco.MjData) -> None:
+        copy = mujoco.MjData(self.model)
+        mujoco.mj_copyData(copy, self.model, data)
+        self._todo.put(copy)
+
+    def drain(self) -> list[tuple[float, np.ndarray]]:
+        import queue
+
+        out = []
+        while True:
+            try:
+                item = self._done.get_nowait()
+            except queue.Empty:
+                return out
+            if isinstance(item, BaseException):
+                raise item
+            out.append(item)
+
+    def close(self) -> list[tuple[float, np.ndarray]]:
+        """Finish the queued frames and stop; returns the frames not drained yet."""
+        if self._thread.is_alive():
+            self._todo.put(None)
+            self._thread.join()
+        return self.drain()
