@@ -478,11 +478,7 @@ class EpisodeLogger:
             rgb: (H, W, 3) uint8 RGB.
         """
         self._log_compressed(t_s, camera, "image", rgb)
-        self.note_image(t_s)
-
-    def note_image(self, t_s: float) -> None:
-        """Count the stream's slot at ``t_s`` as taken (a frame for it is being rendered elsewhere)."""
-        self._next_image_t_s = max(self._next_image_t_s, self._next_on_grid(t_s, self.rates.image_rate_hz))
+        self._next_image_t_s = self._next_on_grid(t_s, self.rates.image_rate_hz)
 
     def log_overlay(self, t_s: float, camera: str, rgb: np.ndarray) -> None:
         """Log an annotated decision frame (see :func:`draw_overlay`) on ``/camera/<camera>/overlay``."""

@@ -248,7 +248,6 @@ class Episode:
         self.renderer = resources.renderer
         self.stats = EpisodeStats()
         self.logger = None
-        self.stream = None
         self._gripper_closed = False
         self._last_close_t = 0.0
         self._last_open_t = 0.0
@@ -300,15 +299,9 @@ class Episode:
             if self.logger.due_state(t):
                 self._log_state()
             if self.logger.due_image(t):
-                if self.config.demo_frame_rate_hz is not None:  # a demonstration frame and its label, now
-                    self.logger.log_image(t, self.camera.name, self.renderer.rgb(data))
+                self.logger.log_image(t, self.camera.name, self.renderer.rgb(data))
+                if self.config.demo_frame_rate_hz is not None:
                     self._log_label(t)
-                else:  # the stream, rendered on a thread of its own while physics goes on
-                    self.logger.note_image(t)
-                    self.stream.submit(data)
-            if self.stream is not None:
-                for t_frame, rgb in self.stream.drain():
-                    self.logger.log_image(t_frame, self.camera.name, rgb)
         if t > self.task.time_limit_s:
             raise EpisodeTimeout(f"timeout: time limit {self.task.time_limit_s:.0f} s of simulated time reached")
         return True
@@ -597,12 +590,6 @@ def run_episode(config: RunConfig, seed: int, resources: Resources | None = None
                 rates=LogRates(image_rate_hz=config.image_rate_hz, state_rate_hz=config.state_rate_hz)))
             ep.logger.log_calibration(0.0, ep.camera.name, ep.camera.K, ep.camera.width_px, ep.camera.height_px,
                                       ep.camera.T_world_cam)
-            if config.demo_frame_rate_hz is None:
-                from hsim.render import BackgroundRenderer
-
-                cam = ep.task.camera
-                ep.stream = BackgroundRenderer(ep.model, cam.name, cam.width, cam.height)
-                stack.callback(ep.stream.close)
         try:
             success, failure = ep.run(policy)
         except EpisodeTimeout as exc:
@@ -619,9 +606,6 @@ def run_episode(config: RunConfig, seed: int, resources: Resources | None = None
             "stats": ep.stats.as_dict(),
         }
         if ep.logger is not None:
-            if ep.stream is not None:
-                for t_frame, rgb in ep.stream.close():
-                    ep.logger.log_image(t_frame, ep.camera.name, rgb)
             ep._log_state()  # the final state, unconditionally
             ep.logger.close({"success": entry["success"], "failure": failure, "interrupted": False,
                              "stats": entry["stats"]})
