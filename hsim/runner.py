@@ -182,10 +182,9 @@ class EpisodeTimeout(Exception):
 
 
 def robot_config(task: Task) -> RobotConfig:
-    r = task.robot
-    return RobotConfig(arm_joints=r.arm_joints, arm_actuators=r.arm_actuators, gripper_joints=r.gripper_joints,
-                       gripper_actuators=r.gripper_actuators, finger_bodies=r.finger_bodies, grip_site=r.grip_site,
-                       init_qpos=r.init_qpos, base_body=r.base_body)
+    from dataclasses import asdict
+
+    return RobotConfig.from_mapping(asdict(task.robot))
 
 
 def make_policy(config: RunConfig, scene: Scene, data: mujoco.MjData, camera: CameraModel) -> PerceptionPolicy:
@@ -259,8 +258,6 @@ class Episode:
         self._joint_names = [*self.task.robot.arm_joints, *self.task.robot.gripper_joints]
         self._joint_qadr = np.array([scene.joint_qpos_adr(j) for j in self._joint_names])
         self._joint_vadr = np.array([scene.joint_dof_adr(j) for j in self._joint_names])
-        self._q_lo = self.model.jnt_range[[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in self.task.robot.arm_joints], 0]
-        self._q_hi = self.model.jnt_range[[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in self.task.robot.arm_joints], 1]
 
     # -- logging -----------------------------------------------------------------
     def _poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -276,8 +273,7 @@ class Episode:
     def _log_state(self) -> None:
         d, t = self.data, float(self.data.time)
         self.logger.log_transforms(t, self._poses())
-        act = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in self.task.robot.arm_actuators]
-        efforts = np.concatenate([d.actuator_force[act], np.zeros(len(self.task.robot.gripper_joints))])
+        efforts = np.concatenate([d.actuator_force[self.robot.arm_actuator_ids], np.zeros(len(self.task.robot.gripper_joints))])
         self.logger.log_joint_states(t, self._joint_names, d.qpos[self._joint_qadr], d.qvel[self._joint_vadr], efforts)
 
     def _hook(self, data: mujoco.MjData) -> bool:
@@ -285,7 +281,7 @@ class Episode:
         q = data.qpos[self.robot.arm_qpos_adr]
         if not np.all(np.isfinite(data.qpos)):
             self.stats.nan = True
-        over = float(np.max(np.maximum(self._q_lo - q, q - self._q_hi)))
+        over = float(np.max(np.maximum(self.robot.arm_q_min_rad - q, q - self.robot.arm_q_max_rad)))
         self.stats.joint_limit_violation_rad = max(self.stats.joint_limit_violation_rad, over)
         t = float(data.time)
         closed = bool(data.ctrl[self.robot.gripper_actuator_ids[0]] < 0.5 * self.robot.open_ctrl[0])
