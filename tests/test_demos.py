@@ -104,3 +104,11 @@ def test_sea_net_policy_decides_in_pixels(tmp_path) -> None:
     assert abs(d.class_probs.sum() - 1) < 1e-5 and 0 <= d.confidence <= 1
     with pytest.raises(ValueError, match="trained on"):
         policy.decide(Observation(rgb=np.zeros((64, 64, 3), np.uint8), depth_m=np.ones((64, 64)), time_s=0.0))
+
+
+def test_cli_train_without_demonstrations_is_one_line(tmp_path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "hsim", "train", str(NUT_SCENE), "--demos", str(tmp_path / "none"),
+                           "--out", str(tmp_path / "x.pt")], capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "does not exist" in lines[0] and "Traceback" not in proc.stderr
