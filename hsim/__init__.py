@@ -12,7 +12,7 @@ import os as _os
 
 # Headless rendering by default: software EGL works on a machine with no GPU
 # and no display. A user with a display keeps whatever they set.
-if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
+if not _os.environ.get("MUJOCO_GL") and not _os.environ.get("DISPLAY"):
     _os.environ["MUJOCO_GL"] = "egl"
 
 from hsim.errors import HsimError
