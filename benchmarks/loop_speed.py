@@ -11,7 +11,10 @@ One run measures, on this machine:
    and the same env with no camera at all (zero actions; the cost is the
    env's stepping, not the policy);
 3. ``hsim run --perception oracle`` episodes (rendering only at decisions),
-   with MCAP logging off and on.
+   with MCAP logging off, on in-process, and on through the writer process
+   (:mod:`hsim.log_process`, the default of a one-worker run). Wall time is
+   the episodes' own; CPU time is the whole run's, writer process included,
+   so the cost moved to the second core is shown, not hidden.
 
 and prints wall seconds per simulated second for each and the ratios.
 """
@@ -23,6 +26,7 @@ import contextlib
 import io
 import json
 import os
+import resource
 import sys
 import tempfile
 import time
@@ -79,41 +83,94 @@ def robosuite_env(steps: int, camera: bool) -> float:
     return wall / (steps / 20.0)
 
 
-def hsim_oracle(episodes: int, log: bool) -> tuple[float, dict]:
+def _cpu_s() -> float:
+    """CPU seconds of this process and its reaped children (the log writer)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+HSIM_CONDITIONS = {  # name -> RunConfig overrides
+    "nolog": {"log": False},
+    "log_inline": {"log": True, "log_process": False},
+    "log": {"log": True, "log_process": True},  # the default of a one-worker run
+}
+
+
+def hsim_oracle(episodes: int) -> dict[str, dict[str, float]]:
+    """The same seeded episodes under each condition, interleaved seed by seed
+    (so drifts in machine speed hit every condition alike).
+
+    Returns per condition: wall s per sim s of the episodes, CPU s per sim s of
+    the runs (writer process included), log bytes per sim s, successes, and the
+    run-level start-up wait for the writer process.
+    """
     from hsim.runner import RunConfig, run_episodes
 
-    with tempfile.TemporaryDirectory() as tmp:
-        config = RunConfig(scene=SCENE, perception="oracle", episodes=episodes, seed=0, out_dir=Path(tmp), log=log)
-        summary = run_episodes(config, progress=False)
-    wall = sum(e["wall_s"] for e in summary["episodes_list"])
-    sim = sum(e["sim_s"] for e in summary["episodes_list"])
-    return wall / sim, summary
+    acc = {k: {"wall": 0.0, "sim": 0.0, "cpu": 0.0, "bytes": 0.0, "ok": 0, "boot": 0.0} for k in HSIM_CONDITIONS}
+    per_seed: dict[str, list[float]] = {k: [] for k in HSIM_CONDITIONS}
+    for seed in range(episodes):
+        for name, overrides in HSIM_CONDITIONS.items():
+            with tempfile.TemporaryDirectory() as tmp:
+                config = RunConfig(scene=SCENE, perception="oracle", episodes=1, seed=seed, out_dir=Path(tmp),
+                                   **overrides)
+                cpu0 = _cpu_s()
+                t0 = time.perf_counter()
+                summary = run_episodes(config, progress=False)
+                run_wall = time.perf_counter() - t0
+                a = acc[name]
+                a["cpu"] += _cpu_s() - cpu0
+                a["bytes"] += sum(f.stat().st_size for f in Path(tmp).glob("*.mcap"))
+            e = summary["episodes_list"][0]
+            a["wall"] += e["wall_s"]
+            a["sim"] += e["sim_s"]
+            a["ok"] += int(e["success"])
+            a["boot"] += run_wall - e["wall_s"]  # scene load, GL context, writer start, summary
+            per_seed[name].append(e["wall_s"] / e["sim_s"])
+    out = {}
+    for name, a in acc.items():
+        out[name] = {"wall_per_sim_s": a["wall"] / a["sim"], "cpu_per_sim_s": a["cpu"] / a["sim"],
+                     "bytes_per_sim_s": a["bytes"] / a["sim"], "successes": a["ok"],
+                     "run_setup_s": a["boot"] / episodes,
+                     "per_seed_wall_per_sim_s": per_seed[name]}
+    return out
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=3, help="hsim oracle episodes (default 3)")
     parser.add_argument("--robosuite-steps", type=int, default=200, help="robosuite env steps at 20 Hz (default 200 = 10 s)")
+    parser.add_argument("--logging-only", action="store_true",
+                        help="only the hsim conditions (no bare physics, no robosuite)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
 
     results: dict[str, float] = {}
-    results["bare_physics_wall_per_sim_s"] = bare_physics()
-    results["robosuite_rgbd_wall_per_sim_s"] = robosuite_env(args.robosuite_steps, camera=True)
-    results["robosuite_nocam_wall_per_sim_s"] = robosuite_env(args.robosuite_steps, camera=False)
-    results["hsim_oracle_nolog_wall_per_sim_s"], _ = hsim_oracle(args.episodes, log=False)
-    results["hsim_oracle_log_wall_per_sim_s"], summary = hsim_oracle(args.episodes, log=True)
+    if not args.logging_only:
+        results["bare_physics_wall_per_sim_s"] = bare_physics()
+        results["robosuite_rgbd_wall_per_sim_s"] = robosuite_env(args.robosuite_steps, camera=True)
+        results["robosuite_nocam_wall_per_sim_s"] = robosuite_env(args.robosuite_steps, camera=False)
+    hsim = hsim_oracle(args.episodes)
+    for name, r in hsim.items():
+        results[f"hsim_oracle_{name}_wall_per_sim_s"] = r["wall_per_sim_s"]
+        results[f"hsim_oracle_{name}_cpu_per_sim_s"] = r["cpu_per_sim_s"]
+        results[f"hsim_oracle_{name}_run_setup_s"] = r["run_setup_s"]
     hs = results["hsim_oracle_nolog_wall_per_sim_s"]
-    results["speedup_vs_robosuite_rgbd"] = results["robosuite_rgbd_wall_per_sim_s"] / hs
-    results["speedup_vs_robosuite_nocam"] = results["robosuite_nocam_wall_per_sim_s"] / hs
-    results["overhead_over_bare_physics_pct"] = 100.0 * (hs / results["bare_physics_wall_per_sim_s"] - 1.0)
-    results["logging_overhead_pct"] = 100.0 * (results["hsim_oracle_log_wall_per_sim_s"] / hs - 1.0)
-    results["hsim_oracle_successes"] = summary["successes"]
+    if not args.logging_only:
+        results["speedup_vs_robosuite_rgbd"] = results["robosuite_rgbd_wall_per_sim_s"] / hs
+        results["speedup_vs_robosuite_nocam"] = results["robosuite_nocam_wall_per_sim_s"] / hs
+        results["overhead_over_bare_physics_pct"] = 100.0 * (hs / results["bare_physics_wall_per_sim_s"] - 1.0)
+    for name, key in (("log", "logging"), ("log_inline", "logging_inline")):
+        results[f"{key}_overhead_pct"] = 100.0 * (hsim[name]["wall_per_sim_s"] / hs - 1.0)
+        ratios = [a / b for a, b in zip(hsim[name]["per_seed_wall_per_sim_s"], hsim["nolog"]["per_seed_wall_per_sim_s"])]
+        results[f"{key}_overhead_median_seed_pct"] = 100.0 * (sorted(ratios)[len(ratios) // 2] - 1.0)
+        results[f"{key}_cpu_overhead_pct"] = 100.0 * (hsim[name]["cpu_per_sim_s"] / hsim["nolog"]["cpu_per_sim_s"] - 1.0)
+    results["log_bytes_per_sim_s"] = hsim["log"]["bytes_per_sim_s"]
+    results["hsim_oracle_successes"] = min(r["successes"] for r in hsim.values())
     if args.json:
         print(json.dumps(results, indent=2))
     else:
         for k, v in results.items():
-            print(f"{k:<40} {v:10.4f}")
+            print(f"{k:<44} {v:12.4f}")
     return 0
 
 

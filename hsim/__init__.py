@@ -14,6 +14,10 @@ import os as _os
 # and no display. A user with a display keeps whatever they set.
 if not _os.environ.get("MUJOCO_GL") and not _os.environ.get("DISPLAY"):
     _os.environ["MUJOCO_GL"] = "egl"
+# Software GL (Mesa llvmpipe) splits each frame over one thread per core; for
+# 128x128 frames the threads cost more than they save (measured: the logged
+# closed loop 33 % faster on one thread, pixel-identical). Hardware GL ignores it.
+_os.environ.setdefault("LP_NUM_THREADS", "1")
 
 from hsim.errors import HsimError
 

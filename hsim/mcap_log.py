@@ -217,6 +217,21 @@ def seconds_to_ns(t_s: float) -> int:
     return int(round(t_s * 1e9))
 
 
+def next_on_grid(t_s: float, rate_hz: float) -> float:
+    """The next slot of a ``rate_hz`` grid strictly after ``t_s``: no drift, no bursts."""
+    return (math.floor(t_s * rate_hz + 1e-6) + 1) / rate_hz
+
+
+def interrupted_outcome(exc_type: type[BaseException] | None, exc: BaseException | None) -> dict[str, Any] | None:
+    """The ``/hsim/episode`` outcome of an episode that an exception ended (None if none did)."""
+    if exc_type is None:
+        return None
+    if issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
+        return {"success": False, "failure": f"interrupted ({exc_type.__name__})", "interrupted": True}
+    first = str(exc).strip().splitlines()[0] if exc is not None and str(exc).strip() else ""
+    return {"success": False, "failure": f"{exc_type.__name__}: {first}".rstrip(": "), "interrupted": True}
+
+
 def _stamp(t_ns: int) -> Timestamp:
     return Timestamp(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
 
@@ -429,11 +444,6 @@ class EpisodeLogger:
         """True if ``/tf`` and ``/joint_states`` want a message at ``t_s``."""
         return t_s + _EPS_S >= self._next_state_t_s
 
-    @staticmethod
-    def _next_on_grid(t_s: float, rate_hz: float) -> float:
-        # The next slot of the rate's grid strictly after t_s: no drift, no bursts.
-        return (math.floor(t_s * rate_hz + 1e-6) + 1) / rate_hz
-
     # -- writing ---------------------------------------------------------------------
     def _check_open(self) -> None:
         if self._closed:
@@ -444,7 +454,7 @@ class EpisodeLogger:
         self._last_t_ns = max(self._last_t_ns, t_ns)
         if t_ns * 1e-9 + _EPS_S >= self._next_flush_t_s:
             self.flush()
-            self._next_flush_t_s = self._next_on_grid(t_ns * 1e-9, 1.0 / self.rates.flush_period_s)
+            self._next_flush_t_s = next_on_grid(t_ns * 1e-9, 1.0 / self.rates.flush_period_s)
 
     def flush(self) -> None:
         """Finish the current chunk and flush it to disk."""
@@ -478,7 +488,12 @@ class EpisodeLogger:
             rgb: (H, W, 3) uint8 RGB.
         """
         self._log_compressed(t_s, camera, "image", rgb)
-        self._next_image_t_s = self._next_on_grid(t_s, self.rates.image_rate_hz)
+        self._next_image_t_s = next_on_grid(t_s, self.rates.image_rate_hz)
+
+    def log_camera_frame(self, t_s: float, camera: str, data: mujoco.MjData, renderer: Any) -> None:
+        """Log a stream frame of ``camera`` rendered now from ``data`` by ``renderer``
+        (a :class:`hsim.render.CameraRenderer`); see :meth:`log_image`."""
+        self.log_image(t_s, camera, renderer.rgb(data))
 
     def log_overlay(self, t_s: float, camera: str, rgb: np.ndarray) -> None:
         """Log an annotated decision frame (see :func:`draw_overlay`) on ``/camera/<camera>/overlay``."""
@@ -556,7 +571,7 @@ class EpisodeLogger:
         self._tf.log(FrameTransforms(transforms=transforms), log_time=t_ns)
         self._logged(TOPIC_TF, t_ns)
         if _schedule:
-            self._next_state_t_s = self._next_on_grid(t_s, self.rates.state_rate_hz)
+            self._next_state_t_s = next_on_grid(t_s, self.rates.state_rate_hz)
 
     def log_joint_states(self, t_s: float, names: Sequence[str], positions: np.ndarray | Sequence[float],
                          velocities: np.ndarray | Sequence[float] | None = None,
@@ -585,7 +600,7 @@ class EpisodeLogger:
                   for nm, p, v, e in zip(names, *cols)]
         self._joints.log(JointStates(timestamp=_stamp(t_ns), joints=joints), log_time=t_ns)
         self._logged(TOPIC_JOINT_STATES, t_ns)
-        self._next_state_t_s = self._next_on_grid(t_s, self.rates.state_rate_hz)
+        self._next_state_t_s = next_on_grid(t_s, self.rates.state_rate_hz)
 
     def _log_json(self, channel: foxglove.Channel, topic: str, t_s: float, message: Mapping[str, Any]) -> None:
         self._check_open()
@@ -709,14 +724,6 @@ class EpisodeLogger:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
-        if self._closed:
-            return
-        if exc_type is None:
-            self.close(None)
-        elif issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
-            self.close({"success": False, "failure": f"interrupted ({exc_type.__name__})", "interrupted": True})
-        else:
-            first = str(exc).strip().splitlines()[0] if exc is not None and str(exc).strip() else ""
-            self.close({"success": False, "failure": f"{exc_type.__name__}: {first}".rstrip(": "),
-                        "interrupted": True})
+        if not self._closed:
+            self.close(interrupted_outcome(exc_type, exc))
         # the exception, if any, propagates

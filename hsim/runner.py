@@ -71,6 +71,16 @@ class RunConfig:
             ``/hsim/label`` message: keypoint world poses, their visibility in the
             rendered segmentation and the gripper command, from which training
             labels are made.
+        log_process: write the MCAP files in a separate writer process
+            (:mod:`hsim.log_process`) that also renders the camera stream, so
+            logging overlaps the physics. None (default): when ``workers`` is 1
+            and the machine has a second core; with more workers every core
+            already runs an episode, and the episodes log in-process.
+        stream_antialias: render the logged camera stream (the frames between
+            decisions) exactly like the perception frames; False (default)
+            renders it without multisampling when a writer process renders it,
+            about half the cost in software GL. Decision frames are always
+            logged as perceived, and demonstrations always use perception quality.
         gate_by_grasp: combine the policy's class probabilities with what the
             robot knows of itself: while it holds an object only that object's
             place sub-task is possible, and while it holds nothing no place
@@ -94,6 +104,8 @@ class RunConfig:
     state_rate_hz: float = 50.0
     demo_frame_rate_hz: float | None = None
     gate_by_grasp: bool = True
+    log_process: bool | None = None
+    stream_antialias: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scene", Path(self.scene))
@@ -107,6 +119,8 @@ class RunConfig:
             raise InvalidConfig(f"seed must be >= 0, got {self.seed}")
         if not self.image_rate_hz > 0:
             raise InvalidConfig(f"image_rate_hz must be positive, got {self.image_rate_hz}")
+        if self.log_process and self.workers > 1:
+            raise InvalidConfig("log_process needs workers == 1 (pool workers log in-process)")
         if not 0.0 <= self.min_confidence <= 1.0:
             raise InvalidConfig(f"min_confidence must be in [0, 1], got {self.min_confidence}")
         if self.demo_frame_rate_hz is not None:
@@ -218,8 +232,29 @@ class Resources:
         self.robot = bind(robot_config(t), self.scene.model)
         self.primitives = MotionPrimitives(self.robot, Workspace.for_robot(self.robot, data, t.table_top_z_m))
         self.policy: PerceptionPolicy | None = None  # a learned policy is loaded once per process
+        self._config = config
+        self._log_writer = None
+        if config.log and uses_log_process(config):
+            self.log_writer()  # it boots (imports, compiles the scene) while this process goes on
+            t0 = time.perf_counter()
+            self._log_writer.wait_ready()
+            self.log_writer_wait_s = time.perf_counter() - t0  # reported by benchmarks/loop_speed.py
+
+    def log_writer(self):
+        """The run's :class:`hsim.log_process.LogWriterProcess` (started on first use)."""
+        if self._log_writer is None:
+            from hsim.log_process import LogWriterProcess
+
+            cam = self.scene.task.camera
+            # Demonstrations' stream frames are training images: perception quality.
+            antialias = self._config.demo_frame_rate_hz is not None or self._config.stream_antialias
+            self._log_writer = LogWriterProcess(self._config.scene, cam.name, cam.width, cam.height, antialias)
+        return self._log_writer
 
     def close(self) -> None:
+        if self._log_writer is not None:
+            self._log_writer.close()
+            self._log_writer = None
         self.renderer.close()
 
     def __enter__(self) -> "Resources":
@@ -295,7 +330,7 @@ class Episode:
             if self.logger.due_state(t):
                 self._log_state()
             if self.logger.due_image(t):
-                self.logger.log_image(t, self.camera.name, self.renderer.rgb(data))
+                self.logger.log_camera_frame(t, self.camera.name, data, self.renderer)
                 if self.config.demo_frame_rate_hz is not None:
                     self._log_label(t)
         if t > self.task.time_limit_s:
@@ -566,6 +601,13 @@ def _policy_for(config: RunConfig, ep: Episode) -> PerceptionPolicy:
     return ep.resources.policy
 
 
+def uses_log_process(config: RunConfig) -> bool:
+    """Whether a run logs through a writer process (see ``RunConfig.log_process``)."""
+    if config.log_process is not None:
+        return config.log_process
+    return config.workers == 1 and (os.cpu_count() or 1) > 1
+
+
 def run_episode(config: RunConfig, seed: int, resources: Resources | None = None,
                 policy_factory: Callable[[Episode], PerceptionPolicy] | None = None) -> dict[str, Any]:
     """Run one episode; returns its summary.json entry."""
@@ -580,7 +622,8 @@ def run_episode(config: RunConfig, seed: int, resources: Resources | None = None
         if config.log:
             from hsim.mcap_log import EpisodeLogger, LogRates
 
-            ep.logger = stack.enter_context(EpisodeLogger(
+            open_logger = resources.log_writer().open if uses_log_process(config) else EpisodeLogger
+            ep.logger = stack.enter_context(open_logger(
                 config.out_dir, seed, scene=str(config.scene), perception=config.perception,
                 checkpoint=None if checkpoint is None else str(checkpoint),
                 rates=LogRates(image_rate_hz=config.image_rate_hz, state_rate_hz=config.state_rate_hz)))

@@ -1,0 +1,340 @@
+"""MCAP logging off the physics process: a writer process that owns the episode files.
+
+Logging costs the closed loop two things per simulated second: encoding and
+writing ~100 ``/tf`` and ``/joint_states`` messages, and rendering and
+compressing the camera stream (an RGB render of this scene is ~30 ms in
+software GL, more than the physics of a third of a simulated second). On a
+machine with a spare core neither has to happen in the physics process.
+
+:class:`LogWriterProcess` is a child process (``spawn``) that owns the
+:class:`hsim.mcap_log.EpisodeLogger` of the current episode and its own
+:class:`hsim.render.CameraRenderer`. :class:`ProcessEpisodeLogger` is the
+physics side: the same methods as ``EpisodeLogger``; each call is pickled at
+once (so later changes to the caller's arrays cannot leak in) and sent in
+batches through a pipe. A stream frame is sent as the kinematic state the
+renderer reads (body, geom, site, camera and light poses, ~25 kB), so the
+child renders exactly the image the physics process would have rendered at
+that instant; a test checks the two are pixel-identical.
+
+Order and durability are unchanged: the child executes the calls in the order
+they were made, so the file's message order is the same as with in-process
+logging; ``close`` waits for the child to finish the file. The child ignores
+SIGINT and SIGTERM (a Ctrl-C reaches the whole process group; the physics
+process handles it and closes the episode), and if the physics process dies
+without closing, the child sees the pipe close, finishes the file as
+interrupted and exits. So even a hard kill of the physics process leaves a
+complete file; a hard kill of both leaves what reached the disk, as before.
+
+``HSIM_LOG_PROFILE=1`` makes the child print its seconds per kind of call at
+each close (where the writer's time goes).
+
+Use it only where a core is free: with ``hsim run --workers N`` every core
+already runs an episode (and pool workers may not have children), so the
+runner logs in-process there.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import pickle
+import signal
+import sys
+import time
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Mapping, Sequence
+
+import mujoco
+import numpy as np
+
+from hsim.errors import HsimError
+from hsim.mcap_log import EpisodeLogger, LogRates, encode_rgb, episode_path, interrupted_outcome, next_on_grid
+
+#: The MjData fields ``mjv_updateScene`` reads to draw a frame: what a stream
+#: frame carries from the physics process to the writer.
+KINEMATIC_FIELDS = ("xpos", "xmat", "xquat", "xipos", "ximat", "geom_xpos", "geom_xmat",
+                    "site_xpos", "site_xmat", "cam_xpos", "cam_xmat", "light_xpos", "light_xdir",
+                    "mocap_pos", "mocap_quat", "qpos")
+
+_BATCH_CALLS = 32  # calls buffered before a send (one pipe write per ~0.15 s of sim time at 50 Hz)
+_CLOSE_TIMEOUT_S = 120.0
+_PROFILE = bool(os.environ.get("HSIM_LOG_PROFILE"))
+_prof: dict[str, float] = {}
+
+
+class LogWriterError(HsimError):
+    """The log writer process failed or died; the message says what it reported."""
+
+
+def kinematic_state(data: mujoco.MjData) -> dict[str, np.ndarray]:
+    """Copies of the fields a renderer reads from ``data`` (see :data:`KINEMATIC_FIELDS`)."""
+    return {name: getattr(data, name).copy() for name in KINEMATIC_FIELDS}
+
+
+def apply_kinematic_state(data: mujoco.MjData, state: Mapping[str, np.ndarray]) -> None:
+    """Write a :func:`kinematic_state` snapshot into ``data`` (same model)."""
+    for name, value in state.items():
+        getattr(data, name)[...] = value
+
+
+# -- the child --------------------------------------------------------------------
+
+
+def _serve(conn: Any, scene_path: str, camera: str, width_px: int, height_px: int, antialias: bool) -> None:
+    """The writer's main loop: execute batches of logger calls until told to exit."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    # Software GL (llvmpipe) rasterises on one thread per core by default; here
+    # that would take the physics process's core too.
+    os.environ.setdefault("LP_NUM_THREADS", "1")
+    from hsim.render import CameraRenderer
+    from hsim.scene import load
+
+    scene = load(scene_path)
+    data = mujoco.MjData(scene.model)
+    renderer = CameraRenderer(scene.model, camera, width_px, height_px, antialias=antialias)
+    logger: EpisodeLogger | None = None
+    error: str | None = None
+    encode_rgb(renderer.rgb(data), "png")  # first draw compiles llvmpipe's shaders: do it before ready
+    conn.send(("ready",))
+    try:
+        while True:
+            try:
+                batch = conn.recv()
+            except EOFError:  # the physics process died without closing
+                if logger is not None and not logger.closed:
+                    logger.close({"success": False, "interrupted": True,
+                                  "failure": "interrupted (the physics process ended without closing the log)"})
+                return
+            for blob in batch:
+                op, args, kwargs = pickle.loads(blob)
+                _t0 = time.perf_counter()
+                try:
+                    if op == "open":
+                        logger, error = EpisodeLogger(*args, **kwargs), None
+                    elif op == "frame":
+                        t_s, cam, state = args
+                        apply_kinematic_state(data, state)
+                        logger.log_image(t_s, cam, renderer.rgb(data))
+                    elif op == "tf":
+                        t_s, names, pose_rows, schedule = args
+                        logger.log_transforms(t_s, {n: (r[:3], r[3:]) for n, r in zip(names, pose_rows)},
+                                              _schedule=schedule)
+                    elif op == "close":
+                        record = logger.close(*args) if logger is not None else {}
+                        conn.send(("closed", record, error))
+                        logger = None
+                    elif op == "exit":
+                        return
+                    elif error is None:
+                        getattr(logger, op)(*args, **kwargs)
+                except Exception as exc:  # reported at close; the episode goes on
+                    if error is None:
+                        error = f"{op}: {type(exc).__name__}: {exc}"
+                    if op == "close":
+                        conn.send(("closed", {}, error))
+                        logger = None
+                if _PROFILE:
+                    _prof[op] = _prof.get(op, 0.0) + time.perf_counter() - _t0
+                    if op == "close":
+                        print("log writer profile s:", {k: round(v, 3) for k, v in _prof.items()}, file=sys.stderr)
+    finally:
+        renderer.close()
+
+
+# -- the physics side -------------------------------------------------------------
+
+
+class LogWriterProcess:
+    """A writer child process for one run (one per physics process).
+
+    Args:
+        scene_path: the scene file; the child loads and compiles it itself.
+        camera, width_px, height_px: the camera the stream frames come from.
+        antialias: render stream frames exactly as the perception renderer does
+            (True: what demonstrations need, their frames are training data) or
+            without multisampling (False: preview quality, about half the cost in
+            software GL; decision frames are logged as perceived either way).
+    """
+
+    def __init__(self, scene_path: str | Path, camera: str, width_px: int, height_px: int,
+                 antialias: bool = True) -> None:
+        ctx = mp.get_context("spawn")
+        self._conn, child_conn = ctx.Pipe(duplex=True)
+        self._proc = ctx.Process(target=_serve, args=(child_conn, str(scene_path), camera, width_px, height_px,
+                                                      antialias),
+                                 name="hsim-log-writer", daemon=True)
+        self._proc.start()
+        child_conn.close()
+        self.camera = camera
+        self._ready = False
+
+    def wait_ready(self, timeout_s: float = _CLOSE_TIMEOUT_S) -> None:
+        """Block until the child has booted (imports, scene, GL context: a few seconds)."""
+        if not self._ready:
+            reply = self._recv(timeout_s)
+            if reply != ("ready",):
+                raise LogWriterError(f"the log writer process answered {reply!r} instead of ready")
+            self._ready = True
+
+    def open(self, out_dir: str | Path, seed: int, **kwargs: Any) -> "ProcessEpisodeLogger":
+        """Start an episode file; keyword arguments are :class:`EpisodeLogger`'s."""
+        self.wait_ready()
+        return ProcessEpisodeLogger(self, out_dir, seed, **kwargs)
+
+    def _send(self, batch: list[bytes]) -> None:
+        if not self._proc.is_alive():
+            raise LogWriterError(f"the log writer process exited (code {self._proc.exitcode})")
+        try:
+            self._conn.send(batch)
+        except (BrokenPipeError, ConnectionResetError, EOFError) as exc:
+            raise LogWriterError(f"the log writer process is gone ({type(exc).__name__})") from exc
+
+    def _recv(self, timeout_s: float) -> Any:
+        if not self._conn.poll(timeout_s):
+            raise LogWriterError(f"the log writer process did not answer within {timeout_s:.0f} s")
+        try:
+            return self._conn.recv()
+        except EOFError as exc:
+            raise LogWriterError(f"the log writer process died (code {self._proc.exitcode})") from exc
+
+    def close(self) -> None:
+        """Stop the child (it finishes nothing more: close episodes first)."""
+        if self._proc.is_alive():
+            try:
+                self._conn.send([pickle.dumps(("exit", (), {}))])
+            except (BrokenPipeError, ConnectionResetError, OSError):
+                pass
+            self._proc.join(10.0)
+            if self._proc.is_alive():
+                self._proc.terminate()
+                self._proc.join(5.0)
+        self._conn.close()
+
+    def __enter__(self) -> "LogWriterProcess":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class ProcessEpisodeLogger:
+    """:class:`EpisodeLogger`'s interface, executed by a :class:`LogWriterProcess`.
+
+    Scheduling (``due_image`` / ``due_state``) runs here, on the same grid as
+    ``EpisodeLogger``'s; everything that encodes or writes runs in the child.
+    """
+
+    def __init__(self, writer: LogWriterProcess, out_dir: str | Path, seed: int, *,
+                 rates: LogRates | None = None, **kwargs: Any) -> None:
+        self.rates = rates if rates is not None else LogRates()
+        self.path = episode_path(out_dir, seed)
+        self._writer = writer
+        self._batch: list[bytes] = []
+        self._closed = False
+        self._next_image_t_s = 0.0
+        self._next_state_t_s = 0.0
+        self._call("open", out_dir, seed, rates=self.rates, **kwargs)
+        self._send()
+
+    # -- plumbing ----------------------------------------------------------------
+    def _call(self, op: str, *args: Any, **kwargs: Any) -> None:
+        if self._closed:
+            raise RuntimeError(f"{self.path}: the episode logger is closed")
+        self._batch.append(pickle.dumps((op, args, kwargs), protocol=pickle.HIGHEST_PROTOCOL))
+        if len(self._batch) >= _BATCH_CALLS:
+            self._send()
+
+    def _send(self) -> None:
+        if self._batch:
+            batch, self._batch = self._batch, []
+            self._writer._send(batch)
+
+    # -- scheduling (the same grid as EpisodeLogger's) -----------------------------
+    def due_image(self, t_s: float) -> bool:
+        return t_s + 1e-9 >= self._next_image_t_s
+
+    def due_state(self, t_s: float) -> bool:
+        return t_s + 1e-9 >= self._next_state_t_s
+
+    # -- the logger's methods -----------------------------------------------------
+    def log_camera_frame(self, t_s: float, camera: str, data: mujoco.MjData, renderer: Any = None) -> None:
+        """A stream frame of ``camera`` as ``data`` is now; rendered by the child."""
+        self._call("frame", t_s, camera, kinematic_state(data))
+        self._next_image_t_s = next_on_grid(t_s, self.rates.image_rate_hz)
+        self._send()  # start the render now, while the physics goes on
+
+    def log_image(self, t_s: float, camera: str, rgb: np.ndarray) -> None:
+        self._call("log_image", t_s, camera, rgb)
+        self._next_image_t_s = next_on_grid(t_s, self.rates.image_rate_hz)
+
+    def log_overlay(self, t_s: float, camera: str, rgb: np.ndarray) -> None:
+        self._call("log_overlay", t_s, camera, rgb)
+
+    def log_depth(self, t_s: float, camera: str, depth_m: np.ndarray) -> None:
+        self._call("log_depth", t_s, camera, depth_m)
+
+    def log_calibration(self, t_s: float, camera: str, K: np.ndarray, width: int, height: int,
+                        T_world_cam: np.ndarray | None = None) -> None:
+        self._call("log_calibration", t_s, camera, K, width, height, T_world_cam)
+
+    def log_transforms(self, t_s: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]],
+                       *, _schedule: bool = True) -> None:
+        # one (n, 7) array pickles ~10x faster than a dict of 2n small arrays
+        rows = np.array([[*np.ravel(p), *np.ravel(q)] for p, q in poses.values()], dtype=np.float64)
+        self._call("tf", t_s, tuple(poses), rows, _schedule)
+        if _schedule:
+            self._next_state_t_s = next_on_grid(t_s, self.rates.state_rate_hz)
+
+    def log_joint_states(self, t_s: float, names: Sequence[str], positions: Any, velocities: Any = None,
+                         efforts: Any = None) -> None:
+        self._call("log_joint_states", t_s, tuple(names), *(None if a is None else np.asarray(a, dtype=np.float64)
+                                                            for a in (positions, velocities, efforts)))
+        self._next_state_t_s = next_on_grid(t_s, self.rates.state_rate_hz)
+
+    def log_decision(self, t_s: float, decision: Mapping[str, Any]) -> None:
+        self._call("log_decision", t_s, dict(decision))
+        self._send()
+
+    def log_keypoints(self, t_s: float, camera: str, pixels_uv: Any, labels: Sequence[str] | None = None) -> None:
+        self._call("log_keypoints", t_s, camera, pixels_uv, labels)
+
+    def log_label(self, t_s: float, label: Mapping[str, Any]) -> None:
+        self._call("log_label", t_s, dict(label))
+
+    def log_event(self, t_s: float, event: Mapping[str, Any]) -> None:
+        self._call("log_event", t_s, dict(event))
+
+    def flush(self) -> None:
+        self._call("flush")
+        self._send()
+
+    # -- closing -------------------------------------------------------------------
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self, outcome: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """Finish the file in the child and wait for it; returns the episode record.
+
+        Raises:
+            LogWriterError: the child reported an error during the episode or died.
+        """
+        if self._closed:
+            return {}
+        self._call("close", None if outcome is None else dict(outcome))
+        self._closed = True
+        self._send()
+        tag, record, error = self._writer._recv(_CLOSE_TIMEOUT_S)
+        if error is not None:
+            raise LogWriterError(f"{self.path}: the log writer failed: {error}")
+        return record
+
+    def __enter__(self) -> "ProcessEpisodeLogger":
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if not self._closed:
+            self.close(interrupted_outcome(exc_type, exc))
