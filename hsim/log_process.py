@@ -282,7 +282,9 @@ class ProcessEpisodeLogger:
     def log_transforms(self, t_s: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]],
                        *, _schedule: bool = True) -> None:
         # one (n, 7) array pickles ~10x faster than a dict of 2n small arrays
-        rows = np.array([[*np.ravel(p), *np.ravel(q)] for p, q in poses.values()], dtype=np.float64)
+        rows = np.empty((len(poses), 7))
+        for row, (pos, quat) in zip(rows, poses.values()):
+            row[:3], row[3:] = pos, quat
         self._call("tf", t_s, tuple(poses), rows, _schedule)
         if _schedule:
             self._next_state_t_s = next_on_grid(t_s, self.rates.state_rate_hz)

@@ -289,6 +289,7 @@ class Episode:
         self.target_world: np.ndarray | None = None
         self._free_bodies = [o.body for o in self.task.objects]
         self._static_bodies = [t for _o, t in self.task.success.pairs]
+        self._pose_bodies = [(b, scene.body_id(b)) for b in self._free_bodies + self._static_bodies]
         self._grip_site = scene.site_id(self.task.robot.grip_site)
         self._joint_names = [*self.task.robot.arm_joints, *self.task.robot.gripper_joints]
         self._joint_qadr = np.array([scene.joint_qpos_adr(j) for j in self._joint_names])
@@ -298,8 +299,7 @@ class Episode:
     def _poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         d = self.data
         poses = {"ee": (d.site_xpos[self._grip_site].copy(), _mat_to_quat_wxyz(d.site_xmat[self._grip_site]))}
-        for b in self._free_bodies + self._static_bodies:
-            bid = self.scene.body_id(b)
+        for b, bid in self._pose_bodies:
             poses[b] = (d.xpos[bid].copy(), d.xquat[bid].copy())
         if self.target_world is not None:
             poses["target"] = (self.target_world.copy(), np.array([1.0, 0.0, 0.0, 0.0]))

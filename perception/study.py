@@ -170,7 +170,7 @@ def _build(model: str, k: int, p: StudyPreset):
 
 def _cell_key(dataset: str, model: str, stage: int, p: StudyPreset) -> str:
     blob = json.dumps({"dataset": dataset, "model": model, "stage": stage, "preset": dataclasses.asdict(p),
-                       "data_seed": DATA_SEED, "v": 1}, sort_keys=True)
+                       "data_seed": DATA_SEED, "v": 2}, sort_keys=True)
     return hashlib.sha1(blob.encode()).hexdigest()[:12]
 
 

@@ -62,6 +62,9 @@ class TrainConfig:
         compile: torch.compile the model (slow to start; off by default).
         seed: torch / numpy seed for initialisation and batch order.
         progress: tqdm progress bars.
+        recalibrate_bn: after training, recompute BatchNorm running statistics
+            with the final weights (:func:`recalibrate_batchnorm`); no effect on
+            a model without BatchNorm (the thesis's hourglass has none).
     """
 
     epochs: int = 75
@@ -77,6 +80,7 @@ class TrainConfig:
     compile: bool = False
     seed: int = 0
     progress: bool = True
+    recalibrate_bn: bool = True
 
     def __post_init__(self) -> None:
         if self.epochs < 0:
@@ -238,8 +242,41 @@ def train_model(model: torch.nn.Module, train_set: KeypointDataset | KeypointDat
             parts.append({key: v / count for key, v in acc.items()})
     if bar is not None:
         bar.close()
+    if config.recalibrate_bn:
+        recalibrate_batchnorm(model, images, channels_last=config.channels_last)
     model.eval()
     return TrainResult(losses, parts, done, time.perf_counter() - t0, len(losses))
+
+
+@torch.no_grad()
+def recalibrate_batchnorm(model: torch.nn.Module, images_u8: np.ndarray, batch_size: int = 32,
+                          channels_last: bool = False) -> int:
+    """Recompute every BatchNorm layer's running statistics with the final weights.
+
+    During training the running mean/variance are an exponential average over
+    batches seen while the weights were still changing; evaluated with them,
+    a head whose input features drifted late in training can be far off (seen
+    here as a class head at chance on the test set although it fit the training
+    set). One pass over the training images in train mode, with a cumulative
+    average (``momentum=None``) and no gradients, replaces them by the
+    statistics of the trained network. Returns the number of layers reset.
+    """
+    norms = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    if not norms:
+        return 0
+    momenta = [m.momentum for m in norms]
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None
+    model.train()
+    for b in range(0, len(images_u8), batch_size):
+        chunk = images_u8[b:b + batch_size]
+        if len(chunk) > 1:  # a batch of one has no batch statistics
+            model(_to_tensor(chunk, channels_last))
+    for m, momentum in zip(norms, momenta):
+        m.momentum = momentum
+    model.eval()
+    return len(norms)
 
 
 @torch.no_grad()
