@@ -218,10 +218,13 @@ class YoloDetector(nn.Module):
         obj_target = torch.zeros(n, gh, gw)
         idx = torch.arange(n)
         obj_target[idx, ci[:, 1], ci[:, 0]] = 1.0
-        obj = torch.sigmoid(grid[:, 0])
         cfg = self.config
-        w_obj = torch.where(obj_target > 0, torch.ones_like(obj), torch.full_like(obj, cfg.lambda_noobj))
-        obj_loss = (w_obj * (obj - obj_target) ** 2).sum((1, 2)).mean()
+        w_obj = torch.where(obj_target > 0, torch.ones_like(obj_target), torch.full_like(obj_target, cfg.lambda_noobj))
+        # Binary cross-entropy on the objectness logit (YOLO v3's choice): YOLO v1's squared
+        # error on a sigmoid collapses here to "no object anywhere" (one positive cell against
+        # ~200 negatives, and the sigmoid's gradient vanishes there), measured: 0 % at 20 px.
+        obj_loss = (w_obj * F.binary_cross_entropy_with_logits(grid[:, 0], obj_target, reduction="none")
+                    ).sum((1, 2)).mean()
         pred_off = torch.sigmoid(grid[idx, 1:3, ci[:, 1], ci[:, 0]])
         coord = cfg.lambda_coord * ((pred_off - off) ** 2).sum(-1).mean()
         return obj_loss + coord, {"obj": float(obj_loss.detach()), "coord": float(coord.detach())}
