@@ -24,6 +24,8 @@ def _handler(args: argparse.Namespace) -> int:
         log=not args.no_log,
         gate_by_grasp=not args.no_gate,
         image_rate_hz=args.image_rate,
+        stream_antialias=args.exact_stream,
+        log_process=False if args.log_inline else None,
     )
     summary = run_episodes(config, progress=not args.json,
                            on_episode=None if args.json else (lambda ep: print(format_episode_line(ep), flush=True)))
@@ -58,6 +60,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-log", action="store_true", help="do not write MCAP files")
     p.add_argument("--image-rate", type=float, default=2.0,
                    help="camera frames per simulated second in the log, besides every decision frame (default 2)")
+    p.add_argument("--exact-stream", action="store_true",
+                   help="render the logged camera stream exactly like the perception frames (default: without "
+                        "multisampling, about half the cost in software GL; decision frames are always exact)")
+    p.add_argument("--log-inline", action="store_true",
+                   help="write the log in the episode's own process (default with one worker: a writer process "
+                        "renders and writes it while the physics goes on)")
     p.add_argument("--no-gate", action="store_true",
                    help="act on the network's class alone, without ruling out sub-tasks the robot's own grasp state excludes")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
