@@ -85,9 +85,8 @@ def _serve(conn: Any, scene_path: str, camera: str, width_px: int, height_px: in
     """The writer's main loop: execute batches of logger calls until told to exit."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    # Software GL (llvmpipe) rasterises on one thread per core by default; here
-    # that would take the physics process's core too.
-    os.environ.setdefault("LP_NUM_THREADS", "1")
+    # (importing hsim set MUJOCO_GL and LP_NUM_THREADS=1: llvmpipe on one thread,
+    # so the child never takes the physics process's core for its rasteriser)
     from hsim.render import CameraRenderer
     from hsim.scene import load
 
