@@ -49,7 +49,8 @@ import mujoco
 import numpy as np
 
 from hsim.errors import HsimError
-from hsim.mcap_log import EpisodeLogger, LogRates, encode_rgb, episode_path, interrupted_outcome, next_on_grid
+from hsim.mcap_log import (EpisodeLogger, LogRates, encode_rgb, episode_path, interrupted_outcome, is_due,
+                           next_on_grid)
 
 #: The MjData fields ``mjv_updateScene`` reads to draw a frame: what a stream
 #: frame carries from the physics process to the writer.
@@ -252,10 +253,10 @@ class ProcessEpisodeLogger:
 
     # -- scheduling (the same grid as EpisodeLogger's) -----------------------------
     def due_image(self, t_s: float) -> bool:
-        return t_s + 1e-9 >= self._next_image_t_s
+        return is_due(t_s, self._next_image_t_s)
 
     def due_state(self, t_s: float) -> bool:
-        return t_s + 1e-9 >= self._next_state_t_s
+        return is_due(t_s, self._next_state_t_s)
 
     # -- the logger's methods -----------------------------------------------------
     def log_camera_frame(self, t_s: float, camera: str, data: mujoco.MjData, renderer: Any = None) -> None:

@@ -222,6 +222,11 @@ def next_on_grid(t_s: float, rate_hz: float) -> float:
     return (math.floor(t_s * rate_hz + 1e-6) + 1) / rate_hz
 
 
+def is_due(t_s: float, next_t_s: float) -> bool:
+    """Whether a stream scheduled for ``next_t_s`` wants a message at ``t_s`` (1 ns tolerance)."""
+    return t_s + _EPS_S >= next_t_s
+
+
 def interrupted_outcome(exc_type: type[BaseException] | None, exc: BaseException | None) -> dict[str, Any] | None:
     """The ``/hsim/episode`` outcome of an episode that an exception ended (None if none did)."""
     if exc_type is None:
@@ -438,11 +443,11 @@ class EpisodeLogger:
     # -- scheduling ------------------------------------------------------------------
     def due_image(self, t_s: float) -> bool:
         """True if the image stream wants a frame at ``t_s`` (cheap; call every step)."""
-        return t_s + _EPS_S >= self._next_image_t_s
+        return is_due(t_s, self._next_image_t_s)
 
     def due_state(self, t_s: float) -> bool:
         """True if ``/tf`` and ``/joint_states`` want a message at ``t_s``."""
-        return t_s + _EPS_S >= self._next_state_t_s
+        return is_due(t_s, self._next_state_t_s)
 
     # -- writing ---------------------------------------------------------------------
     def _check_open(self) -> None:
@@ -452,7 +457,7 @@ class EpisodeLogger:
     def _logged(self, topic: str, t_ns: int) -> None:
         self.counts[topic] = self.counts.get(topic, 0) + 1
         self._last_t_ns = max(self._last_t_ns, t_ns)
-        if t_ns * 1e-9 + _EPS_S >= self._next_flush_t_s:
+        if is_due(t_ns * 1e-9, self._next_flush_t_s):
             self.flush()
             self._next_flush_t_s = next_on_grid(t_ns * 1e-9, 1.0 / self.rates.flush_period_s)
 

@@ -235,10 +235,8 @@ class Resources:
         self._config = config
         self._log_writer = None
         if config.log and uses_log_process(config):
-            self.log_writer()  # it boots (imports, compiles the scene) while this process goes on
-            t0 = time.perf_counter()
-            self._log_writer.wait_ready()
-            self.log_writer_wait_s = time.perf_counter() - t0  # reported by benchmarks/loop_speed.py
+            # boot it now (imports, scene, GL context), not inside the first episode's wall time
+            self.log_writer().wait_ready()
 
     def log_writer(self):
         """The run's :class:`hsim.log_process.LogWriterProcess` (started on first use)."""
