@@ -73,6 +73,10 @@ class StudyPreset:
         shift_px: translation augmentation (0 = off, the thesis).
         num_threads, channels_last: CPU execution settings.
         pooling: SEA Net head pooling.
+        heatmap_steps: when > 0, the steps of the heatmap models (SEA Net and
+            the Transporter pick net) in place of min_steps / max_steps; the
+            regression and YOLO baselines keep min_steps / max_steps.
+        sequential_steps: when > 0, SEA Net's steps on the Sequential dataset.
     """
 
     name: str
@@ -95,6 +99,7 @@ class StudyPreset:
     sequential_steps: int = 0
     head_lr_scale: float = 1.0
     head_norm: bool = False
+    heatmap_steps: int = 0
 
     def __post_init__(self) -> None:
         if self.name not in PRESETS_NAMES:
@@ -109,9 +114,9 @@ def preset(name: str) -> StudyPreset:
     if name == "thesis":
         return StudyPreset("thesis", (224, 224), 1.0, 1.0, 75, 0, 0, 8, 1e-4, False, None, None, 0, None, True)
     if name == "cpu":
-        return StudyPreset("cpu", (112, 112), 0.25, 0.25, 1, 300, 300, 8, 1e-3, True, None, 1, 0, 1, True,
+        return StudyPreset("cpu", (112, 112), 0.25, 0.25, 1, 300, 300, 8, 1e-3, True, 1.0, 1, 0, 1, True,
                            pooling="avg", transporter_all_stages=False, sequential_steps=600,
-                           head_norm=True)
+                           head_norm=True, heatmap_steps=1200)
     raise ValueError(f"unknown preset {name!r}; choose one of {PRESETS_NAMES}")
 
 
@@ -168,9 +173,30 @@ def _build(model: str, k: int, p: StudyPreset):
     raise ValueError(f"unknown model {model!r}; choose from {MODELS}")
 
 
+HEATMAP_MODELS = ("sea_net", "transporter")
+# preset fields that only the heatmap models read; the baselines' cells do not depend on them
+_HEATMAP_ONLY_FIELDS = ("target_sigma_px", "subpixel_radius", "pooling", "transporter_all_stages",
+                        "sequential_steps", "head_lr_scale", "head_norm", "heatmap_steps")
+
+
+def _train_steps(dataset: str, model: str, p: StudyPreset) -> tuple[int, int]:
+    """(min_steps, max_steps) of one model on one dataset under preset p."""
+    if model == "sea_net" and dataset == "sequential" and p.sequential_steps:
+        return p.sequential_steps, p.sequential_steps
+    if model in HEATMAP_MODELS and p.heatmap_steps:
+        return p.heatmap_steps, p.heatmap_steps
+    return p.min_steps, p.max_steps
+
+
 def _cell_key(dataset: str, model: str, stage: int, p: StudyPreset) -> str:
-    blob = json.dumps({"dataset": dataset, "model": model, "stage": stage, "preset": dataclasses.asdict(p),
-                       "data_seed": DATA_SEED, "v": 2}, sort_keys=True)
+    """Cache key of one cell: the dataset, model, stage and the settings that model reads."""
+    settings = dataclasses.asdict(p)
+    settings["min_steps"], settings["max_steps"] = _train_steps(dataset, model, p)
+    if model not in HEATMAP_MODELS:
+        for name in _HEATMAP_ONLY_FIELDS:
+            settings.pop(name)
+    blob = json.dumps({"dataset": dataset, "model": model, "stage": stage, "preset": settings,
+                       "data_seed": DATA_SEED, "v": 3}, sort_keys=True)
     return hashlib.sha1(blob.encode()).hexdigest()[:12]
 
 
@@ -198,9 +224,7 @@ def run_cell(dataset: str, model_name: str, stage: int, p: StudyPreset, train, t
     subset = train if stage == 0 else _stage_subset(train, STAGE_FRACTIONS[stage - 1])
     torch.manual_seed(stage)
     model = _build(model_name, train.num_keypoints, p)
-    min_steps, max_steps = p.min_steps, p.max_steps
-    if dataset == "sequential" and p.sequential_steps:
-        min_steps = max_steps = p.sequential_steps
+    min_steps, max_steps = _train_steps(dataset, model_name, p)
     cfg = TrainConfig(epochs=p.epochs, min_steps=min_steps, max_steps=max_steps, batch_size=p.batch_size,
                       lr=p.lr, cosine=p.cosine, input_hw=p.input_hw, shift_px=p.shift_px,
                       num_threads=p.num_threads, channels_last=p.channels_last, seed=stage, progress=progress)

@@ -13,7 +13,7 @@ from perception import study
 
 def _tiny_preset() -> study.StudyPreset:
     return dataclasses.replace(study.preset("cpu"), input_hw=(32, 32), width=0.125, regression_width=0.125,
-                               min_steps=2, max_steps=2, batch_size=4)
+                               min_steps=2, max_steps=2, heatmap_steps=3, batch_size=4)
 
 
 def test_presets_and_errors():
@@ -23,6 +23,21 @@ def test_presets_and_errors():
         study.preset("gpu")
     with pytest.raises(ValueError, match="'nope'"):
         study.run_study("nope", "cpu", "out")
+
+
+def test_steps_and_cache_keys_per_model():
+    p = study.preset("cpu")
+    assert study._train_steps("dual-target", "sea_net", p) == (p.heatmap_steps,) * 2
+    assert study._train_steps("dual-target", "yolo", p) == (p.min_steps, p.max_steps)
+    assert study._train_steps("sequential", "sea_net", p) == (p.sequential_steps,) * 2
+    other = dataclasses.replace(p, target_sigma_px=None, heatmap_steps=p.heatmap_steps + 1)
+    # a heatmap-only setting changes the heatmap models' cells and leaves the baselines' cached
+    for model, same in [("sea_net", False), ("transporter", False), ("regression", True), ("yolo", True)]:
+        assert (study._cell_key("dual-target", model, 5, p) == study._cell_key("dual-target", model, 5, other)) \
+            is same
+    assert study._cell_key("dual-target", "yolo", 5, p) != study._cell_key("dual-target", "yolo", 4, p)
+    assert study._cell_key("dual-target", "yolo", 5, p) != \
+        study._cell_key("dual-target", "yolo", 5, dataclasses.replace(p, min_steps=301, max_steps=301))
 
 
 def test_stage_subsets_by_demonstration():
@@ -50,6 +65,7 @@ def test_run_study_tiny_resumes_from_cache(tmp_path, monkeypatch):
     assert (out / "dual_target_cpu_sea_net_boxplot.png").exists()
     cached = list((tmp_path / "cache" / "dual-target" / "cpu").glob("*.json"))
     assert len(cached) == 6 and json.loads(cached[0].read_text())["test_images"] == 4
+    assert {json.loads(f.read_text())["steps"] for f in cached} == {3}  # heatmap_steps
     monkeypatch.setattr(study, "run_cell", lambda *a, **k: pytest.fail("cached cell re-run"))
     r2 = study.run_study("dual-target", "cpu", out, models=["sea_net", "transporter"], progress=False,
                          cache_dir=tmp_path / "cache")
