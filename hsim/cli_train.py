@@ -13,8 +13,10 @@ def _handler(args: argparse.Namespace) -> int:
     from hsim.train import format_train_report, train_from_demos
     from perception.task_training import TaskTrainConfig
 
-    config = TaskTrainConfig(class_weight=args.class_weight, width=args.width, epochs=args.epochs, patience=args.patience, batch_size=args.batch_size,
-                             lr=args.lr, seed=args.seed, num_threads=args.threads, progress=not args.json)
+    config = TaskTrainConfig(class_weight=args.class_weight, width=args.width, epochs=args.epochs,
+                             patience=args.patience, batch_size=args.batch_size, lr=args.lr,
+                             head_attend=not args.no_head_attend, seed=args.seed, num_threads=args.threads,
+                             progress=not args.json)
     report = train_from_demos(args.scene, args.demos, args.out, config, max_demos=args.max_demos,
                               frame_stride=args.frame_stride, progress=not args.json)
     if args.json:
@@ -45,6 +47,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--class-weight", type=float, default=10.0, help="lambda of eq. 5.3 (thesis: 1; default 10)")
+    p.add_argument("--no-head-attend", action="store_true",
+                   help="class head on the pooled bottleneck only, as in the thesis (default: it also reads the "
+                   "decoder features under each keypoint's heatmap)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     p.add_argument("--json", action="store_true")

@@ -118,6 +118,7 @@ class ResNet43Hourglass(nn.Module):
         self.bottleneck_channels = c
         self.stage6, c = _stage(c, c256, config, 1)
         self.stage7, c = _stage(c, c128, config, 1)
+        self.quarter_channels = c
         self.stage8, c = _stage(c, c64, config, 1)
         k = config.out_channels
         self.stage9, c = _stage(c, c16, config, 1, last=(c16, c16, k), final_relu=False)
@@ -136,11 +137,17 @@ class ResNet43Hourglass(nn.Module):
 
     def decode(self, bottleneck: torch.Tensor) -> torch.Tensor:
         """bottleneck (N, C_b, h, w) -> logits (N, k, 8h, 8w)."""
+        return self.decode_with_features(bottleneck)[0]
+
+    def decode_with_features(self, bottleneck: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """bottleneck (N, C_b, h, w) -> (logits (N, k, 8h, 8w), stage-7 features (N, C_7, 2h, 2w))."""
         x = self.stage6(bottleneck)
-        for stage in (self.stage7, self.stage8, self.stage9):
+        x = self.stage7(F.interpolate(x, scale_factor=2.0, mode="bilinear", align_corners=False))
+        quarter = x
+        for stage in (self.stage8, self.stage9):
             x = F.interpolate(x, scale_factor=2.0, mode="bilinear", align_corners=False)
             x = stage(x)
-        return x
+        return x, quarter
 
     def forward_features(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z = self.encode(images)

@@ -107,6 +107,27 @@ def argmax_uv(logits: torch.Tensor, subpixel_radius: int | None = None
     return torch.stack([u, v], -1), mass
 
 
+def keypoint_attended_features(logits: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+    """Features pooled under each channel's image-wide softmax.
+
+    Args:
+        logits: (N, k, H, W) keypoint logits.
+        features: (N, C, H/s, W/s) feature map, s an integer.
+
+    Returns:
+        (N, k * C): for channel j, sum over cells of P_j(cell) * features(cell),
+        where P_j is channel j's softmax summed over each s x s cell.
+    """
+    n, k, h, w = logits.shape
+    fh, fw = features.shape[-2:]
+    if h % fh or w % fw or h // fh != w // fw:
+        raise ValueError(f"logits {h}x{w} are not an integer multiple of the features' {fh}x{fw}")
+    prob = F.softmax(logits.reshape(n, k, h * w).float(), -1).reshape(n, k, h, w)
+    cell = F.avg_pool2d(prob, h // fh, divisor_override=1)  # (N, k, fh, fw), sums to 1 per channel
+    return torch.einsum("nkp,ncp->nkc", cell.reshape(n, k, -1), features.reshape(n, features.shape[1], -1)
+                        .float()).reshape(n, -1)
+
+
 @dataclass(frozen=True)
 class SeaNetConfig:
     """SEA Net hyper-parameters.
@@ -128,6 +149,13 @@ class SeaNetConfig:
             bottleneck features vary little from image to image (measured: a
             spread across a batch ~5 % of their mean early in training), so
             without it the class head learns slowly.
+        head_attend: the classification head also reads, for every keypoint
+            channel, the stage-7 decoder features (1/4 resolution) pooled under
+            that channel's softmax (detached, so the class loss does not move
+            the heatmaps). Off in the paper. Globally pooled bottleneck
+            features cannot tell an open gripper around a handle from a closed
+            one (a few pixels of finger); the features where the keypoints are
+            can (a linear probe on a trained checkpoint: 94.7% -> 95.8%).
     """
 
     num_keypoints: int = 2
@@ -140,6 +168,7 @@ class SeaNetConfig:
     classify: bool = True
     head_lr_scale: float = 1.0
     head_norm: bool = False
+    head_attend: bool = False
 
     def __post_init__(self) -> None:
         if not self.head_lr_scale > 0:
@@ -167,12 +196,17 @@ class SeaNet(nn.Module):
         self.config = config
         self.hourglass = ResNet43Hourglass(BackboneConfig(config.num_keypoints, config.width, config.batchnorm))
         c = self.hourglass.bottleneck_channels
+        if config.head_attend:
+            c += config.num_keypoints * self.hourglass.quarter_channels
         self.head_norm = nn.BatchNorm1d(c) if config.head_norm else nn.Identity()
         self.classifier = nn.Linear(c, config.num_keypoints)
 
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        logits, z = self.hourglass.forward_features(images)
+        z = self.hourglass.encode(images)
+        logits, quarter = self.hourglass.decode_with_features(z)
         pooled = z.mean((2, 3)) if self.config.pooling == "avg" else z.amax((2, 3))
+        if self.config.head_attend:
+            pooled = torch.cat([pooled, keypoint_attended_features(logits.detach(), quarter)], 1)
         if self.training and len(pooled) == 1 and isinstance(self.head_norm, nn.BatchNorm1d):
             norm = self.head_norm  # a batch of one has no batch statistics: use the running ones
             normed = F.batch_norm(pooled, norm.running_mean, norm.running_var, norm.weight, norm.bias, False, 0.0,

@@ -47,6 +47,8 @@ class TaskTrainConfig:
         head_norm / head_lr_scale: batch-normalised pooled features and a larger
             learning rate for the classification head (see SeaNetConfig); off / 1
             in the thesis.
+        head_attend: the class head also reads decoder features under each
+            keypoint's heatmap (see SeaNetConfig); off in the thesis.
         num_threads: torch threads.
         seed: initialisation and batch order.
         progress: tqdm bars.
@@ -62,6 +64,7 @@ class TaskTrainConfig:
     head_norm: bool = True
     head_lr_scale: float = 10.0
     class_weight: float = 10.0
+    head_attend: bool = True
     num_threads: int | None = None
     seed: int = 0
     progress: bool = True
@@ -106,7 +109,7 @@ def build_task_model(num_keypoints: int, config: TaskTrainConfig) -> SeaNet:
     return SeaNet(SeaNetConfig(num_keypoints=num_keypoints, width=config.width,
                                target_sigma_px=config.target_sigma_px, subpixel_radius=config.subpixel_radius,
                                head_norm=config.head_norm, head_lr_scale=config.head_lr_scale,
-                               lam=config.class_weight))
+                               lam=config.class_weight, head_attend=config.head_attend))
 
 
 @torch.no_grad()

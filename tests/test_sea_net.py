@@ -158,3 +158,31 @@ def test_head_norm_trains_on_a_batch_of_one():
     loss, _ = net.loss(b)
     loss.backward()
     assert torch.isfinite(loss)
+
+
+def test_keypoint_attended_features_pool_under_each_softmax():
+    from perception.sea_net import keypoint_attended_features
+    logits = torch.full((1, 2, 8, 8), -1e4)
+    logits[0, 0, 5, 2] = 0.0  # channel 0 is certain: pixel (u=2, v=5), cell (0, 1) of the 4x4-pixel cells
+    logits[0, 1] = 0.0        # channel 1 is uniform over the image
+    feats = torch.arange(2 * 2 * 2, dtype=torch.float32).reshape(1, 2, 2, 2)  # (C=2, 2x2 cells)
+    out = keypoint_attended_features(logits, feats).reshape(2, 2)
+    assert torch.allclose(out[0], feats[0, :, 1, 0])           # the cell holding channel 0's pixel
+    assert torch.allclose(out[1], feats[0].mean((1, 2)))        # uniform softmax: the plain average
+    with pytest.raises(ValueError, match="integer multiple"):
+        keypoint_attended_features(torch.zeros(1, 1, 8, 8), torch.zeros(1, 2, 3, 3))
+
+
+def test_head_attend_reads_decoder_features_and_leaves_heatmaps_alone():
+    net = SeaNet(SeaNetConfig(3, width=W, head_attend=True, head_norm=True))
+    plain = SeaNet(SeaNetConfig(3, width=W))
+    hg = net.hourglass
+    assert net.classifier.in_features == hg.bottleneck_channels + 3 * hg.quarter_channels
+    assert plain.classifier.in_features == hg.bottleneck_channels
+    b = _batch(n=2, k=3)
+    logits, class_logits = net(b.images)
+    assert logits.shape == (2, 3, 32, 40) and class_logits.shape == (2, 3)
+    # the class loss reaches the decoder's stage 7 but not the heatmap-only stages 8 and 9
+    F.cross_entropy(class_logits, b.labels).backward()
+    assert hg.stage7[0].conv1.weight.grad.abs().sum() > 0
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in hg.stage9.parameters())
