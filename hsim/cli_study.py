@@ -24,6 +24,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("docs/results"), help="report folder (default: docs/results)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--variant", choices=("one-hot",), default=None,
+                   help="train an ablation instead of the preset: one-hot = the paper's one-hot targets on the "
+                   "300-step schedule; the preset's report shows it beside the preset's cells")
     p.add_argument("--report-only", action="store_true",
                    help="train nothing: rewrite the report from the cells already cached")
     p.set_defaults(func=run)
@@ -38,13 +41,15 @@ def run(args: argparse.Namespace) -> int:
     command = "python -m hsim study " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else None
     try:
         result = run_study(args.dataset, args.preset, args.out, models=args.models,
-                           progress=not args.no_progress, command=command, train=not args.report_only)
+                           progress=not args.no_progress, command=command, train=not args.report_only,
+                           variant=args.variant)
     except ValueError as exc:
         raise StudyError(str(exc)) from exc
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        print(f"{args.dataset} ({args.preset}): report {result['report']}")
+        print(f"{args.dataset} ({args.preset}{', ' + args.variant if args.variant else ''}): "
+              f"report {result['report']}")
         for c in result["cells"]:
             m = c["metrics"]
             print(f"  {c['model']:<12} stage {c['stage']}: {100 * m['overall_strict']:5.1f} % @2px, "

@@ -120,6 +120,21 @@ def preset(name: str) -> StudyPreset:
     raise ValueError(f"unknown preset {name!r}; choose one of {PRESETS_NAMES}")
 
 
+# The preset's departures from the paper, switched back off. Their cells are cached beside the preset's
+# and shown in its report as an ablation; run one with run_study(..., variant=name).
+VARIANTS = {
+    "one-hot": "SEA Net with the paper's one-hot targets on the 300-step schedule (the preset before Gaussian "
+               "targets and 1200 steps)",
+}
+
+
+def variant_preset(p: StudyPreset, variant: str) -> StudyPreset:
+    """The preset p with one of VARIANTS applied."""
+    if variant == "one-hot":
+        return dataclasses.replace(p, target_sigma_px=None, heatmap_steps=0)
+    raise ValueError(f"unknown variant {variant!r}; choose one of {tuple(VARIANTS)}")
+
+
 def _datasets(dataset: str):
     from perception import synthetic
     if dataset == "dual-target":
@@ -268,8 +283,31 @@ def _stage_table(title: str, results: dict, models: list[str], key: str, thesis:
     return lines + [""]
 
 
+def _variant_lines(dataset: str, results: dict, variants: dict[str, dict]) -> list[str]:
+    """An ablation table per variant with cached SEA Net cells: the variant beside the preset."""
+    lines: list[str] = []
+    stages = [0] if dataset == "sequential" else list(range(1, 6))
+    for name, v_results in variants.items():
+        if not any(("sea_net", s) in v_results for s in stages):
+            continue
+        lines += [f"### Ablation `{name}`: {VARIANTS[name]}", "",
+                  f"Cells made by `python -m hsim study {dataset} --preset cpu --models sea_net --variant {name}`.", "",
+                  _row("SEA Net", [("all data" if s == 0 else f"stage {s}") + f", {t}"
+                                   for s in stages for t in ("2 px", "20 px")]),
+                  "|" + "---|" * (1 + 2 * len(stages))]
+        for title, res in ((f"variant `{name}`", v_results), ("this preset", results)):
+            vals = []
+            for s in stages:
+                r = res.get(("sea_net", s))
+                vals += ([_pct(r["metrics"]["overall_strict"]), _pct(r["metrics"]["overall_lenient"])]
+                         if r else ["not run", "not run"])
+            lines.append(_row(title, vals))
+        lines.append("")
+    return lines
+
+
 def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wall_s: float,
-                  command: str) -> Path:
+                  command: str, variants: dict[str, dict] | None = None) -> Path:
     from perception.metrics import save_box_plot
     out_dir.mkdir(parents=True, exist_ok=True)
     slug = dataset.replace("-", "_")
@@ -330,6 +368,7 @@ def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wa
             for i, nm in enumerate(names):
                 lines.append(_row(nm, [_pct(mt["per_head_strict"][i]), _pct(mt["per_head_lenient"][i])]))
         lines.append("")
+    lines += _variant_lines(dataset, results, variants or {})
     if dataset == "dual-target":
         lines += ["### Section 4.2: the Transporter pick net's failure, and SEA Net's head removing it", "",
                   "Paired test (Fig. 4.2): 100 pairs of images identical but for the cue (square vs circle). "
@@ -383,7 +422,7 @@ def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wa
 
 def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None = None,
               progress: bool = True, cache_dir: Path = CACHE_DIR, command: str | None = None,
-              train: bool = True) -> dict:
+              train: bool = True, variant: str | None = None) -> dict:
     """Run (or resume) a study and write its markdown report and plots.
 
     Args:
@@ -394,6 +433,8 @@ def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None
         progress: tqdm bars.
         cache_dir: per-cell JSON cache.
         train: False = only rewrite the report from the cells already cached.
+        variant: train the cells of one of VARIANTS instead of the preset's; the
+            report (the preset's) shows them as an ablation.
 
     Returns:
         {"dataset", "preset", "report" (path str), "cells": [cell dicts], "wall_s"}.
@@ -401,21 +442,25 @@ def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None
     if dataset not in DATASETS:
         raise ValueError(f"unknown dataset {dataset!r}; choose one of {DATASETS}")
     p = globals()["preset"](preset) if isinstance(preset, str) else preset
+    p_run = variant_preset(p, variant) if variant else p
     models = list(MODELS if models is None else models)
     for m in models:
         if m not in MODELS:
             raise ValueError(f"unknown model {m!r}; choose from {MODELS}")
-    cells = _cells(dataset, models, p)
     cache = Path(cache_dir) / dataset / p.name
     cache.mkdir(parents=True, exist_ok=True)
-    results: dict[tuple[str, int], dict] = {}
-    todo = []
-    for m, s in cells:
-        f = cache / f"{m}_stage{s}_{_cell_key(dataset, m, s, p)}.json"
-        if f.exists():
-            results[(m, s)] = json.loads(f.read_text())
-        else:
-            todo.append((m, s, f))
+    cell_file = lambda m, s, q: cache / f"{m}_stage{s}_{_cell_key(dataset, m, s, q)}.json"  # noqa: E731
+    command = command or f"python -m hsim study {dataset} --preset {p.name}"
+
+    def gather(q: StudyPreset, cell_models: list[str]) -> dict[tuple[str, int], dict]:
+        return {(m, s): json.loads(cell_file(m, s, q).read_text()) for m, s in _cells(dataset, cell_models, q)
+                if cell_file(m, s, q).exists()}
+
+    def report(wall_s: float) -> Path:
+        variants = {name: gather(variant_preset(p, name), ["sea_net"]) for name in VARIANTS}
+        return _write_report(dataset, p, gather(p, list(MODELS)), Path(out_dir), wall_s, command, variants)
+
+    todo = [(m, s) for m, s in _cells(dataset, models, p_run) if not cell_file(m, s, p_run).exists()]
     t0 = time.perf_counter()
     if todo and train:
         train, test = _datasets(dataset)
@@ -423,26 +468,22 @@ def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None
         if progress:
             from tqdm import tqdm
             bar = tqdm(total=len(todo), desc=f"{dataset} cells", dynamic_ncols=True)
-        for m, s, f in todo:
-            r = run_cell(dataset, m, s, p, train, test, progress)
+        for m, s in todo:
+            r = run_cell(dataset, m, s, p_run, train, test, progress)
+            f = cell_file(m, s, p_run)
             tmp = f.with_suffix(".tmp")
             tmp.write_text(json.dumps(r))
             tmp.replace(f)
-            results[(m, s)] = r
-            _write_report(dataset, p, results, Path(out_dir), time.perf_counter() - t0,
-                          command or f"python -m hsim study {dataset} --preset {p.name}")
+            report(time.perf_counter() - t0)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(last=f"{m}/{s}: {100 * r['metrics']['overall_strict']:.0f}%@2px")
         if bar is not None:
             bar.close()
-    for m, s in _cells(dataset, list(MODELS), p):  # cells another process (or an earlier run) cached
-        f = cache / f"{m}_stage{s}_{_cell_key(dataset, m, s, p)}.json"
-        if (m, s) not in results and f.exists():
-            results[(m, s)] = json.loads(f.read_text())
-    md = _write_report(dataset, p, results, Path(out_dir), time.perf_counter() - t0,
-                       command or f"python -m hsim study {dataset} --preset {p.name}")
-    return {"dataset": dataset, "preset": p.name, "report": str(md), "wall_s": time.perf_counter() - t0,
+    md = report(time.perf_counter() - t0)
+    results = gather(p_run, models)  # this run's cells (cached or trained)
+    return {"dataset": dataset, "preset": p.name, "variant": variant, "report": str(md),
+            "wall_s": time.perf_counter() - t0,
             "cells": [{k: v for k, v in r.items() if k not in ("losses",)} |
                       {"metrics": {k: v for k, v in r["metrics"].items() if k != "distances_px"}}
                       for _, r in sorted(results.items(), key=lambda kv: (MODELS.index(kv[0][0]), kv[0][1]))]}

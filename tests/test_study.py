@@ -70,6 +70,29 @@ def test_run_study_tiny_resumes_from_cache(tmp_path, monkeypatch):
     r2 = study.run_study("dual-target", "cpu", out, models=["sea_net", "transporter"], progress=False,
                          cache_dir=tmp_path / "cache")
     assert json.dumps(r2["cells"]) == json.dumps(r1["cells"])
+    assert "Ablation" not in md
+
+
+def test_variant_cells_are_cached_apart_and_shown_as_an_ablation(tmp_path, monkeypatch):
+    from perception import synthetic
+    small = (synthetic.simplified_sequential(10, 0, size=64), synthetic.simplified_sequential(2, 1, size=64))
+    monkeypatch.setattr(study, "_datasets", lambda name: small)
+    p = _tiny_preset()
+    monkeypatch.setattr(study, "preset", lambda name: p)
+    out, cache = tmp_path / "results", tmp_path / "cache"
+    v = study.run_study("simplified-sequential", "cpu", out, models=["sea_net"], progress=False, cache_dir=cache,
+                        variant="one-hot")
+    assert v["variant"] == "one-hot" and {c["steps"] for c in v["cells"]} == {2}  # min_steps, not heatmap_steps
+    md = (out / "simplified_sequential_cpu.md").read_text()
+    assert "### Ablation `one-hot`" in md
+    assert "| this preset | not run | not run |" in md  # the preset's own cells are not trained by the variant
+    main = study.run_study("simplified-sequential", "cpu", out, models=["sea_net"], progress=False, cache_dir=cache)
+    assert {c["steps"] for c in main["cells"]} == {3}
+    assert len(list((cache / "simplified-sequential" / "cpu").glob("*.json"))) == 10
+    md = (out / "simplified_sequential_cpu.md").read_text()
+    assert "| this preset | not run" not in md and "### Ablation `one-hot`" in md
+    with pytest.raises(ValueError, match="'sharp'"):
+        study.variant_preset(p, "sharp")
 
 
 def test_cli_parses_and_reports_errors():
@@ -81,7 +104,8 @@ def test_cli_parses_and_reports_errors():
     args = parser.parse_args(["study", "simplified-sequential", "--preset", "thesis", "--models", "sea_net",
                               "--json"])
     assert args.dataset == "simplified-sequential" and args.preset == "thesis" and args.models == ["sea_net"]
-    assert args.json and callable(args.func)
+    assert args.json and callable(args.func) and args.variant is None
+    assert parser.parse_args(["study", "dual-target", "--variant", "one-hot"]).variant == "one-hot"
     with pytest.raises(SystemExit):
         parser.parse_args(["study", "mnist"])
     assert issubclass(StudyError, HsimError)
