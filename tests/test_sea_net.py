@@ -173,7 +173,7 @@ def test_keypoint_attended_features_pool_under_each_softmax():
         keypoint_attended_features(torch.zeros(1, 1, 8, 8), torch.zeros(1, 2, 3, 3))
 
 
-def test_head_attend_reads_decoder_features_and_leaves_heatmaps_alone():
+def test_head_attend_reads_decoder_features_without_training_them():
     net = SeaNet(SeaNetConfig(3, width=W, head_attend=True, head_norm=True))
     plain = SeaNet(SeaNetConfig(3, width=W))
     hg = net.hourglass
@@ -182,7 +182,9 @@ def test_head_attend_reads_decoder_features_and_leaves_heatmaps_alone():
     b = _batch(n=2, k=3)
     logits, class_logits = net(b.images)
     assert logits.shape == (2, 3, 32, 40) and class_logits.shape == (2, 3)
-    # the class loss reaches the decoder's stage 7 but not the heatmap-only stages 8 and 9
+    # the class loss trains the head and the encoder, never the decoder that makes the heatmaps
     F.cross_entropy(class_logits, b.labels).backward()
-    assert hg.stage7[0].conv1.weight.grad.abs().sum() > 0
-    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in hg.stage9.parameters())
+    assert net.classifier.weight.grad[:, hg.bottleneck_channels:].abs().sum() > 0  # it reads the attended features
+    assert hg.stage5[0].conv1.weight.grad.abs().sum() > 0
+    decoder = [hg.stage6, hg.stage7, hg.stage8, hg.stage9]
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for st in decoder for p in st.parameters())
