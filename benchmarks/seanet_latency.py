@@ -1,10 +1,12 @@
 """Per-decision latency of the SEA Net loop: render, inference, back-projection, IK.
 
-    python benchmarks/seanet_latency.py [--frames 50] [--threads 2]
+    python benchmarks/seanet_latency.py [--frames 50] [--threads 2] [--compare OTHER.seanet.pt]
 
 Renders the perception camera on seeded resets, runs the default checkpoint on
 each frame, back-projects the chosen keypoints and solves the IK of the first
-waypoint, and prints the mean and p95 of each stage in milliseconds.
+waypoint, and prints the mean and p95 of each stage in milliseconds. With
+--compare, another checkpoint runs on the same frames right after the default
+(``infer_compare``), so the two inference times share the machine's state.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=50)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--compare", type=Path, default=None, help="a second checkpoint to time on the same frames")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
 
@@ -41,8 +44,9 @@ def main() -> int:
     res = Resources(config)
     task = res.scene.task
     policy = SeaNetPolicy.from_checkpoint(None, task, num_threads=args.threads)
+    other = SeaNetPolicy.from_checkpoint(args.compare, task, num_threads=args.threads) if args.compare else None
     data = mujoco.MjData(res.scene.model)
-    times: dict[str, list[float]] = {"render": [], "infer": [], "back_project": [], "ik": []}
+    times: dict[str, list[float]] = {"render": [], "infer": [], "back_project": [], "ik": [], "infer_compare": []}
     renderer: CameraRenderer = res.renderer
     for i in range(args.frames):
         res.scene.reset(data, 20000 + i)
@@ -54,6 +58,10 @@ def main() -> int:
         t2 = time.perf_counter()
         targets = back_project_keypoints(decision, task, cam, obs.depth_m)
         t3 = time.perf_counter()
+        if other is not None:
+            t4 = time.perf_counter()
+            other.decide(obs)
+            times["infer_compare"].append(time.perf_counter() - t4)
         if decision.subtask is not None and targets.all_valid:
             p = targets.pos_world_m[0] + np.array([0.0, 0.0, 0.10])
             q0 = res.robot.arm_q(data)
