@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -34,6 +35,7 @@ def main() -> int:
     args = parser.parse_args()
 
     from controllers.primitives import R_world_grip_topdown
+    from hsim.errors import HsimError
     from hsim.render import CameraRenderer
     from hsim.runner import Resources, RunConfig
     from hsim.seanet_policy import SeaNetPolicy
@@ -43,8 +45,13 @@ def main() -> int:
     config = RunConfig(scene=REPO / "scenes" / "nut_assembly.xml", perception="seanet", log=False)
     res = Resources(config)
     task = res.scene.task
-    policy = SeaNetPolicy.from_checkpoint(None, task, num_threads=args.threads)
-    other = SeaNetPolicy.from_checkpoint(args.compare, task, num_threads=args.threads) if args.compare else None
+    try:
+        policy = SeaNetPolicy.from_checkpoint(None, task, num_threads=args.threads)
+        other = SeaNetPolicy.from_checkpoint(args.compare, task, num_threads=args.threads) if args.compare else None
+    except HsimError as exc:  # a missing checkpoint or one for another task: one line, not a traceback
+        res.close()
+        print(f"seanet_latency: {exc}", file=sys.stderr)
+        return 2
     data = mujoco.MjData(res.scene.model)
     times: dict[str, list[float]] = {"render": [], "infer": [], "back_project": [], "ik": [], "infer_compare": []}
     renderer: CameraRenderer = res.renderer

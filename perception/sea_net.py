@@ -154,10 +154,11 @@ class SeaNetConfig:
             that channel's softmax. Both are detached: the head reads them but
             the class loss does not train the decoder (it would share stage 7
             with the heatmaps; measured, not detaching cost 14 points of
-            overall accuracy at 2 px after 6 epochs). Off in the paper. Globally pooled bottleneck
-            features cannot tell an open gripper around a handle from a closed
-            one (a few pixels of finger); the features where the keypoints are
-            can (a linear probe on a trained checkpoint: 94.7% -> 95.8%).
+            overall accuracy at 2 px after 6 epochs). Off in the paper.
+            Globally pooled bottleneck features cannot tell an open gripper
+            around a handle from a closed one (a few pixels of finger); the
+            features where the keypoints are can (a linear probe on a trained
+            checkpoint: 94.7% -> 95.8%).
     """
 
     num_keypoints: int = 2

@@ -27,3 +27,16 @@ def test_seanet_solves_seeded_evaluation_episodes(tmp_path) -> None:
     summary = run_episodes(config, progress=False)
     assert summary["successes"] >= 1, [e["failure"] for e in summary["episodes_list"]]
     assert all(e["stats"]["decisions"] >= 5 for e in summary["episodes_list"] if e["success"])
+
+
+def test_latency_benchmark_refuses_a_missing_checkpoint_in_one_line(tmp_path) -> None:
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "seanet_latency.py"
+    proc = subprocess.run([sys.executable, str(script), "--compare", str(tmp_path / "nope.seanet.pt")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert lines and "nope.seanet.pt does not exist" in lines[-1] and "Traceback" not in proc.stderr

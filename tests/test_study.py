@@ -107,5 +107,7 @@ def test_cli_parses_and_reports_errors():
     assert args.json and callable(args.func) and args.variant is None
     assert parser.parse_args(["study", "dual-target", "--variant", "one-hot"]).variant == "one-hot"
     with pytest.raises(SystemExit):
+        parser.parse_args(["study", "dual-target", "--variant", "sharp"])
+    with pytest.raises(SystemExit):
         parser.parse_args(["study", "mnist"])
     assert issubclass(StudyError, HsimError)
