@@ -43,19 +43,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "run",
         help="run closed-loop episodes and report task success",
         description="Run closed-loop episodes: render the perception camera, decide the next sub-task and "
-        "its keypoints (SEA Net or the oracle), back-project them with the depth image, pick or place with "
+        "its keypoints (SEA Net, the oracle or the Transporter baseline), back-project them with the depth image, pick or place with "
         "mink IK + ruckig trajectories, repeat until done or out of time. Episode i uses seed SEED+i. Writes "
         "OUT/summary.json and OUT/episode_<seed>.mcap.",
     )
     p.add_argument("scene", type=Path, help="scene MJCF file, e.g. scenes/nut_assembly.xml")
-    p.add_argument("--perception", choices=("seanet", "oracle"), default="seanet",
-                   help="seanet: the learned policy (default); oracle: ground-truth keypoints through the same camera")
+    p.add_argument("--perception", choices=("seanet", "oracle", "transporter"), default="seanet",
+                   help="seanet: the learned policy (default); oracle: ground-truth keypoints through the same camera; "
+                        "transporter: the headless Transporter pick net baseline, which follows the task's order "
+                        "(needs --checkpoint from `hsim train --model transporter`)")
     p.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10)")
     p.add_argument("--seed", type=int, default=10000,
                    help="first seed (default 10000: evaluation seeds never overlap the training seeds below 10000)")
     p.add_argument("--out", type=Path, default=Path("runs/latest"), help="output folder (default runs/latest)")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (results equal a serial run)")
-    p.add_argument("--checkpoint", type=Path, default=None, help="SEA Net checkpoint (default: the one shipped in the package)")
+    p.add_argument("--checkpoint", type=Path, default=None, help="SEA Net or Transporter checkpoint (default: the SEA Net one shipped beside the scene)")
     p.add_argument("--calibration", type=Path, default=None, help="camera calibration file (default: the scene's own camera)")
     p.add_argument("--no-log", action="store_true", help="do not write MCAP files")
     p.add_argument("--image-rate", type=float, default=2.0,

@@ -45,7 +45,7 @@ from hsim.task import Task, objects_on_targets
 from perception.camera import CameraModel
 from perception.policy import Decision, Observation, PerceptionPolicy
 
-PERCEPTIONS = ("seanet", "oracle")
+PERCEPTIONS = ("seanet", "oracle", "transporter")
 
 
 @dataclass(frozen=True)
@@ -54,11 +54,13 @@ class RunConfig:
 
     Attributes:
         scene: the scene MJCF.
-        perception: "seanet" or "oracle".
+        perception: "seanet", "oracle", or "transporter" (the headless baseline
+            of the data-efficiency study; needs ``checkpoint``).
         episodes: how many; episode i uses seed ``seed + i``.
         out_dir: where summary.json and the MCAP files go.
         workers: parallel processes (results identical to a serial run).
-        checkpoint: SEA Net checkpoint (None: the packaged default).
+        checkpoint: SEA Net or Transporter checkpoint (None: the packaged SEA Net default;
+            the Transporter baseline has none).
         calibration: camera calibration file (None: the scene's own camera).
         log: write one MCAP file per episode.
         max_grasp_failures: missed grasps tolerated per episode before giving up.
@@ -206,11 +208,12 @@ def make_policy(config: RunConfig, scene: Scene, data: mujoco.MjData, camera: Ca
         from hsim.oracle import OraclePolicy
 
         return OraclePolicy(scene, data, camera)
-    from hsim.seanet_policy import SeaNetPolicy
+    from hsim.seanet_policy import SeaNetPolicy, TransporterPolicy
 
     # one torch thread per worker process: several workers must not oversubscribe the cores
     threads = max(1, (os.cpu_count() or 1) // config.workers)
-    return SeaNetPolicy.from_checkpoint(config.checkpoint, scene.task, num_threads=threads)
+    factory = TransporterPolicy if config.perception == "transporter" else SeaNetPolicy
+    return factory.from_checkpoint(config.checkpoint, scene.task, num_threads=threads)
 
 
 def _mat_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
@@ -336,13 +339,16 @@ class Episode:
         return True
 
     # -- the loop ------------------------------------------------------------------
-    def observe(self, need_segmentation: bool) -> tuple[Observation, dict[str, float]]:
+    def observe(self, need_segmentation: bool, held_object: str | None = None,
+                placed_objects: tuple[str, ...] = ()) -> tuple[Observation, dict[str, float]]:
+        """Render the perception frame; the robot's own grasp record rides along (see Observation)."""
         t0 = time.perf_counter()
         rgb = self.renderer.rgb(self.data)
         depth = self.renderer.depth_m(self.data)
         t1 = time.perf_counter()
         seg = self.renderer.segmentation_body(self.data) if need_segmentation else None
-        obs = Observation(rgb=rgb, depth_m=depth, time_s=float(self.data.time), segmentation_body=seg)
+        obs = Observation(rgb=rgb, depth_m=depth, time_s=float(self.data.time), segmentation_body=seg,
+                          held_object=held_object, placed_objects=placed_objects)
         return obs, {"render": t1 - t0}
 
     def _log_decision(self, obs: Observation, decision: Decision, targets_world: dict[str, list[float]]) -> None:
@@ -416,6 +422,7 @@ class Episode:
         """Run the loop to the end; returns (success, failure reason or None)."""
         task = self.task
         grasps: dict[str, GraspRecord] = {}
+        placed: list[str] = []  # objects whose place primitive ended well (the robot's own record)
         grasp_failures = 0
         looks = 0
         failure: str | None = None
@@ -427,7 +434,7 @@ class Episode:
             return False, open_res.failure
         need_seg = getattr(policy, "name", "") == "oracle"
         while True:
-            obs, latency = self.observe(need_seg)
+            obs, latency = self.observe(need_seg, next(iter(grasps), None), tuple(placed))
             t0 = time.perf_counter()
             decision = policy.decide(obs)
             if self.config.gate_by_grasp:
@@ -492,6 +499,7 @@ class Episode:
             if not res.success:
                 failure = f"place failed: {res.failure}"
                 break
+            placed.append(st.object)
             self._expert_boundary(self._last_open_t)
             park = self.park()
             if not park.success:
@@ -730,10 +738,11 @@ def run_episodes(config: RunConfig, progress: bool = True,
 
     config.out_dir.mkdir(parents=True, exist_ok=True)
     scene = load(config.scene)  # fail fast on a bad scene, before any worker starts
-    if config.perception == "seanet":
-        from hsim.seanet_policy import SeaNetPolicy
+    if config.perception != "oracle":
+        from hsim.seanet_policy import SeaNetPolicy, TransporterPolicy
 
-        SeaNetPolicy.check_checkpoint(config.checkpoint, scene.task)
+        (TransporterPolicy if config.perception == "transporter" else SeaNetPolicy).check_checkpoint(
+            config.checkpoint, scene.task)
     seeds = [config.seed + i for i in range(config.episodes)]
     entries: list[dict[str, Any]] = []
     previous = signal.getsignal(signal.SIGTERM)

@@ -1,8 +1,9 @@
-"""Loading SEA Net checkpoints for a task, with the checks a user needs.
+"""Loading perception checkpoints for a task, with the checks a user needs.
 
 A checkpoint holds the weights and what they were made for (scene, task,
 sub-tasks, keypoints, camera and image size, training seeds, hsim version).
-Loading one for another task fails with one clear line.
+Loading one for another task, or a Transporter baseline's where SEA Net is
+asked for (and the other way round), fails with one clear line.
 """
 
 from __future__ import annotations
@@ -47,8 +48,17 @@ def check_meta(meta: dict[str, Any], task: Task, path: Path) -> None:
             )
 
 
-def load_for_task(path: Path | None, task: Task) -> tuple[Any, dict[str, Any], Path]:
-    """(model, meta, path) of a checkpoint checked against ``task``."""
+PERCEPTION_OF_KIND = {"sea_net": "seanet", "transporter": "transporter"}
+
+
+def load_for_task(path: Path | None, task: Task, kind: str = "sea_net") -> tuple[Any, dict[str, Any], Path]:
+    """(model, meta, path) of a checkpoint of model ``kind`` checked against ``task``.
+
+    ``path`` None means the shipped default, which exists for SEA Net only.
+    """
+    if path is None and kind != "sea_net":
+        raise CheckpointError(f"--perception {PERCEPTION_OF_KIND.get(kind, kind)} needs --checkpoint (train one with "
+                              f"`hsim train SCENE --model {kind}`); only SEA Net ships a default")
     path = Path(path) if path is not None else default_checkpoint(task)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist (train one with `hsim train`, or pass --checkpoint)")
@@ -58,6 +68,9 @@ def load_for_task(path: Path | None, task: Task) -> tuple[Any, dict[str, Any], P
         model, meta = load_checkpoint(path)
     except ValueError as exc:
         raise CheckpointError(str(exc).splitlines()[0]) from None
+    if model.kind != kind:
+        raise CheckpointError(f"{path} holds a {model.kind} model, not {kind}; run it with "
+                              f"--perception {PERCEPTION_OF_KIND.get(model.kind, model.kind)}")
     check_meta(meta, task, path)
     return model, meta, path
 
@@ -84,3 +97,29 @@ class SeaNetPolicy:
         return Policy(model, list(task.subtask_names), subtask_keypoints,
                       (task.camera.height, task.camera.width), PolicyConfig(num_threads=threads),
                       checkpoint_path=str(path))
+
+
+class TransporterPolicy:
+    """Factory for :class:`perception.transporter_policy.TransporterPolicy` from a checkpoint."""
+
+    @staticmethod
+    def check_checkpoint(path: Path | None, task: Task) -> Path:
+        _model, _meta, path = load_for_task(path, task, kind="transporter")
+        return path
+
+    @staticmethod
+    def from_checkpoint(path: Path | None, task: Task, num_threads: int | None = None):  # noqa: ANN205
+        import os
+
+        from perception.transporter_policy import SubtaskStep, TransporterPolicyConfig
+        from perception.transporter_policy import TransporterPolicy as Policy
+
+        model, _meta, path = load_for_task(path, task, kind="transporter")
+        steps = [SubtaskStep(st.name, st.primitive, st.object, tuple(task.keypoint_index(k) for k in st.keypoints))
+                 for st in task.subtasks]
+        threads = num_threads or min(2, os.cpu_count() or 1)
+        try:
+            return Policy(model, steps, len(task.keypoint_names), (task.camera.height, task.camera.width),
+                          TransporterPolicyConfig(num_threads=threads), checkpoint_path=str(path))
+        except ValueError as exc:
+            raise CheckpointError(f"{path}: {exc}") from None

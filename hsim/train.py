@@ -1,4 +1,4 @@
-"""``hsim train``: SEA Net from self-labelled demonstrations, checkpoint with its provenance."""
+"""``hsim train``: SEA Net (or the Transporter baseline) from self-labelled demonstrations, checkpoint with its provenance."""
 
 from __future__ import annotations
 
@@ -102,11 +102,14 @@ def format_train_report(report: dict[str, Any]) -> str:
     m = report["val_metrics"] or {}
     lab = report["labelling"]
     heads = ", ".join(f"{100 * h:.0f}%" for h in m.get("per_head_strict", []))
+    cls = m.get("classification", np.nan)
+    cls_text = "no class head (the task's order picks the sub-task)" if cls is None or np.isnan(cls) \
+        else f"classification {100 * cls:.1f}%"
     return "\n".join([
         f"wrote {report['checkpoint']} ({report['checkpoint_mb']} MB), best epoch {report['best_epoch']}",
         f"demonstrations: {report['train_demos']} train, {report['val_demos']} validation; "
         f"{lab['frames']} frames; segmentation agrees with the expert on {100 * lab['segmentation_agreement']:.2f}% of frames",
         f"validation: overall {100 * m.get('overall_strict', np.nan):.1f}% at 2 px, {100 * m.get('overall_lenient', np.nan):.1f}% at 20 px, "
-        f"classification {100 * m.get('classification', np.nan):.1f}%; per head at 2 px: {heads}",
+        f"{cls_text}; per head at 2 px: {heads}",
         f"time: labelling {report['labelling_s']} s, training {report['training_s']} s",
     ])

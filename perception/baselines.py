@@ -42,9 +42,19 @@ def _headless(pick_uv: torch.Tensor, confidence: torch.Tensor, k: int) -> PickPr
 
 @dataclass(frozen=True)
 class TransporterConfig:
-    """Transporter pick net: num_keypoints only sizes the (NaN) per-channel outputs."""
+    """Transporter pick net.
+
+    Attributes:
+        num_keypoints: only sizes the (NaN) per-keypoint outputs of :meth:`TransporterPickNet.predict`.
+        channels: output channels. 1 is Transporter Networks' pick net (the
+            offline studies). The closed-loop baseline uses 2 *role* channels,
+            the point to act on and, for a pick, the nut centre that gives the
+            grasp yaw (see :mod:`perception.transporter_policy`); a role is not
+            an object, so the network still has to find the right object.
+    """
 
     num_keypoints: int = 2
+    channels: int = 1
     width: float = 1.0
     batchnorm: bool = False
     target_sigma_px: float | None = None
@@ -53,29 +63,37 @@ class TransporterConfig:
     def __post_init__(self) -> None:
         if self.num_keypoints < 1:
             raise ValueError(f"num_keypoints must be >= 1, got {self.num_keypoints}")
-        BackboneConfig(1, self.width, self.batchnorm)
+        if self.channels < 1:
+            raise ValueError(f"channels must be >= 1, got {self.channels}")
+        BackboneConfig(self.channels, self.width, self.batchnorm)
 
 
 class TransporterPickNet(nn.Module):
-    """images (N,3,H,W) -> logits (N,1,H,W); one softmax over all pixels."""
+    """images (N,3,H,W) -> logits (N,channels,H,W); one softmax over all pixels per channel."""
 
     kind = "transporter"
 
     def __init__(self, config: TransporterConfig = TransporterConfig()) -> None:
         super().__init__()
         self.config = config
-        self.hourglass = ResNet43Hourglass(BackboneConfig(1, config.width, config.batchnorm))
+        self.hourglass = ResNet43Hourglass(BackboneConfig(config.channels, config.width, config.batchnorm))
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         return self.hourglass(images)
 
     def loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
-        loss = multi_output_pick_loss(self(batch.images), batch.target_uv[:, None], None, self.config.target_sigma_px)
+        """The offline studies' loss: the single channel on the labelled class's keypoint."""
+        loss = multi_output_pick_loss(self(batch.images)[:, :1], batch.target_uv[:, None], None,
+                                      self.config.target_sigma_px)
         return loss, {"pick": float(loss.detach())}
+
+    def role_loss(self, images: torch.Tensor, role_uv: torch.Tensor, role_visible: torch.Tensor) -> torch.Tensor:
+        """Cross-entropy of every role channel on its target pixel (N, channels, 2), masked by visibility."""
+        return multi_output_pick_loss(self(images), role_uv, role_visible, self.config.target_sigma_px)
 
     @torch.no_grad()
     def predict(self, images: torch.Tensor, labels: torch.Tensor | None = None) -> PickPrediction:
-        uv, mass = argmax_uv(self(images), self.config.subpixel_radius)
+        uv, mass = argmax_uv(self(images)[:, :1], self.config.subpixel_radius)
         return _headless(uv[:, 0], mass[:, 0], self.config.num_keypoints)
 
 

@@ -1,9 +1,10 @@
 """The perception interface: one frame in, one decision out.
 
-Two implementations stand behind it and the runner cannot tell them apart:
-SEA Net (learned, :mod:`perception.sea_net_policy`) and the oracle
+Three implementations stand behind it and the runner cannot tell them apart:
+SEA Net (learned, :mod:`perception.sea_net_policy`), the oracle
 (:mod:`hsim.oracle`, ground-truth keypoints projected through the same camera
-model). Both answer in pixels; the runner back-projects.
+model) and the Transporter baseline (:mod:`perception.transporter_policy`,
+learned, no class head). All answer in pixels; the runner back-projects.
 """
 
 from __future__ import annotations
@@ -26,12 +27,20 @@ class Observation:
         time_s: simulation time of the frame.
         segmentation_body: (H, W) int32 body ids, or None. Only the oracle uses
             it (for visibility); SEA Net sees pixels only.
+        held_object: what the robot knows of itself: the object its last
+            successful grasp holds (None: nothing), from its own grasp check.
+        placed_objects: objects the robot has placed, from its own record of
+            place primitives that ended well. Neither is the simulator's object
+            state; only the headless Transporter baseline reads them, to follow
+            the task's order (:mod:`perception.transporter_policy`).
     """
 
     rgb: np.ndarray
     depth_m: np.ndarray
     time_s: float
     segmentation_body: np.ndarray | None = None
+    held_object: str | None = None
+    placed_objects: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

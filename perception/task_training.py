@@ -7,6 +7,11 @@ classes are the task's sub-tasks plus "done"; the head keeps one output per
 channel (as :class:`~perception.sea_net.SeaNet` builds it) and classes index
 its first ``S + 1`` outputs, so ``S + 1 <= K`` is required.
 
+The closed-loop baseline, the Transporter pick net (``model="transporter"``),
+trains on the same frames without a class head: its channels are *roles*
+(:func:`role_targets`), the point the active sub-task acts on and, for a
+pick, the nut centre; done frames have no role and teach it nothing.
+
 Everything here is torch and numpy on a :class:`KeypointDataset`; the
 simulator never appears.
 """
@@ -28,6 +33,8 @@ from perception.sea_net import Batch, SeaNet, SeaNetConfig, argmax_uv
 from perception.training import _to_tensor
 
 GAMMA = 0.5
+TASK_MODELS = ("sea_net", "transporter")
+TRANSPORTER_ROLES = 2  # the point to act on; for a pick, the nut centre (the grasp yaw)
 
 
 @dataclass(frozen=True)
@@ -49,6 +56,8 @@ class TaskTrainConfig:
             in the thesis.
         head_attend: the class head also reads decoder features under each
             keypoint's heatmap (see SeaNetConfig); off in the thesis.
+        model: "sea_net", or "transporter" for the closed-loop baseline (role
+            channels, no class head; the class settings are then unused).
         num_threads: torch threads.
         seed: initialisation and batch order.
         progress: tqdm bars.
@@ -65,6 +74,7 @@ class TaskTrainConfig:
     head_lr_scale: float = 10.0
     class_weight: float = 10.0
     head_attend: bool = True
+    model: str = "sea_net"
     num_threads: int | None = None
     seed: int = 0
     progress: bool = True
@@ -76,6 +86,8 @@ class TaskTrainConfig:
             raise ValueError(f"epochs, patience and batch_size must be >= 1, got {self.epochs}, {self.patience}, {self.batch_size}")
         if not self.lr > 0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.model not in TASK_MODELS:
+            raise ValueError(f"model must be one of {TASK_MODELS}, got {self.model!r}")
 
 
 @dataclass
@@ -105,7 +117,13 @@ class TaskMetrics:
         return {k: v for k, v in self.__dict__.items()}
 
 
-def build_task_model(num_keypoints: int, config: TaskTrainConfig) -> SeaNet:
+def build_task_model(num_keypoints: int, config: TaskTrainConfig) -> torch.nn.Module:
+    if config.model == "transporter":
+        from perception.baselines import TransporterConfig, TransporterPickNet
+
+        return TransporterPickNet(TransporterConfig(num_keypoints=num_keypoints, channels=TRANSPORTER_ROLES,
+                                                    width=config.width, target_sigma_px=config.target_sigma_px,
+                                                    subpixel_radius=config.subpixel_radius))
     return SeaNet(SeaNetConfig(num_keypoints=num_keypoints, width=config.width,
                                target_sigma_px=config.target_sigma_px, subpixel_radius=config.subpixel_radius,
                                head_norm=config.head_norm, head_lr_scale=config.head_lr_scale,
@@ -125,6 +143,82 @@ def predict_frames(model: SeaNet, images_rgb: np.ndarray, num_classes: int, batc
         uvs.append(uv.numpy())
         masses.append(mass.numpy())
     return np.concatenate(probs), np.concatenate(uvs), np.concatenate(masses)
+
+
+def role_targets(labels: np.ndarray, keypoints_uv: np.ndarray, visible: np.ndarray,
+                 subtask_keypoints: list[list[int]], roles: int = TRANSPORTER_ROLES
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Role targets of a headless pick net: role j of a frame is keypoint j of its active sub-task.
+
+    Args:
+        labels: (N,) class per frame; ``len(subtask_keypoints)`` is done.
+        keypoints_uv: (N, K, 2) pixels of every keypoint; visible: (N, K) bool.
+        subtask_keypoints: keypoint indices each sub-task uses, in role order.
+
+    Returns:
+        role_uv (N, roles, 2) float32 (0 where there is no role) and
+        role_visible (N, roles) bool: False for done frames, for roles a
+        sub-task does not have (a place has one) and for invisible keypoints.
+    """
+    n = len(labels)
+    uv = np.zeros((n, roles, 2), np.float32)
+    vis = np.zeros((n, roles), bool)
+    for c, kps in enumerate(subtask_keypoints):
+        rows = np.flatnonzero(labels == c)
+        for j, k in enumerate(kps[:roles]):
+            uv[rows, j] = keypoints_uv[rows, k]
+            vis[rows, j] = visible[rows, k]
+    return uv, vis
+
+
+@torch.no_grad()
+def predict_roles(model: torch.nn.Module, images_rgb: np.ndarray, batch_size: int = 32
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """A headless pick net's role pixels (N, R, 2) and their window mass (N, R)."""
+    model.eval()
+    uvs, masses = [], []
+    for b in range(0, len(images_rgb), batch_size):
+        uv, mass = argmax_uv(model(_to_tensor(images_rgb[b:b + batch_size], False)), model.config.subpixel_radius)
+        uvs.append(uv.numpy())
+        masses.append(mass.numpy())
+    return np.concatenate(uvs), np.concatenate(masses)
+
+
+def role_metrics(role_uv: np.ndarray, data: KeypointDataset, subtask_keypoints: list[list[int]]) -> TaskMetrics:
+    """The thesis's metrics for a headless net whose sub-task comes from the task's order.
+
+    A frame's roles are scored against the keypoints of its labelled sub-task
+    (in the loop the order supplies that sub-task), so overall accuracy asks
+    that every keypoint of the active sub-task lies within the threshold, on
+    frames where they are visible. Done frames are not counted (the net says
+    nothing there) and classification is NaN (it has no class head). A
+    keypoint's per-head figures count the frames where it is active.
+    """
+    n, k = data.keypoints_uv.shape[:2]
+    roles = role_uv.shape[1]
+    target_uv, target_vis = role_targets(data.labels, data.keypoints_uv, data.visible, subtask_keypoints, roles)
+    exists = np.zeros((n, roles), bool)
+    keypoint_of = np.full((n, roles), -1)
+    for c, kps in enumerate(subtask_keypoints):
+        rows = np.flatnonzero(data.labels == c)
+        for j, kp in enumerate(kps[:roles]):
+            exists[rows, j] = True
+            keypoint_of[rows, j] = kp
+    counted = exists.any(1) & (target_vis | ~exists).all(1)
+    ks_s = keypoint_similarity(role_uv, target_uv, SIGMA_STRICT_PX)
+    ks_l = keypoint_similarity(role_uv, target_uv, SIGMA_LENIENT_PX)
+    ok_s = ((ks_s > GAMMA) | ~exists).all(1)[counted]
+    ok_l = ((ks_l > GAMMA) | ~exists).all(1)[counted]
+    err = np.linalg.norm(role_uv - target_uv, axis=-1)
+    heads, med = [], []
+    for kp in range(k):
+        m = (keypoint_of == kp) & target_vis
+        heads.append(float((ks_s[m] > GAMMA).mean()) if m.any() else float("nan"))
+        med.append(float(np.median(err[m])) if m.any() else float("nan"))
+    return TaskMetrics(overall_strict=float(ok_s.mean()) if counted.any() else float("nan"),
+                       overall_lenient=float(ok_l.mean()) if counted.any() else float("nan"),
+                       classification=float("nan"), per_head_strict=heads, median_error_px=med,
+                       frames=int(counted.sum()))
 
 
 def task_metrics(class_probs: np.ndarray, channel_uv: np.ndarray, data: KeypointDataset,
@@ -162,7 +256,7 @@ def task_metrics(class_probs: np.ndarray, channel_uv: np.ndarray, data: Keypoint
 
 @dataclass
 class TaskTrainResult:
-    model: SeaNet
+    model: torch.nn.Module
     history: list[dict] = field(default_factory=list)
     best_epoch: int = 0
     best: TaskMetrics | None = None
@@ -172,18 +266,29 @@ class TaskTrainResult:
 
 def train_on_task(train: KeypointDataset, val: KeypointDataset, subtask_keypoints: list[list[int]],
                   config: TaskTrainConfig = TaskTrainConfig()) -> TaskTrainResult:
-    """Train SEA Net with per-epoch validation and early stopping on the strict overall accuracy."""
+    """Train with per-epoch validation and early stopping on the strict overall accuracy.
+
+    SEA Net trains on every frame; the Transporter baseline on the frames
+    that have a role (:func:`role_targets`).
+    """
     num_classes = len(subtask_keypoints) + 1
     k = train.keypoints_uv.shape[1]
-    if num_classes > k:
+    headless = config.model == "transporter"
+    if num_classes > k and not headless:
         raise ValueError(f"{num_classes} classes need at least as many keypoint channels, got {k}")
     if config.num_threads is not None:
         torch.set_num_threads(config.num_threads)
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     model = build_task_model(k, config)
-    opt = torch.optim.Adam(model.optimizer_groups(config.lr))
-    per_epoch = math.ceil(len(train) / config.batch_size)
+    if headless:
+        opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+        role_uv, role_vis = role_targets(train.labels, train.keypoints_uv, train.visible, subtask_keypoints)
+        frames = np.flatnonzero(role_vis.any(1))
+    else:
+        opt = torch.optim.Adam(model.optimizer_groups(config.lr))
+        frames = np.arange(len(train))
+    per_epoch = math.ceil(len(frames) / config.batch_size)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, per_epoch * config.epochs)
     result = TaskTrainResult(model=model)
     best_score, best_state, since_best = -1.0, None, 0
@@ -192,17 +297,22 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset, subtask_keypoint
     if config.progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=per_epoch * config.epochs, desc="train SEA Net", unit="step", dynamic_ncols=True)
+        bar = tqdm(total=per_epoch * config.epochs, desc="train " + ("Transporter" if headless else "SEA Net"),
+                   unit="step", dynamic_ncols=True)
     kps_all = train.keypoints_uv.astype(np.float32)
     for epoch in range(config.epochs):
         model.train()
-        order = rng.permutation(len(train))
+        order = frames[rng.permutation(len(frames))]
         total = 0.0
         for b in range(per_epoch):
             idx = np.sort(order[b * config.batch_size:(b + 1) * config.batch_size])
-            batch = Batch(_to_tensor(train.images_rgb[idx], False), torch.from_numpy(kps_all[idx]),
-                          torch.from_numpy(train.labels[idx]), torch.from_numpy(train.visible[idx]))
-            loss, _parts = model.loss(batch)
+            images = _to_tensor(train.images_rgb[idx], False)
+            if headless:
+                loss = model.role_loss(images, torch.from_numpy(role_uv[idx]), torch.from_numpy(role_vis[idx]))
+            else:
+                batch = Batch(images, torch.from_numpy(kps_all[idx]), torch.from_numpy(train.labels[idx]),
+                              torch.from_numpy(train.visible[idx]))
+                loss, _parts = model.loss(batch)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -211,12 +321,15 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset, subtask_keypoint
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(epoch=epoch + 1, loss=f"{float(loss.detach()):.3f}")
-        probs, uv, _mass = predict_frames(model, val.images_rgb, num_classes)
-        m = task_metrics(probs, uv, val, subtask_keypoints)
-        result.history.append({"epoch": epoch + 1, "train_loss": total / len(train), **m.as_dict()})
+        if headless:
+            m = role_metrics(predict_roles(model, val.images_rgb)[0], val, subtask_keypoints)
+        else:
+            probs, uv, _mass = predict_frames(model, val.images_rgb, num_classes)
+            m = task_metrics(probs, uv, val, subtask_keypoints)
+        result.history.append({"epoch": epoch + 1, "train_loss": total / len(frames), **m.as_dict()})
         if bar is not None:
-            bar.write(f"epoch {epoch + 1}: loss {total / len(train):.3f}  val overall@2px {100 * m.overall_strict:.1f}%  "
-                      f"class {100 * m.classification:.1f}%")
+            bar.write(f"epoch {epoch + 1}: loss {total / len(frames):.3f}  val overall@2px {100 * m.overall_strict:.1f}%"
+                      + ("" if headless else f"  class {100 * m.classification:.1f}%"))
         if m.overall_strict > best_score:
             best_score, best_state, since_best = m.overall_strict, copy.deepcopy(model.state_dict()), 0
             result.best_epoch, result.best = epoch + 1, m

@@ -1,0 +1,127 @@
+"""The Transporter pick net behind the perception interface: the closed-loop baseline.
+
+Transporter Networks' pick net answers one pixel per channel and has no
+class head, so by itself it cannot say which sub-task comes next, and one
+pixel gives no grasp yaw. The baseline therefore gets exactly what it
+lacks, from the robot's own record and no simulator state:
+
+* the sub-task is the first one of the task's order that the robot has not
+  done (:func:`next_in_task_order`: holding an object means placing it;
+  else the next object not yet placed is picked; all placed is done);
+* its network has two *role* channels, the point the sub-task acts on (nut
+  handle for a pick, peg top for a place) and, for a pick, the nut centre
+  (the handle-to-centre direction is the grasp yaw). A role is not an object:
+  which nut or peg the act channel points at is still the network's choice
+  from the image, which is what the thesis finds the Transporter bad at.
+
+Role pixels become the chosen sub-task's keypoints in the decision; the
+others are unknown (NaN). A role channel whose read-out window holds little
+softmax mass makes its keypoint unknown, so the runner looks again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from perception.policy import DONE, Decision, Observation
+from perception.sea_net import argmax_uv
+from perception.training import _to_tensor
+
+
+@dataclass(frozen=True)
+class SubtaskStep:
+    """One sub-task as the order sees it: name, primitive ("pick"/"place"), object, keypoint indices."""
+
+    name: str
+    primitive: str
+    object: str
+    keypoints: tuple[int, ...]
+
+
+def next_in_task_order(steps: list[SubtaskStep], held_object: str | None,
+                       placed_objects: tuple[str, ...] | list[str]) -> int | None:
+    """Index of the next sub-task in the task's order, or None when every step is done.
+
+    A pick is done once its object is held or placed, a place once its
+    object is placed; while an object is held only its place can be next.
+    """
+    placed = set(placed_objects)
+    for i, st in enumerate(steps):
+        if st.primitive == "place" and held_object is not None:
+            if st.object == held_object:
+                return i
+            continue
+        if st.object in placed or (st.primitive == "pick" and held_object is not None):
+            continue
+        return i
+    return None
+
+
+@dataclass(frozen=True)
+class TransporterPolicyConfig:
+    """Attributes:
+        min_keypoint_mass: a role whose read-out window holds less softmax mass is unknown.
+        num_threads: torch threads for inference.
+    """
+
+    min_keypoint_mass: float = 0.05
+    num_threads: int = 2
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.min_keypoint_mass <= 1.0:
+            raise ValueError(f"min_keypoint_mass must be in [0, 1], got {self.min_keypoint_mass}")
+
+
+class TransporterPolicy:
+    """A trained Transporter pick net (role channels) following the task's order.
+
+    Args:
+        model: :class:`perception.baselines.TransporterPickNet` with one channel per role (eval mode).
+        steps: the task's sub-tasks in order.
+        num_keypoints: K of the decision's keypoint array.
+        image_hw: (H, W) the network expects.
+    """
+
+    name = "transporter"
+
+    def __init__(self, model: torch.nn.Module, steps: list[SubtaskStep], num_keypoints: int,
+                 image_hw: tuple[int, int], config: TransporterPolicyConfig = TransporterPolicyConfig(),
+                 checkpoint_path: str | None = None) -> None:
+        roles = max(len(st.keypoints) for st in steps)
+        if model.config.channels < roles:
+            raise ValueError(f"the task's sub-tasks use up to {roles} keypoints but the network has "
+                             f"{model.config.channels} channels")
+        self.model = model.eval()
+        self.steps = list(steps)
+        self.num_keypoints = int(num_keypoints)
+        self.image_hw = tuple(image_hw)
+        self.config = config
+        self.checkpoint_path = checkpoint_path
+        torch.set_num_threads(config.num_threads)
+
+    @torch.no_grad()
+    def decide(self, observation: Observation) -> Decision:
+        rgb = observation.rgb
+        if rgb.shape[:2] != self.image_hw:
+            raise ValueError(f"frame is {rgb.shape[:2]} but the network was trained on {self.image_hw} images")
+        uv_all = np.full((self.num_keypoints, 2), np.nan)
+        mass_all = np.zeros(self.num_keypoints)
+        c = next_in_task_order(self.steps, observation.held_object, observation.placed_objects)
+        if c is None:
+            return Decision(subtask=None, subtask_name=DONE, keypoints_uv=uv_all, keypoint_confidence=mass_all,
+                            confidence=1.0)
+        logits = self.model(_to_tensor(rgb[None], False))
+        uv, mass = argmax_uv(logits, self.model.config.subpixel_radius)
+        uv, mass = uv[0].numpy().astype(np.float64), mass[0].numpy().astype(np.float64)
+        for j, kp in enumerate(self.steps[c].keypoints):
+            mass_all[kp] = mass[j]
+            if mass[j] >= self.config.min_keypoint_mass:
+                uv_all[kp] = uv[j]
+        heatmap = F.softmax(logits[0, 0].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
+        # no class head: the order, not the network, chose the sub-task, so the decision is as sure as the order
+        return Decision(subtask=c, subtask_name=self.steps[c].name, keypoints_uv=uv_all,
+                        keypoint_confidence=mass_all, confidence=1.0, heatmap=heatmap)

@@ -1,0 +1,184 @@
+"""The closed-loop Transporter baseline: the task's order, role targets, training, checkpoints, the loop."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hsim.errors import CheckpointError
+from hsim.runner import Resources, RunConfig, run_episode
+from hsim.scene import load
+from hsim.seanet_policy import TransporterPolicy, load_for_task, task_meta
+from perception.keypoint_data import KeypointDataset
+from perception.task_training import TaskTrainConfig, build_task_model, role_metrics, role_targets, train_on_task
+from perception.transporter_policy import SubtaskStep, next_in_task_order
+
+from .conftest import NUT_SCENE, REPO
+
+STEPS = [SubtaskStep("pick_A", "pick", "A", (0, 1)), SubtaskStep("place_A", "place", "A", (2,)),
+         SubtaskStep("pick_B", "pick", "B", (3, 4)), SubtaskStep("place_B", "place", "B", (5,))]
+SUBTASK_KEYPOINTS = [list(s.keypoints) for s in STEPS]
+
+
+def test_task_order_from_the_robots_own_record() -> None:
+    assert next_in_task_order(STEPS, None, ()) == 0
+    assert next_in_task_order(STEPS, "A", ()) == 1
+    assert next_in_task_order(STEPS, None, ("A",)) == 2
+    assert next_in_task_order(STEPS, "B", ("A",)) == 3
+    assert next_in_task_order(STEPS, None, ("A", "B")) is None
+    # holding an object only ever leads to its own place, whatever was placed before
+    assert next_in_task_order(STEPS, "B", ()) == 3
+    # a missed grasp (nothing held, nothing placed) asks for the same pick again
+    assert next_in_task_order(STEPS, None, ()) == next_in_task_order(STEPS, None, [])
+
+
+def _frames(labels: list[int]) -> KeypointDataset:
+    n = len(labels)
+    rng = np.random.default_rng(0)
+    uv = rng.uniform(10, 118, (n, 6, 2)).astype(np.float32)
+    return KeypointDataset(np.zeros((n, 128, 128, 3), np.uint8), uv, np.asarray(labels, np.int64),
+                           np.ones((n, 6), bool), np.zeros(n, np.int64), tuple("abcdef"))
+
+
+def test_role_targets_follow_the_active_subtask() -> None:
+    data = _frames([0, 1, 2, 3, 4])
+    data.visible[2, 4] = False
+    uv, vis = role_targets(data.labels, data.keypoints_uv, data.visible, SUBTASK_KEYPOINTS)
+    np.testing.assert_array_equal(uv[0], data.keypoints_uv[0, [0, 1]])
+    np.testing.assert_array_equal(uv[1, 0], data.keypoints_uv[1, 2])
+    np.testing.assert_array_equal(uv[2, 0], data.keypoints_uv[2, 3])
+    assert vis.tolist() == [[True, True], [True, False], [True, False], [True, False], [False, False]]
+
+
+def test_role_metrics_score_the_active_keypoints_only() -> None:
+    data = _frames([0, 0, 1, 3, 4, 4])
+    uv, _ = role_targets(data.labels, data.keypoints_uv, data.visible, SUBTASK_KEYPOINTS)
+    perfect = role_metrics(uv, data, SUBTASK_KEYPOINTS)
+    assert perfect.overall_strict == 1.0 and perfect.frames == 4  # done frames are not counted
+    assert np.isnan(perfect.classification)
+    off = uv.copy()
+    off[0, 1] += 6.0  # the centre of the first pick, 6 px off: fails sigma 2, passes sigma 20
+    m = role_metrics(off, data, SUBTASK_KEYPOINTS)
+    assert m.overall_strict == 0.75 and m.overall_lenient == 1.0
+    assert m.per_head_strict[1] == 0.5 and m.per_head_strict[0] == 1.0
+    # a place frame's unused second role does not matter, wherever it points
+    junk = uv.copy()
+    junk[2, 1] = -50.0
+    assert role_metrics(junk, data, SUBTASK_KEYPOINTS).overall_strict == 1.0
+
+
+def _dot_frames(n: int, seed: int) -> KeypointDataset:
+    """A bright dot where the active sub-task acts: learnable in a few steps."""
+    rng = np.random.default_rng(seed)
+    data = _frames([int(c) for c in rng.integers(0, 5, n)])
+    data.keypoints_uv[:] = rng.uniform(20, 108, data.keypoints_uv.shape).round()
+    for i in range(n):
+        for j, k in enumerate(SUBTASK_KEYPOINTS[data.labels[i]] if data.labels[i] < 4 else []):
+            u, v = data.keypoints_uv[i, k].astype(int)
+            data.images_rgb[i, v - 2:v + 3, u - 2:u + 3, j] = 255
+    return data
+
+
+def test_transporter_trains_on_role_frames_and_learns() -> None:
+    train = _dot_frames(24, 1)
+    config = TaskTrainConfig(model="transporter", width=0.125, epochs=8, patience=8, batch_size=8, lr=3e-3,
+                             num_threads=2, progress=False)
+    result = train_on_task(train, _dot_frames(8, 2), SUBTASK_KEYPOINTS, config)
+    assert result.model.kind == "transporter" and result.model.config.channels == 2
+    losses = [h["train_loss"] for h in result.history]
+    assert losses[-1] < 0.8 * losses[0], losses
+    assert all(np.isnan(h["classification"]) for h in result.history)
+
+
+def test_train_config_refuses_an_unknown_model() -> None:
+    with pytest.raises(ValueError, match="model must be one of"):
+        TaskTrainConfig(model="yolo")
+
+
+def _transporter_checkpoint(path, meta):
+    from perception.training import save_checkpoint
+
+    return save_checkpoint(path, build_task_model(6, TaskTrainConfig(model="transporter", width=0.125)), meta)
+
+
+def test_checkpoint_kinds_are_not_interchangeable(tmp_path) -> None:
+    task = load(NUT_SCENE).task
+    path = _transporter_checkpoint(tmp_path / "t.pt", task_meta(task))
+    model, _meta, _ = load_for_task(path, task, kind="transporter")
+    assert model.kind == "transporter"
+    with pytest.raises(CheckpointError, match="--perception transporter"):
+        load_for_task(path, task)  # as SEA Net
+    with pytest.raises(CheckpointError, match="--perception seanet"):
+        load_for_task(REPO / "scenes" / "nut_assembly.seanet.pt", task, kind="transporter")
+    with pytest.raises(CheckpointError, match="needs --checkpoint"):
+        TransporterPolicy.check_checkpoint(None, task)
+
+
+def test_cli_transporter_without_checkpoint_is_one_line(tmp_path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "hsim", "run", str(NUT_SCENE), "--perception", "transporter",
+                           "--episodes", "1", "--no-log", "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "needs --checkpoint" in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_cli_train_bad_option_is_one_line(tmp_path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "hsim", "train", str(NUT_SCENE), "--model", "transporter",
+                           "--epochs", "0", "--demos", str(tmp_path)], capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "epochs" in lines[0] and "Traceback" not in proc.stderr
+
+
+class _Recorder:
+    """The oracle, recording what the robot told perception of itself at every decision."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.name, self.seen = inner, inner.name, []
+
+    def decide(self, observation):
+        d = self.inner.decide(observation)
+        self.seen.append((observation.held_object, observation.placed_objects, d.subtask))
+        return d
+
+
+@pytest.mark.slow
+def test_task_order_agrees_with_the_oracle_through_an_episode(tmp_path) -> None:
+    """The robot's own record, fed through the order, names the sub-task the oracle sees from the simulator."""
+    from hsim.runner import make_policy
+
+    config = RunConfig(scene=NUT_SCENE, perception="oracle", episodes=1, seed=10002, out_dir=tmp_path, log=False)
+    recorders = []
+
+    def factory(ep):
+        recorders.append(_Recorder(make_policy(config, ep.scene, ep.data, ep.camera)))
+        return recorders[-1]
+
+    with Resources(config) as res:
+        entry = run_episode(config, 10002, res, policy_factory=factory)
+        task = res.scene.task
+    assert entry["success"], entry["failure"]
+    steps = [SubtaskStep(s.name, s.primitive, s.object, ()) for s in task.subtasks]
+    seen = recorders[0].seen
+    assert [next_in_task_order(steps, held, placed) for held, placed, _ in seen] == [s for _, _, s in seen]
+    assert seen[0][:2] == (None, ()) and seen[-1][:2] == (None, ("SquareNut", "RoundNut"))
+
+
+@pytest.mark.slow
+def test_untrained_transporter_runs_the_loop_and_its_failure_is_classified(tmp_path) -> None:
+    task = load(NUT_SCENE).task
+    path = _transporter_checkpoint(tmp_path / "t.pt", task_meta(task))
+    proc = subprocess.run([sys.executable, "-m", "hsim", "run", str(NUT_SCENE), "--perception", "transporter",
+                           "--checkpoint", str(path), "--episodes", "1", "--out", str(tmp_path / "run"), "--json"],
+                          capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout)
+    assert summary["perception"] == "transporter" and summary["successes"] == 0
+    failure = summary["episodes_list"][0]["failure"]
+    assert failure.startswith(("keypoint off", "perception:")), failure
+    assert (tmp_path / "run" / "episode_10000.mcap").stat().st_size > 0
