@@ -62,7 +62,15 @@ def train_from_demos(scene_path: Path, demos_dir: Path, out_path: Path, config: 
         train_set = KeypointDataset(train_set.images_rgb[keep], train_set.keypoints_uv[keep], train_set.labels[keep],
                                     train_set.visible[keep], train_set.groups[keep], train_set.keypoint_names)
     subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
-    result = train_on_task(train_set, val_set, subtask_keypoints, config)
+    subtask_roles = None
+    if config.model == "transporter":
+        from perception.baselines import transporter_roles
+
+        try:
+            subtask_roles = [list(transporter_roles(st.primitive, len(st.keypoints))) for st in task.subtasks]
+        except ValueError as exc:
+            raise HsimError(str(exc)) from None
+    result = train_on_task(train_set, val_set, subtask_keypoints, config, subtask_roles)
     meta = {
         **task_meta(task),
         "scene": str(scene_path),

@@ -32,6 +32,19 @@ from perception.sea_net import Batch, PickPrediction, argmax_uv
 
 YOLO_BOX_PX = 25.0
 
+# The closed-loop baseline's channels (roles, not objects): Transporter Networks
+# pick with one net and place with another; here both are channels of one hourglass.
+TRANSPORTER_ROLES = {"pick": (0, 1), "place": (2,)}  # pick point, nut centre (grasp yaw); place point
+TRANSPORTER_NUM_ROLES = 3
+
+
+def transporter_roles(primitive: str, num_keypoints: int) -> tuple[int, ...]:
+    """Role channels of a sub-task's keypoints, in keypoint order (see TRANSPORTER_ROLES)."""
+    roles = TRANSPORTER_ROLES.get(primitive)
+    if roles is None or num_keypoints > len(roles):
+        raise ValueError(f"the Transporter baseline has no roles for a {primitive!r} with {num_keypoints} keypoints")
+    return roles[:num_keypoints]
+
 
 def _headless(pick_uv: torch.Tensor, confidence: torch.Tensor, k: int) -> PickPrediction:
     n = len(pick_uv)
@@ -47,10 +60,11 @@ class TransporterConfig:
     Attributes:
         num_keypoints: only sizes the (NaN) per-keypoint outputs of :meth:`TransporterPickNet.predict`.
         channels: output channels. 1 is Transporter Networks' pick net (the
-            offline studies). The closed-loop baseline uses 2 *role* channels,
-            the point to act on and, for a pick, the nut centre that gives the
-            grasp yaw (see :mod:`perception.transporter_policy`); a role is not
-            an object, so the network still has to find the right object.
+            offline studies). The closed-loop baseline uses 3 *role* channels
+            (TRANSPORTER_ROLES): the pick point, the nut centre that gives the
+            grasp yaw, and the place point (see
+            :mod:`perception.transporter_policy`). A role is not an object, so
+            the network still has to find the right object.
     """
 
     num_keypoints: int = 2

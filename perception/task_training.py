@@ -9,8 +9,9 @@ its first ``S + 1`` outputs, so ``S + 1 <= K`` is required.
 
 The closed-loop baseline, the Transporter pick net (``model="transporter"``),
 trains on the same frames without a class head: its channels are *roles*
-(:func:`role_targets`), the point the active sub-task acts on and, for a
-pick, the nut centre; done frames have no role and teach it nothing.
+(:func:`role_targets`): the pick point and the nut centre on pick frames,
+the place point on place frames; done frames have no role and teach it
+nothing.
 
 Everything here is torch and numpy on a :class:`KeypointDataset`; the
 simulator never appears.
@@ -34,7 +35,6 @@ from perception.training import _to_tensor
 
 GAMMA = 0.5
 TASK_MODELS = ("sea_net", "transporter")
-TRANSPORTER_ROLES = 2  # the point to act on; for a pick, the nut centre (the grasp yaw)
 
 
 @dataclass(frozen=True)
@@ -119,9 +119,9 @@ class TaskMetrics:
 
 def build_task_model(num_keypoints: int, config: TaskTrainConfig) -> torch.nn.Module:
     if config.model == "transporter":
-        from perception.baselines import TransporterConfig, TransporterPickNet
+        from perception.baselines import TRANSPORTER_NUM_ROLES, TransporterConfig, TransporterPickNet
 
-        return TransporterPickNet(TransporterConfig(num_keypoints=num_keypoints, channels=TRANSPORTER_ROLES,
+        return TransporterPickNet(TransporterConfig(num_keypoints=num_keypoints, channels=TRANSPORTER_NUM_ROLES,
                                                     width=config.width, target_sigma_px=config.target_sigma_px,
                                                     subpixel_radius=config.subpixel_radius))
     return SeaNet(SeaNetConfig(num_keypoints=num_keypoints, width=config.width,
@@ -146,28 +146,31 @@ def predict_frames(model: SeaNet, images_rgb: np.ndarray, num_classes: int, batc
 
 
 def role_targets(labels: np.ndarray, keypoints_uv: np.ndarray, visible: np.ndarray,
-                 subtask_keypoints: list[list[int]], roles: int = TRANSPORTER_ROLES
+                 subtask_keypoints: list[list[int]], subtask_roles: list[list[int]], num_roles: int
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Role targets of a headless pick net: role j of a frame is keypoint j of its active sub-task.
+    """Role targets of a headless pick net: on a frame of sub-task c, role
+    ``subtask_roles[c][j]`` is keypoint ``subtask_keypoints[c][j]``.
 
     Args:
         labels: (N,) class per frame; ``len(subtask_keypoints)`` is done.
         keypoints_uv: (N, K, 2) pixels of every keypoint; visible: (N, K) bool.
-        subtask_keypoints: keypoint indices each sub-task uses, in role order.
+        subtask_keypoints: keypoint indices each sub-task uses.
+        subtask_roles: the role channel of each of those keypoints.
+        num_roles: channels of the net.
 
     Returns:
-        role_uv (N, roles, 2) float32 (0 where there is no role) and
-        role_visible (N, roles) bool: False for done frames, for roles a
-        sub-task does not have (a place has one) and for invisible keypoints.
+        role_uv (N, num_roles, 2) float32 (0 where there is no role) and
+        role_visible (N, num_roles) bool: False for done frames, for roles the
+        active sub-task does not use and for invisible keypoints.
     """
     n = len(labels)
-    uv = np.zeros((n, roles, 2), np.float32)
-    vis = np.zeros((n, roles), bool)
-    for c, kps in enumerate(subtask_keypoints):
+    uv = np.zeros((n, num_roles, 2), np.float32)
+    vis = np.zeros((n, num_roles), bool)
+    for c, (kps, roles) in enumerate(zip(subtask_keypoints, subtask_roles, strict=True)):
         rows = np.flatnonzero(labels == c)
-        for j, k in enumerate(kps[:roles]):
-            uv[rows, j] = keypoints_uv[rows, k]
-            vis[rows, j] = visible[rows, k]
+        for k, r in zip(kps, roles, strict=True):
+            uv[rows, r] = keypoints_uv[rows, k]
+            vis[rows, r] = visible[rows, k]
     return uv, vis
 
 
@@ -184,7 +187,8 @@ def predict_roles(model: torch.nn.Module, images_rgb: np.ndarray, batch_size: in
     return np.concatenate(uvs), np.concatenate(masses)
 
 
-def role_metrics(role_uv: np.ndarray, data: KeypointDataset, subtask_keypoints: list[list[int]]) -> TaskMetrics:
+def role_metrics(role_uv: np.ndarray, data: KeypointDataset, subtask_keypoints: list[list[int]],
+                 subtask_roles: list[list[int]]) -> TaskMetrics:
     """The thesis's metrics for a headless net whose sub-task comes from the task's order.
 
     A frame's roles are scored against the keypoints of its labelled sub-task
@@ -196,14 +200,15 @@ def role_metrics(role_uv: np.ndarray, data: KeypointDataset, subtask_keypoints: 
     """
     n, k = data.keypoints_uv.shape[:2]
     roles = role_uv.shape[1]
-    target_uv, target_vis = role_targets(data.labels, data.keypoints_uv, data.visible, subtask_keypoints, roles)
+    target_uv, target_vis = role_targets(data.labels, data.keypoints_uv, data.visible, subtask_keypoints,
+                                         subtask_roles, roles)
     exists = np.zeros((n, roles), bool)
     keypoint_of = np.full((n, roles), -1)
-    for c, kps in enumerate(subtask_keypoints):
+    for c, (kps, rs) in enumerate(zip(subtask_keypoints, subtask_roles, strict=True)):
         rows = np.flatnonzero(data.labels == c)
-        for j, kp in enumerate(kps[:roles]):
-            exists[rows, j] = True
-            keypoint_of[rows, j] = kp
+        for kp, r in zip(kps, rs, strict=True):
+            exists[rows, r] = True
+            keypoint_of[rows, r] = kp
     counted = exists.any(1) & (target_vis | ~exists).all(1)
     ks_s = keypoint_similarity(role_uv, target_uv, SIGMA_STRICT_PX)
     ks_l = keypoint_similarity(role_uv, target_uv, SIGMA_LENIENT_PX)
@@ -265,17 +270,20 @@ class TaskTrainResult:
 
 
 def train_on_task(train: KeypointDataset, val: KeypointDataset, subtask_keypoints: list[list[int]],
-                  config: TaskTrainConfig = TaskTrainConfig()) -> TaskTrainResult:
+                  config: TaskTrainConfig = TaskTrainConfig(),
+                  subtask_roles: list[list[int]] | None = None) -> TaskTrainResult:
     """Train with per-epoch validation and early stopping on the strict overall accuracy.
 
     SEA Net trains on every frame; the Transporter baseline on the frames
-    that have a role (:func:`role_targets`).
+    that have a role (:func:`role_targets`; ``subtask_roles`` is then required).
     """
     num_classes = len(subtask_keypoints) + 1
     k = train.keypoints_uv.shape[1]
     headless = config.model == "transporter"
     if num_classes > k and not headless:
         raise ValueError(f"{num_classes} classes need at least as many keypoint channels, got {k}")
+    if headless and subtask_roles is None:
+        raise ValueError("the Transporter baseline needs subtask_roles (the role channel of each keypoint)")
     if config.num_threads is not None:
         torch.set_num_threads(config.num_threads)
     torch.manual_seed(config.seed)
@@ -283,7 +291,8 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset, subtask_keypoint
     model = build_task_model(k, config)
     if headless:
         opt = torch.optim.Adam(model.parameters(), lr=config.lr)
-        role_uv, role_vis = role_targets(train.labels, train.keypoints_uv, train.visible, subtask_keypoints)
+        role_uv, role_vis = role_targets(train.labels, train.keypoints_uv, train.visible, subtask_keypoints,
+                                         subtask_roles, model.config.channels)
         frames = np.flatnonzero(role_vis.any(1))
     else:
         opt = torch.optim.Adam(model.optimizer_groups(config.lr))
@@ -322,7 +331,7 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset, subtask_keypoint
                 bar.update(1)
                 bar.set_postfix(epoch=epoch + 1, loss=f"{float(loss.detach()):.3f}")
         if headless:
-            m = role_metrics(predict_roles(model, val.images_rgb)[0], val, subtask_keypoints)
+            m = role_metrics(predict_roles(model, val.images_rgb)[0], val, subtask_keypoints, subtask_roles)
         else:
             probs, uv, _mass = predict_frames(model, val.images_rgb, num_classes)
             m = task_metrics(probs, uv, val, subtask_keypoints)

@@ -8,11 +8,13 @@ lacks, from the robot's own record and no simulator state:
 * the sub-task is the first one of the task's order that the robot has not
   done (:func:`next_in_task_order`: holding an object means placing it;
   else the next object not yet placed is picked; all placed is done);
-* its network has two *role* channels, the point the sub-task acts on (nut
-  handle for a pick, peg top for a place) and, for a pick, the nut centre
-  (the handle-to-centre direction is the grasp yaw). A role is not an object:
-  which nut or peg the act channel points at is still the network's choice
-  from the image, which is what the thesis finds the Transporter bad at.
+* its network has three *role* channels (``TRANSPORTER_ROLES`` in
+  :mod:`perception.baselines`): the pick point (nut handle), the nut centre
+  (the handle-to-centre direction is the grasp yaw) and the place point (peg
+  top). Transporter Networks pick with one network and place with another;
+  here they are channels of one hourglass. A role is not an object: which nut
+  or peg a channel points at is still the network's choice from the image,
+  which is what the thesis finds the Transporter's pick net bad at.
 
 Role pixels become the chosen sub-task's keypoints in the decision; the
 others are unknown (NaN). A role channel whose read-out window holds little
@@ -34,12 +36,14 @@ from perception.training import _to_tensor
 
 @dataclass(frozen=True)
 class SubtaskStep:
-    """One sub-task as the order sees it: name, primitive ("pick"/"place"), object, keypoint indices."""
+    """One sub-task as the order sees it: name, primitive ("pick"/"place"), object,
+    keypoint indices and the role channel that answers each keypoint."""
 
     name: str
     primitive: str
     object: str
     keypoints: tuple[int, ...]
+    roles: tuple[int, ...] = ()
 
 
 def next_in_task_order(steps: list[SubtaskStep], held_object: str | None,
@@ -81,7 +85,7 @@ class TransporterPolicy:
 
     Args:
         model: :class:`perception.baselines.TransporterPickNet` with one channel per role (eval mode).
-        steps: the task's sub-tasks in order.
+        steps: the task's sub-tasks in order, each with its keypoints' roles.
         num_keypoints: K of the decision's keypoint array.
         image_hw: (H, W) the network expects.
     """
@@ -91,10 +95,10 @@ class TransporterPolicy:
     def __init__(self, model: torch.nn.Module, steps: list[SubtaskStep], num_keypoints: int,
                  image_hw: tuple[int, int], config: TransporterPolicyConfig = TransporterPolicyConfig(),
                  checkpoint_path: str | None = None) -> None:
-        roles = max(len(st.keypoints) for st in steps)
-        if model.config.channels < roles:
-            raise ValueError(f"the task's sub-tasks use up to {roles} keypoints but the network has "
-                             f"{model.config.channels} channels")
+        for st in steps:
+            if len(st.roles) != len(st.keypoints) or max(st.roles, default=-1) >= model.config.channels:
+                raise ValueError(f"sub-task {st.name} needs roles {st.roles} for its {len(st.keypoints)} keypoints "
+                                 f"but the network has {model.config.channels} channels")
         self.model = model.eval()
         self.steps = list(steps)
         self.num_keypoints = int(num_keypoints)
@@ -117,11 +121,12 @@ class TransporterPolicy:
         logits = self.model(_to_tensor(rgb[None], False))
         uv, mass = argmax_uv(logits, self.model.config.subpixel_radius)
         uv, mass = uv[0].numpy().astype(np.float64), mass[0].numpy().astype(np.float64)
-        for j, kp in enumerate(self.steps[c].keypoints):
-            mass_all[kp] = mass[j]
-            if mass[j] >= self.config.min_keypoint_mass:
-                uv_all[kp] = uv[j]
-        heatmap = F.softmax(logits[0, 0].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
+        step = self.steps[c]
+        for kp, r in zip(step.keypoints, step.roles):
+            mass_all[kp] = mass[r]
+            if mass[r] >= self.config.min_keypoint_mass:
+                uv_all[kp] = uv[r]
+        heatmap = F.softmax(logits[0, step.roles[0]].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
         # no class head: the order, not the network, chose the sub-task, so the decision is as sure as the order
         return Decision(subtask=c, subtask_name=self.steps[c].name, keypoints_uv=uv_all,
                         keypoint_confidence=mass_all, confidence=1.0, heatmap=heatmap)

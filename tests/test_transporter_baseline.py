@@ -19,9 +19,10 @@ from perception.transporter_policy import SubtaskStep, next_in_task_order
 
 from .conftest import NUT_SCENE, REPO
 
-STEPS = [SubtaskStep("pick_A", "pick", "A", (0, 1)), SubtaskStep("place_A", "place", "A", (2,)),
-         SubtaskStep("pick_B", "pick", "B", (3, 4)), SubtaskStep("place_B", "place", "B", (5,))]
+STEPS = [SubtaskStep("pick_A", "pick", "A", (0, 1), (0, 1)), SubtaskStep("place_A", "place", "A", (2,), (2,)),
+         SubtaskStep("pick_B", "pick", "B", (3, 4), (0, 1)), SubtaskStep("place_B", "place", "B", (5,), (2,))]
 SUBTASK_KEYPOINTS = [list(s.keypoints) for s in STEPS]
+SUBTASK_ROLES = [list(s.roles) for s in STEPS]
 
 
 def test_task_order_from_the_robots_own_record() -> None:
@@ -47,28 +48,31 @@ def _frames(labels: list[int]) -> KeypointDataset:
 def test_role_targets_follow_the_active_subtask() -> None:
     data = _frames([0, 1, 2, 3, 4])
     data.visible[2, 4] = False
-    uv, vis = role_targets(data.labels, data.keypoints_uv, data.visible, SUBTASK_KEYPOINTS)
-    np.testing.assert_array_equal(uv[0], data.keypoints_uv[0, [0, 1]])
-    np.testing.assert_array_equal(uv[1, 0], data.keypoints_uv[1, 2])
+    uv, vis = role_targets(data.labels, data.keypoints_uv, data.visible, SUBTASK_KEYPOINTS, SUBTASK_ROLES, 3)
+    np.testing.assert_array_equal(uv[0, :2], data.keypoints_uv[0, [0, 1]])
+    np.testing.assert_array_equal(uv[1, 2], data.keypoints_uv[1, 2])  # a place answers on the place channel
     np.testing.assert_array_equal(uv[2, 0], data.keypoints_uv[2, 3])
-    assert vis.tolist() == [[True, True], [True, False], [True, False], [True, False], [False, False]]
+    np.testing.assert_array_equal(uv[3, 2], data.keypoints_uv[3, 5])
+    assert vis.tolist() == [[True, True, False], [False, False, True], [True, False, False],
+                            [False, False, True], [False, False, False]]
 
 
 def test_role_metrics_score_the_active_keypoints_only() -> None:
     data = _frames([0, 0, 1, 3, 4, 4])
-    uv, _ = role_targets(data.labels, data.keypoints_uv, data.visible, SUBTASK_KEYPOINTS)
-    perfect = role_metrics(uv, data, SUBTASK_KEYPOINTS)
+    uv, _ = role_targets(data.labels, data.keypoints_uv, data.visible, SUBTASK_KEYPOINTS, SUBTASK_ROLES, 3)
+    perfect = role_metrics(uv, data, SUBTASK_KEYPOINTS, SUBTASK_ROLES)
     assert perfect.overall_strict == 1.0 and perfect.frames == 4  # done frames are not counted
     assert np.isnan(perfect.classification)
     off = uv.copy()
     off[0, 1] += 6.0  # the centre of the first pick, 6 px off: fails sigma 2, passes sigma 20
-    m = role_metrics(off, data, SUBTASK_KEYPOINTS)
+    m = role_metrics(off, data, SUBTASK_KEYPOINTS, SUBTASK_ROLES)
     assert m.overall_strict == 0.75 and m.overall_lenient == 1.0
     assert m.per_head_strict[1] == 0.5 and m.per_head_strict[0] == 1.0
-    # a place frame's unused second role does not matter, wherever it points
+    # the roles a sub-task does not use do not matter, wherever they point
     junk = uv.copy()
-    junk[2, 1] = -50.0
-    assert role_metrics(junk, data, SUBTASK_KEYPOINTS).overall_strict == 1.0
+    junk[2, :2] = -50.0
+    junk[0, 2] = -50.0
+    assert role_metrics(junk, data, SUBTASK_KEYPOINTS, SUBTASK_ROLES).overall_strict == 1.0
 
 
 def _dot_frames(n: int, seed: int) -> KeypointDataset:
@@ -77,7 +81,7 @@ def _dot_frames(n: int, seed: int) -> KeypointDataset:
     data = _frames([int(c) for c in rng.integers(0, 5, n)])
     data.keypoints_uv[:] = rng.uniform(20, 108, data.keypoints_uv.shape).round()
     for i in range(n):
-        for j, k in enumerate(SUBTASK_KEYPOINTS[data.labels[i]] if data.labels[i] < 4 else []):
+        for j, k in enumerate(SUBTASK_KEYPOINTS[data.labels[i]] if data.labels[i] < 4 else []):  # colour by role order
             u, v = data.keypoints_uv[i, k].astype(int)
             data.images_rgb[i, v - 2:v + 3, u - 2:u + 3, j] = 255
     return data
@@ -87,8 +91,10 @@ def test_transporter_trains_on_role_frames_and_learns() -> None:
     train = _dot_frames(24, 1)
     config = TaskTrainConfig(model="transporter", width=0.125, epochs=8, patience=8, batch_size=8, lr=3e-3,
                              num_threads=2, progress=False)
-    result = train_on_task(train, _dot_frames(8, 2), SUBTASK_KEYPOINTS, config)
-    assert result.model.kind == "transporter" and result.model.config.channels == 2
+    with pytest.raises(ValueError, match="subtask_roles"):
+        train_on_task(train, train, SUBTASK_KEYPOINTS, config)
+    result = train_on_task(train, _dot_frames(8, 2), SUBTASK_KEYPOINTS, config, SUBTASK_ROLES)
+    assert result.model.kind == "transporter" and result.model.config.channels == 3
     losses = [h["train_loss"] for h in result.history]
     assert losses[-1] < 0.8 * losses[0], losses
     assert all(np.isnan(h["classification"]) for h in result.history)
@@ -163,7 +169,7 @@ def test_task_order_agrees_with_the_oracle_through_an_episode(tmp_path) -> None:
         entry = run_episode(config, 10002, res, policy_factory=factory)
         task = res.scene.task
     assert entry["success"], entry["failure"]
-    steps = [SubtaskStep(s.name, s.primitive, s.object, ()) for s in task.subtasks]
+    steps = [SubtaskStep(s.name, s.primitive, s.object, (), ()) for s in task.subtasks]
     seen = recorders[0].seen
     assert [next_in_task_order(steps, held, placed) for held, placed, _ in seen] == [s for _, _, s in seen]
     assert seen[0][:2] == (None, ()) and seen[-1][:2] == (None, ("SquareNut", "RoundNut"))
@@ -182,3 +188,40 @@ def test_untrained_transporter_runs_the_loop_and_its_failure_is_classified(tmp_p
     failure = summary["episodes_list"][0]["failure"]
     assert failure.startswith(("keypoint off", "perception:")), failure
     assert (tmp_path / "run" / "episode_10000.mcap").stat().st_size > 0
+
+
+def test_transporter_policy_answers_the_ordered_subtask_on_its_role_channels(tmp_path) -> None:
+    import torch
+
+    from perception.baselines import TransporterConfig, TransporterPickNet
+    from perception.policy import Observation
+    from perception.sea_net import argmax_uv
+    from perception.training import _to_tensor
+    from perception.transporter_policy import TransporterPolicy as Policy
+    from perception.transporter_policy import TransporterPolicyConfig
+
+    task = load(NUT_SCENE).task
+    loaded = TransporterPolicy.from_checkpoint(_transporter_checkpoint(tmp_path / "t.pt", task_meta(task)), task)
+    policy = Policy(loaded.model, loaded.steps, 6, (128, 128), TransporterPolicyConfig(min_keypoint_mass=0.0))
+    rgb = np.random.default_rng(0).integers(0, 255, (128, 128, 3), dtype=np.uint8)
+
+    def decide(held, placed):
+        return policy.decide(Observation(rgb=rgb, depth_m=np.ones((128, 128), np.float32), time_s=0.0,
+                                         held_object=held, placed_objects=placed))
+
+    with torch.no_grad():
+        role_uv, _ = argmax_uv(policy.model(_to_tensor(rgb[None], False)), policy.model.config.subpixel_radius)
+    d = decide(None, ())
+    assert d.subtask_name == "pick_SquareNut" and d.class_probs is None and d.confidence == 1.0
+    assert np.isfinite(d.keypoints_uv).all(1).tolist() == [True, True, False, False, False, False]
+    np.testing.assert_allclose(d.keypoints_uv[:2], role_uv[0, :2].numpy(), atol=1e-4)
+    d = decide("SquareNut", ())
+    assert d.subtask_name == "place_SquareNut_peg1"
+    np.testing.assert_allclose(d.keypoints_uv[2], role_uv[0, 2].numpy(), atol=1e-4)  # the place channel
+    assert decide(None, ("SquareNut",)).subtask_name == "pick_RoundNut"
+    np.testing.assert_allclose(decide(None, ("SquareNut",)).keypoints_uv[3:5], role_uv[0, :2].numpy(), atol=1e-4)
+    assert decide(None, ("SquareNut", "RoundNut")).done
+    # untrained, the default mass threshold leaves every keypoint unknown: the runner would look again
+    assert np.isnan(loaded.decide(Observation(rgb=rgb, depth_m=np.ones((128, 128)), time_s=0.0)).keypoints_uv).all()
+    with pytest.raises(ValueError, match="channels"):
+        Policy(TransporterPickNet(TransporterConfig(channels=2, width=0.125)), loaded.steps, 6, (128, 128))
