@@ -208,7 +208,8 @@ def make_policy(config: RunConfig, scene: Scene, data: mujoco.MjData, camera: Ca
         from hsim.oracle import OraclePolicy
 
         return OraclePolicy(scene, data, camera)
-    from hsim.seanet_policy import SeaNetPolicy, TransporterPolicy
+    from hsim.seanet_policy import SeaNetPolicy
+    from hsim.transporter_policy import TransporterPolicy
 
     # one torch thread per worker process: several workers must not oversubscribe the cores
     threads = max(1, (os.cpu_count() or 1) // config.workers)
@@ -739,7 +740,8 @@ def run_episodes(config: RunConfig, progress: bool = True,
     config.out_dir.mkdir(parents=True, exist_ok=True)
     scene = load(config.scene)  # fail fast on a bad scene, before any worker starts
     if config.perception != "oracle":
-        from hsim.seanet_policy import SeaNetPolicy, TransporterPolicy
+        from hsim.seanet_policy import SeaNetPolicy
+        from hsim.transporter_policy import TransporterPolicy
 
         (TransporterPolicy if config.perception == "transporter" else SeaNetPolicy).check_checkpoint(
             config.checkpoint, scene.task)

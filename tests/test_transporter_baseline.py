@@ -12,7 +12,8 @@ import pytest
 from hsim.errors import CheckpointError
 from hsim.runner import Resources, RunConfig, run_episode
 from hsim.scene import load
-from hsim.seanet_policy import TransporterPolicy, load_for_task, task_meta
+from hsim.seanet_policy import load_for_task, task_meta
+from hsim.transporter_policy import TransporterPolicy
 from perception.keypoint_data import KeypointDataset
 from perception.task_training import TaskTrainConfig, build_task_model, role_metrics, role_targets, train_on_task
 from perception.transporter_policy import SubtaskStep, next_in_task_order
