@@ -23,6 +23,7 @@ def _handler(args: argparse.Namespace) -> int:
         calibration=args.calibration,
         log=not args.no_log,
         gate_by_grasp=not args.no_gate,
+        follow_task_order=args.task_order,
         image_rate_hz=args.image_rate,
         stream_antialias=args.exact_stream,
         log_process=False if args.log_inline else None,
@@ -70,5 +71,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "renders and writes it while the physics goes on)")
     p.add_argument("--no-gate", action="store_true",
                    help="act on the network's class alone, without ruling out sub-tasks the robot's own grasp state excludes")
+    p.add_argument("--task-order", action="store_true",
+                   help="take the sub-task from the task's fixed order and the robot's own grasp record instead of "
+                        "SEA Net's class head (an ablation; the transporter baseline always does this)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=_handler)

@@ -88,6 +88,11 @@ class RunConfig:
             place sub-task is possible, and while it holds nothing no place
             sub-task is. The most probable possible class is taken (the
             controller's own grasp state, never the simulator's object poses).
+        follow_task_order: take the sub-task from the task's fixed order and
+            the robot's own record (what it holds, what it placed; see
+            :func:`perception.transporter_policy.next_in_task_order`) instead of
+            the policy's class. An ablation for SEA Net (its keypoint channels
+            without its class head); the Transporter baseline always does this.
     """
 
     scene: Path
@@ -106,6 +111,7 @@ class RunConfig:
     state_rate_hz: float = 50.0
     demo_frame_rate_hz: float | None = None
     gate_by_grasp: bool = True
+    follow_task_order: bool = False
     log_process: bool | None = None
     stream_antialias: bool = False
 
@@ -440,6 +446,8 @@ class Episode:
             decision = policy.decide(obs)
             if self.config.gate_by_grasp:
                 decision = gate_decision(decision, task, next(iter(grasps), None))
+            if self.config.follow_task_order:
+                decision = order_decision(decision, task, obs.held_object, obs.placed_objects)
             latency["infer"] = time.perf_counter() - t0
             t0 = time.perf_counter()
             targets = back_project_keypoints(decision, task, self.camera, obs.depth_m)
@@ -596,6 +604,27 @@ def gate_decision(decision: Decision, task: Task, held_object: str | None) -> De
     return replace(decision, subtask=c, subtask_name=task.subtasks[c].name, confidence=confidence)
 
 
+def order_decision(decision: Decision, task: Task, held_object: str | None,
+                   placed_objects: tuple[str, ...]) -> Decision:
+    """The decision with its sub-task replaced by the task's order (see RunConfig.follow_task_order).
+
+    The keypoint pixels stay the policy's; the confidence becomes 1 (the
+    order is certain) and a heatmap of another channel is dropped.
+    """
+    from dataclasses import replace
+
+    from perception.policy import DONE
+    from perception.transporter_policy import SubtaskStep, next_in_task_order
+
+    steps = [SubtaskStep(st.name, st.primitive, st.object, ()) for st in task.subtasks]
+    c = next_in_task_order(steps, held_object, placed_objects)
+    if c == decision.subtask:
+        return replace(decision, confidence=1.0)
+    if c is None:
+        return replace(decision, subtask=None, subtask_name=DONE, confidence=1.0, heatmap=None)
+    return replace(decision, subtask=c, subtask_name=task.subtasks[c].name, confidence=1.0, heatmap=None)
+
+
 def _sigterm_to_interrupt(_signum: int, _frame: Any) -> None:
     raise KeyboardInterrupt("SIGTERM")
 
@@ -697,6 +726,7 @@ def summarize(config: RunConfig, entries: list[dict[str, Any]], interrupted: boo
     return {
         "scene": str(config.scene),
         "perception": config.perception,
+        "follow_task_order": config.follow_task_order or config.perception == "transporter",
         "checkpoint": None if config.checkpoint is None else str(config.checkpoint),
         "calibration": None if config.calibration is None else str(config.calibration),
         "out_dir": str(config.out_dir),
