@@ -226,3 +226,21 @@ def test_transporter_policy_answers_the_ordered_subtask_on_its_role_channels(tmp
     assert np.isnan(loaded.decide(Observation(rgb=rgb, depth_m=np.ones((128, 128)), time_s=0.0)).keypoints_uv).all()
     with pytest.raises(ValueError, match="channels"):
         Policy(TransporterPickNet(TransporterConfig(channels=2, width=0.125)), loaded.steps, 6, (128, 128))
+
+
+def test_order_decision_replaces_the_class_and_keeps_the_pixels() -> None:
+    from hsim.runner import order_decision
+    from perception.policy import Decision
+
+    task = load(NUT_SCENE).task
+    uv = np.arange(12, dtype=float).reshape(6, 2)
+    probs = np.array([0.1, 0.1, 0.7, 0.05, 0.05])
+    d = Decision(subtask=2, subtask_name="pick_RoundNut", keypoints_uv=uv, keypoint_confidence=np.ones(6),
+                 confidence=0.7, class_probs=probs, heatmap=np.ones((4, 4)))
+    o = order_decision(d, task, None, ())
+    assert o.subtask_name == "pick_SquareNut" and o.confidence == 1.0 and o.heatmap is None
+    np.testing.assert_array_equal(o.keypoints_uv, uv)
+    same = order_decision(d, task, None, ("SquareNut",))
+    assert same.subtask == 2 and same.heatmap is not None and same.confidence == 1.0
+    assert order_decision(d, task, None, ("SquareNut", "RoundNut")).done
+    assert order_decision(d, task, "RoundNut", ("SquareNut",)).subtask_name == "place_RoundNut_peg2"
