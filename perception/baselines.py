@@ -68,11 +68,11 @@ class TransporterConfig:
     """
 
     num_keypoints: int = 2
-    channels: int = 1
     width: float = 1.0
     batchnorm: bool = False
     target_sigma_px: float | None = None
     subpixel_radius: int | None = None
+    channels: int = 1
 
     def __post_init__(self) -> None:
         if self.num_keypoints < 1:
