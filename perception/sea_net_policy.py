@@ -51,7 +51,8 @@ class SeaNetPolicy:
     def __init__(self, model: SeaNet, subtask_names: list[str], subtask_keypoints: list[list[int]],
                  image_hw: tuple[int, int], config: PolicyConfig = PolicyConfig(),
                  checkpoint_path: str | None = None) -> None:
-        self.model = model.eval()
+        # channels-last lets oneDNN run the convolutions about 1.5x faster on this CPU (benchmarks/seanet_latency.py)
+        self.model = model.eval().to(memory_format=torch.channels_last)
         self.subtask_names = list(subtask_names)
         self.subtask_keypoints = [list(k) for k in subtask_keypoints]
         self.image_hw = tuple(image_hw)
@@ -64,7 +65,7 @@ class SeaNetPolicy:
         rgb = observation.rgb
         if rgb.shape[:2] != self.image_hw:
             raise ValueError(f"frame is {rgb.shape[:2]} but the network was trained on {self.image_hw} images")
-        logits, class_logits = self.model(_to_tensor(rgb[None], False))
+        logits, class_logits = self.model(_to_tensor(rgb[None], True))
         n_cls = len(self.subtask_names) + 1
         probs = F.softmax(class_logits[0, :n_cls].float(), -1).numpy()
         uv, mass = argmax_uv(logits, self.model.config.subpixel_radius)

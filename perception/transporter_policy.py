@@ -99,7 +99,7 @@ class TransporterPolicy:
             if len(st.roles) != len(st.keypoints) or max(st.roles, default=-1) >= model.config.channels:
                 raise ValueError(f"sub-task {st.name} needs roles {st.roles} for its {len(st.keypoints)} keypoints "
                                  f"but the network has {model.config.channels} channels")
-        self.model = model.eval()
+        self.model = model.eval().to(memory_format=torch.channels_last)  # faster convolutions, as SEA Net's policy
         self.steps = list(steps)
         self.num_keypoints = int(num_keypoints)
         self.image_hw = tuple(image_hw)
@@ -118,7 +118,7 @@ class TransporterPolicy:
         if c is None:
             return Decision(subtask=None, subtask_name=DONE, keypoints_uv=uv_all, keypoint_confidence=mass_all,
                             confidence=1.0)
-        logits = self.model(_to_tensor(rgb[None], False))
+        logits = self.model(_to_tensor(rgb[None], True))
         uv, mass = argmax_uv(logits, self.model.config.subpixel_radius)
         uv, mass = uv[0].numpy().astype(np.float64), mass[0].numpy().astype(np.float64)
         step = self.steps[c]
