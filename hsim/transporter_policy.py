@@ -22,7 +22,8 @@ class TransporterPolicy:
         import os
 
         from perception.baselines import transporter_roles
-        from perception.transporter_policy import SubtaskStep, TransporterPolicyConfig
+        from perception.sea_net_policy import PolicyConfig
+        from perception.transporter_policy import SubtaskStep
         from perception.transporter_policy import TransporterPolicy as Policy
 
         model, _meta, path = load_for_task(path, task, kind="transporter")
@@ -31,6 +32,6 @@ class TransporterPolicy:
             steps = [SubtaskStep(st.name, st.primitive, st.object, tuple(task.keypoint_index(k) for k in st.keypoints),
                                  transporter_roles(st.primitive, len(st.keypoints))) for st in task.subtasks]
             return Policy(model, steps, len(task.keypoint_names), (task.camera.height, task.camera.width),
-                          TransporterPolicyConfig(num_threads=threads), checkpoint_path=str(path))
+                          PolicyConfig(num_threads=threads), checkpoint_path=str(path))
         except ValueError as exc:
             raise CheckpointError(f"{path}: {exc}") from None

@@ -31,6 +31,7 @@ import torch.nn.functional as F
 
 from perception.policy import DONE, Decision, Observation
 from perception.sea_net import argmax_uv
+from perception.sea_net_policy import PolicyConfig
 from perception.training import _to_tensor
 
 
@@ -65,21 +66,6 @@ def next_in_task_order(steps: list[SubtaskStep], held_object: str | None,
     return None
 
 
-@dataclass(frozen=True)
-class TransporterPolicyConfig:
-    """Attributes:
-        min_keypoint_mass: a role whose read-out window holds less softmax mass is unknown.
-        num_threads: torch threads for inference.
-    """
-
-    min_keypoint_mass: float = 0.05
-    num_threads: int = 2
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.min_keypoint_mass <= 1.0:
-            raise ValueError(f"min_keypoint_mass must be in [0, 1], got {self.min_keypoint_mass}")
-
-
 class TransporterPolicy:
     """A trained Transporter pick net (role channels) following the task's order.
 
@@ -93,7 +79,7 @@ class TransporterPolicy:
     name = "transporter"
 
     def __init__(self, model: torch.nn.Module, steps: list[SubtaskStep], num_keypoints: int,
-                 image_hw: tuple[int, int], config: TransporterPolicyConfig = TransporterPolicyConfig(),
+                 image_hw: tuple[int, int], config: PolicyConfig = PolicyConfig(),
                  checkpoint_path: str | None = None) -> None:
         for st in steps:
             if len(st.roles) != len(st.keypoints) or max(st.roles, default=-1) >= model.config.channels:

@@ -197,13 +197,13 @@ def test_transporter_policy_answers_the_ordered_subtask_on_its_role_channels(tmp
     from perception.baselines import TransporterConfig, TransporterPickNet
     from perception.policy import Observation
     from perception.sea_net import argmax_uv
+    from perception.sea_net_policy import PolicyConfig
     from perception.training import _to_tensor
     from perception.transporter_policy import TransporterPolicy as Policy
-    from perception.transporter_policy import TransporterPolicyConfig
 
     task = load(NUT_SCENE).task
     loaded = TransporterPolicy.from_checkpoint(_transporter_checkpoint(tmp_path / "t.pt", task_meta(task)), task)
-    policy = Policy(loaded.model, loaded.steps, 6, (128, 128), TransporterPolicyConfig(min_keypoint_mass=0.0))
+    policy = Policy(loaded.model, loaded.steps, 6, (128, 128), PolicyConfig(min_keypoint_mass=0.0))
     rgb = np.random.default_rng(0).integers(0, 255, (128, 128, 3), dtype=np.uint8)
 
     def decide(held, placed):
