@@ -145,6 +145,17 @@ def predict_frames(model: SeaNet, images_rgb: np.ndarray, num_classes: int, batc
     return np.concatenate(probs), np.concatenate(uvs), np.concatenate(masses)
 
 
+def role_keypoints(labels: np.ndarray, subtask_keypoints: list[list[int]], subtask_roles: list[list[int]],
+                   num_roles: int) -> np.ndarray:
+    """(N, num_roles) the keypoint each role stands for on each frame, -1 where the frame's sub-task has no such role."""
+    kp = np.full((len(labels), num_roles), -1)
+    for c, (kps, roles) in enumerate(zip(subtask_keypoints, subtask_roles, strict=True)):
+        rows = np.flatnonzero(labels == c)
+        for k, r in zip(kps, roles, strict=True):
+            kp[rows, r] = k
+    return kp
+
+
 def role_targets(labels: np.ndarray, keypoints_uv: np.ndarray, visible: np.ndarray,
                  subtask_keypoints: list[list[int]], subtask_roles: list[list[int]], num_roles: int
                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -163,14 +174,11 @@ def role_targets(labels: np.ndarray, keypoints_uv: np.ndarray, visible: np.ndarr
         role_visible (N, num_roles) bool: False for done frames, for roles the
         active sub-task does not use and for invisible keypoints.
     """
-    n = len(labels)
-    uv = np.zeros((n, num_roles, 2), np.float32)
-    vis = np.zeros((n, num_roles), bool)
-    for c, (kps, roles) in enumerate(zip(subtask_keypoints, subtask_roles, strict=True)):
-        rows = np.flatnonzero(labels == c)
-        for k, r in zip(kps, roles, strict=True):
-            uv[rows, r] = keypoints_uv[rows, k]
-            vis[rows, r] = visible[rows, k]
+    kp = role_keypoints(labels, subtask_keypoints, subtask_roles, num_roles)
+    has = kp >= 0
+    idx = np.where(has, kp, 0)
+    uv = np.take_along_axis(keypoints_uv, idx[..., None], 1).astype(np.float32) * has[..., None]
+    vis = np.take_along_axis(visible, idx, 1) & has
     return uv, vis
 
 
@@ -198,17 +206,12 @@ def role_metrics(role_uv: np.ndarray, data: KeypointDataset, subtask_keypoints: 
     nothing there) and classification is NaN (it has no class head). A
     keypoint's per-head figures count the frames where it is active.
     """
-    n, k = data.keypoints_uv.shape[:2]
+    k = data.keypoints_uv.shape[1]
     roles = role_uv.shape[1]
     target_uv, target_vis = role_targets(data.labels, data.keypoints_uv, data.visible, subtask_keypoints,
                                          subtask_roles, roles)
-    exists = np.zeros((n, roles), bool)
-    keypoint_of = np.full((n, roles), -1)
-    for c, (kps, rs) in enumerate(zip(subtask_keypoints, subtask_roles, strict=True)):
-        rows = np.flatnonzero(data.labels == c)
-        for kp, r in zip(kps, rs, strict=True):
-            exists[rows, r] = True
-            keypoint_of[rows, r] = kp
+    keypoint_of = role_keypoints(data.labels, subtask_keypoints, subtask_roles, roles)
+    exists = keypoint_of >= 0
     counted = exists.any(1) & (target_vis | ~exists).all(1)
     ks_s = keypoint_similarity(role_uv, target_uv, SIGMA_STRICT_PX)
     ks_l = keypoint_similarity(role_uv, target_uv, SIGMA_LENIENT_PX)
