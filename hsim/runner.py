@@ -445,7 +445,7 @@ class Episode:
             t0 = time.perf_counter()
             decision = policy.decide(obs)
             if self.config.gate_by_grasp:
-                decision = gate_decision(decision, task, next(iter(grasps), None))
+                decision = gate_decision(decision, task, obs.held_object)
             if self.config.follow_task_order:
                 decision = order_decision(decision, task, obs.held_object, obs.placed_objects)
             latency["infer"] = time.perf_counter() - t0
