@@ -7,7 +7,7 @@ One run, the same seeded scene stepped twice with ``mujoco.mj_step`` (2 ms):
 
 1. ``off``: physics + an RGB-D render at each decision frame (every
    ``--decision-period-s`` of sim time), nothing logged;
-2. ``on``: the same plus :class:`hsim.mcap_log.EpisodeLogger` at its default
+2. ``on``: the same plus :class:`hsim.log.writer.EpisodeLogger` at its default
    rates: ``/tf`` (every free body, ``ee``, ``target``) and ``/joint_states``
    at 50 Hz, the camera image stream at 4 Hz (rendered for the log, except
    where a decision frame is reused), and per decision the depth image, the
@@ -43,7 +43,9 @@ def run(sim_s: float, image_rate_hz: float, decision_period_s: float, image_form
     import mujoco
     import numpy as np
 
-    from hsim.mcap_log import EpisodeLogger, LogRates, draw_overlay
+    from hsim.failures import Outcome
+    from hsim.log.messages import DecisionMessage, EventKind, EventMessage
+    from hsim.log.writer import EpisodeLogger, LogRates, draw_overlay
     from hsim.render import CameraRenderer
     from hsim.scene import load
 
@@ -88,9 +90,11 @@ def run(sim_s: float, image_rate_hz: float, decision_period_s: float, image_form
                     log.log_image(t, cam.name, rgb)
                     log.log_depth(t, cam.name, depth)
                     log.log_overlay(t, cam.name, draw_overlay(rgb, uv, ["handle", "peg"]))
-                    log.log_decision(t, {"sub_task": "pick", "pixels_uv": uv, "confidence": 0.9,
-                                         "target_world_m": data.xpos[body_ids[0]]})
-                    log.log_event(t, {"kind": "primitive_start", "primitive": "pick"})
+                    log.log_decision(t, DecisionMessage(
+                        sub_task="pick", sub_task_index=0, camera=cam.name, labels=["handle", "peg"],
+                        pixels_uv=uv.tolist(), all_pixels_uv={}, confidence=0.9, class_probs=None,
+                        target_world_m={"handle": data.xpos[body_ids[0]].tolist()}))
+                    log.log_event(t, EventMessage(kind=EventKind.PRIMITIVE_START, primitive="pick"))
                 if log.due_image(t):
                     tr = time.perf_counter()
                     rgb = renderer.rgb(data)
@@ -111,7 +115,7 @@ def run(sim_s: float, image_rate_hz: float, decision_period_s: float, image_form
         out = {"wall_s": wall, "log_calls_s": t_log - t_stream_render, "stream_render_s": t_stream_render}
         if log is not None:
             ta = time.perf_counter()
-            log.close({"success": False, "failure": None})
+            log.close(Outcome(success=False))
             out["close_s"] = time.perf_counter() - ta
             out["bytes"] = float(log.path.stat().st_size)
             out["path"] = str(log.path)  # type: ignore[assignment]

@@ -12,7 +12,7 @@ One run measures, on this machine:
    env's stepping, not the policy);
 3. ``hsim run --perception oracle`` episodes (rendering only at decisions),
    with MCAP logging off, on in-process, and on through the writer process
-   (:mod:`hsim.log_process`, the default of a one-worker run). Wall time is
+   (:mod:`hsim.log.process`, the default of a one-worker run). Wall time is
    the episodes' own; CPU time is the whole run's, writer process included,
    so the cost moved to the second core is shown, not hidden.
 
@@ -104,7 +104,7 @@ def hsim_oracle(episodes: int) -> dict[str, dict[str, float]]:
     the runs (writer process included), log bytes per sim s, successes, and the
     run-level start-up wait for the writer process.
     """
-    from hsim.runner import RunConfig, run_episodes
+    from hsim.loop import RunConfig, run_episodes
 
     acc = {k: {"wall": 0.0, "sim": 0.0, "cpu": 0.0, "bytes": 0.0, "ok": 0, "boot": 0.0} for k in HSIM_CONDITIONS}
     per_seed: dict[str, list[float]] = {k: [] for k in HSIM_CONDITIONS}

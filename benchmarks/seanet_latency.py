@@ -37,17 +37,18 @@ def main() -> int:
     from controllers.primitives import R_world_grip_topdown
     from hsim.errors import HsimError
     from hsim.render import CameraRenderer
-    from hsim.runner import Resources, RunConfig
-    from hsim.seanet_policy import SeaNetPolicy
-    from hsim.targets import back_project_keypoints
+    from hsim.loop import Resources, RunConfig
+    from hsim.loop.targets import back_project_keypoints
+    from hsim.policies import load_policy
     from perception.policy import Observation
 
-    config = RunConfig(scene=REPO / "scenes" / "nut_assembly.xml", perception="seanet", log=False)
+    config = RunConfig(scene=REPO / "scenes" / "nut_assembly.xml", perception="oracle", log=False)
     res = Resources(config)
     task = res.scene.task
     try:
-        policy = SeaNetPolicy.from_checkpoint(None, task, num_threads=args.threads)
-        other = SeaNetPolicy.from_checkpoint(args.compare, task, num_threads=args.threads) if args.compare else None
+        policy = load_policy("seanet", None, task, num_threads=args.threads).for_episode(None)
+        other = load_policy("seanet", args.compare, task, num_threads=args.threads).for_episode(None) \
+            if args.compare else None
     except HsimError as exc:  # a missing checkpoint or one for another task: one line, not a traceback
         res.close()
         print(f"seanet_latency: {exc}", file=sys.stderr)

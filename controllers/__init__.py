@@ -32,7 +32,7 @@ from controllers.trajectory import (
 __all__ = [
     "BoundRobot", "ControllerError", "GraspCheckConfig", "GraspFailed", "GraspRecord", "GraspState", "IKConfig",
     "IKResult", "MotionPrimitives", "PrimitiveConfig", "PrimitiveResult",
-    "IKSolver", "InvalidConfig", "InvalidTarget", "JointTrajectory", "PANDA_QDDD_MAX_RAD_S3", "PANDA_QDD_MAX_RAD_S2",
+    "IKSolver", "InvalidConfig", "InvalidTarget", "Workspace", "JointTrajectory", "PANDA_QDDD_MAX_RAD_S3", "PANDA_QDD_MAX_RAD_S2",
     "PANDA_QD_MAX_RAD_S", "RobotConfig", "SimulationDiverged", "StepHook", "TargetUnreachable", "Tracker",
     "TrackingAborted", "TrackingConfig", "TrackingResult", "TrajectoryConfig", "bind", "check_grasp",
     "finger_contacts", "finger_opening_m", "plan", "plan_chain",

@@ -32,6 +32,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from controllers import IKConfig, IKSolver, bind
 from hsim.errors import CalibrationError, HsimError, InvalidConfig, MalformedScene
 from hsim.render import CameraRenderer
 from hsim.scene import Scene, load, load_spec
@@ -56,6 +57,9 @@ BOARD_BODY = "hsim_calibration_board"
 BOARD_MATERIALS = {"white": "hsim_calibration_white", "black": "hsim_calibration_black"}
 BOARD_GEOM_GROUP = 1  # visible (group 0, collision, is hidden by the renderer)
 BOARD_TABLE_CLEARANCE_M = 0.02  # views that put the board lower than this above the table are rejected
+# A board pose only has to be shown roughly where it was sampled: the view is measured, not the target.
+BOARD_IK_POS_TOL_M = 0.01
+BOARD_IK_ROT_TOL_DEG = 5.0
 
 # The issue's bar for `hsim calibrate` against the scene's own camera.
 TOLERANCES = {
@@ -78,7 +82,7 @@ class CalibrationConfig:
             camera resolution (finer corners), 1..8.
         board: the checkerboard.
         mount_body: the gripper body the board is fixed to (its frame is the "gripper"
-            of the hand-eye calibration).
+            of the hand-eye calibration); None = the body of the task's grip site.
         board_pos_m: (3,) the board's centre in the mount body's frame, metres.
         board_quat_wxyz: (4,) the board frame's orientation in the mount body's frame.
             The default puts it beside the gripper, face towards the arm's wrist
@@ -108,11 +112,11 @@ class CalibrationConfig:
         refine: refine the hand-eye result over every corner's reprojection error.
     """
 
-    num_poses: int = 25
+    num_poses: int = field(default=25, metadata={"flag": "--poses"})
     seed: int = 0
     render_scale: int = 4
     board: Checkerboard = field(default_factory=Checkerboard)
-    mount_body: str = "gripper0_right_eef"
+    mount_body: str | None = None
     board_pos_m: tuple[float, float, float] = (0.0, 0.15, 0.0)
     board_quat_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     view_qpos: tuple[float, ...] | None = None
@@ -124,9 +128,9 @@ class CalibrationConfig:
     max_homography_residual_px: float = 1.0
     max_view_rms_factor: float = 3.0
     min_board_fraction: float = 0.995
-    distortion: str = "radial"
-    corner_method: str = "subpix"
-    hand_eye_method: str = "park"
+    distortion: str = field(default="radial", metadata={"choices": DISTORTION_MODELS})
+    corner_method: str = field(default="subpix", metadata={"choices": ("sb", "subpix")})
+    hand_eye_method: str = field(default="park", metadata={"choices": tuple(sorted(HAND_EYE_METHODS))})
     refine: bool = True
 
     def __post_init__(self) -> None:
@@ -168,6 +172,19 @@ class CalibrationConfig:
             raise InvalidConfig(f"calibration hand_eye_method must be one of {sorted(HAND_EYE_METHODS)}, got {self.hand_eye_method!r}")
 
 
+@dataclass(frozen=True)
+class CalibrateRequest:
+    """Which scene to calibrate and where the calibration goes.
+
+    Attributes:
+        scene: scene MJCF file, e.g. scenes/nut_assembly.xml.
+        out: calibration file to write (OpenCV FileStorage YAML, or JSON by suffix).
+    """
+
+    scene: Path = field(metadata={"positional": True})
+    out: Path = Path("runs/calibration.yaml")
+
+
 # -- the scene with a board ---------------------------------------------------------
 
 
@@ -204,17 +221,25 @@ def add_board(spec: mujoco.MjSpec, board: Checkerboard, mount_body: str, pos_m: 
                           material=BOARD_MATERIALS["black" if board.is_black(i, j) else "white"], **common)
 
 
-def compile_with_board(scene_path: str | Path, config: CalibrationConfig) -> mujoco.MjModel:
+def mount_body(scene: Scene, config: CalibrationConfig) -> str:
+    """The body the board is fixed to: the configured one, else the body holding the task's grip site."""
+    if config.mount_body is not None:
+        return config.mount_body
+    m = scene.model
+    return m.body(int(m.site_bodyid[scene.site_id(scene.task.robot.grip_site)])).name
+
+
+def compile_with_board(scene: Scene, config: CalibrationConfig) -> mujoco.MjModel:
     """Compile a scene's MJCF as :func:`hsim.scene.load` does, with the board added.
 
     The spec's mesh and texture folders are robosuite's assets, as in ``hsim.scene``.
     """
-    path = Path(scene_path)
+    path = Path(scene.path)
     try:
         spec = load_spec(path)
     except MalformedScene as exc:
         raise CalibrationError(str(exc)) from None
-    add_board(spec, config.board, config.mount_body, config.board_pos_m, config.board_quat_wxyz)
+    add_board(spec, config.board, mount_body(scene, config), config.board_pos_m, config.board_quat_wxyz)
     try:
         return spec.compile()
     except ValueError as exc:
@@ -344,43 +369,19 @@ def sample_board_target(rng: np.random.Generator, K: np.ndarray, width_px: int, 
     return T
 
 
-def _solve_ik(model: mujoco.MjModel, data: mujoco.MjData, body_id: int, T_world_target: np.ndarray,
-              qadr: np.ndarray, dofadr: np.ndarray, q0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-              iterations: int = 100, rot_weight_m: float = 0.2) -> tuple[np.ndarray, float, float]:
-    """Damped least-squares IK: arm joints that put ``body_id`` at ``T_world_target``.
-
-    Returns:
-        q: (n,) joint angles (within limits), radians.
-        pos_err_m, rot_err_rad: the remaining pose error.
-    """
-    import cv2
-
-    q = q0.copy()
-    jacp = np.zeros((3, model.nv))
-    jacr = np.zeros((3, model.nv))
-    damping = 1e-2
-    for _ in range(iterations):
-        data.qpos[qadr] = q
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_comPos(model, data)
-        e_p = T_world_target[:3, 3] - data.xpos[body_id]
-        R = data.xmat[body_id].reshape(3, 3)
-        e_r = cv2.Rodrigues(T_world_target[:3, :3] @ R.T)[0].ravel()
-        if np.linalg.norm(e_p) < 1e-5 and np.linalg.norm(e_r) < 1e-4:
-            break
-        mujoco.mj_jacBody(model, data, jacp, jacr, body_id)
-        J = np.vstack([jacp[:, dofadr], jacr[:, dofadr] * rot_weight_m])
-        e = np.concatenate([e_p, e_r * rot_weight_m])
-        dq = J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(6), e)
-        step = np.linalg.norm(dq)
-        if step > 0.3:
-            dq *= 0.3 / step
-        q = np.clip(q + dq, lo, hi)
-    data.qpos[qadr] = q
+def _board_ik(model: mujoco.MjModel, scene: Scene) -> tuple[IKSolver, np.ndarray]:
+    """Grip-site IK on the model with the board, and the board's pose in the grip-site frame
+    (fixed: the board is mounted on the hand), so a board pose is reached as a grip-site pose."""
+    robot = bind(scene.task.robot, model)
+    ik = IKSolver(robot, IKConfig(position_tol_m=BOARD_IK_POS_TOL_M, rotation_tol_deg=BOARD_IK_ROT_TOL_DEG))
+    data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    e_p = T_world_target[:3, 3] - data.xpos[body_id]
-    e_r = cv2.Rodrigues(T_world_target[:3, :3] @ data.xmat[body_id].reshape(3, 3).T)[0].ravel()
-    return q, float(np.linalg.norm(e_p)), float(np.linalg.norm(e_r))
+    T_world_grip = np.eye(4)
+    T_world_grip[:3, :3] = data.site_xmat[robot.grip_site_id].reshape(3, 3)
+    T_world_grip[:3, 3] = data.site_xpos[robot.grip_site_id]
+    T_grip_board = invert_transform(T_world_grip) @ _body_pose(data, mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY,
+                                                                                       BOARD_BODY))
+    return ik, T_grip_board
 
 
 def collect_views(scene: Scene, model: mujoco.MjModel, config: CalibrationConfig, width_px: int, height_px: int,
@@ -404,16 +405,14 @@ def collect_views(scene: Scene, model: mujoco.MjModel, config: CalibrationConfig
 
     task = scene.task
     name2id = mujoco.mj_name2id
-    joint_ids = [name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in task.robot.arm_joints]
-    qadr = np.array([model.jnt_qposadr[j] for j in joint_ids])
-    dofadr = np.array([model.jnt_dofadr[j] for j in joint_ids])
-    lo = np.array([model.jnt_range[j][0] if model.jnt_limited[j] else -np.inf for j in joint_ids])
-    hi = np.array([model.jnt_range[j][1] if model.jnt_limited[j] else np.inf for j in joint_ids])
+    ik, T_grip_board = _board_ik(model, scene)
+    qadr = ik.robot.arm_qpos_adr
     q_view = np.asarray(config.view_qpos if config.view_qpos is not None else task.robot.init_qpos, dtype=float)
     if q_view.shape != qadr.shape:
         raise CalibrationError(f"view_qpos has {q_view.size} values for {qadr.size} arm joints")
+    T_board_grip = invert_transform(T_grip_board)
     base_id = name2id(model, mujoco.mjtObj.mjOBJ_BODY, task.robot.base_body)
-    mount_id = name2id(model, mujoco.mjtObj.mjOBJ_BODY, config.mount_body)
+    mount_id = name2id(model, mujoco.mjtObj.mjOBJ_BODY, mount_body(scene, config))
     board_id = name2id(model, mujoco.mjtObj.mjOBJ_BODY, BOARD_BODY)
 
     data = mujoco.MjData(model)
@@ -436,10 +435,11 @@ def collect_views(scene: Scene, model: mujoco.MjModel, config: CalibrationConfig
                 if len(views) >= config.num_poses:
                     break
                 T_cam_target = sample_board_target(rng, nominal.K, width_px, height_px, config.board, config)
-                q, pos_err_m, rot_err_rad = _solve_ik(model, data, board_id, nominal.T_world_cam @ T_cam_target,
-                                                      qadr, dofadr, q_view, lo, hi)
+                T_world_grip = nominal.T_world_cam @ T_cam_target @ T_board_grip
+                sol = ik.solve(T_world_grip[:3, 3], T_world_grip[:3, :3], q_view, raise_on_failure=False)
+                q = sol.q
                 reason = None
-                if pos_err_m > 0.01 or rot_err_rad > math.radians(5.0):
+                if not sol.converged:
                     reason = "unreachable"
                 else:
                     data.qpos[qadr] = q
@@ -509,7 +509,7 @@ def calibrate_scene(scene_path: str | Path, out_path: str | Path = "runs/calibra
         raise
     except HsimError as exc:
         raise CalibrationError(f"cannot calibrate: {exc}") from None
-    model = compile_with_board(scene.path, config)
+    model = compile_with_board(scene, config)
     w, h = scene.task.camera.width, scene.task.camera.height
     s = config.render_scale
     W, H = w * s, h * s

@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +28,27 @@ import cv2
 import numpy as np
 
 from hsim.errors import HsimError, McapReadError, OutputError
-from hsim.mcap_read import EpisodeLog, ImageRecord, read_episode, truncation_message
+from hsim.log.messages import EventKind
+from hsim.log.reader import EpisodeLog, ImageRecord, read_episode, truncation_message
+from hsim.rules.base import WorldPoints
+from hsim.schema import to_jsonable
+
+@dataclass(frozen=True)
+class InspectRequest:
+    """What ``hsim inspect`` looks at and exports.
+
+    Attributes:
+        path: an episode_<seed>.mcap file or a run folder (hsim run --out DIR).
+        video: write the camera stream with decision overlays as an MP4 (OpenCV mp4v).
+        frames: write the same frames as PNGs into this folder.
+        camera: camera for --video / --frames (default: the first in the log).
+    """
+
+    path: Path = field(metadata={"positional": True})
+    video: Path | None = field(default=None, metadata={"metavar": "OUT.mp4"})
+    frames: Path | None = field(default=None, metadata={"metavar": "DIR"})
+    camera: str | None = None
+
 
 SUMMARY_FILE = "summary.json"
 EE_FRAME = "ee"
@@ -51,18 +72,17 @@ def success_from_log(log: EpisodeLog, task: Any, ee_frame: str = EE_FRAME) -> di
     Returns:
         {"success": bool, "objects": {object: bool}}, or None if a frame is missing.
     """
-    from hsim.task import objects_on_targets
-
     poses = log.final_poses()
     grip = poses.get(ee_frame) or poses.get(task.robot.grip_site)
     try:
-        obj_pos = {o.name: poses[o.body].pos_m for o in task.objects}
-        tgt_pos = {t: poses[t].pos_m for _o, t in task.success.pairs}
+        world = WorldPoints(objects={o.name: poses[o.body].pos_m for o in task.objects},
+                            bodies={b: poses[b].pos_m for b in task.success.target_bodies},
+                            grip_world_m=None if grip is None else grip.pos_m)
     except KeyError:
         return None
     if grip is None:
         return None
-    per_object = objects_on_targets(task, obj_pos, tgt_pos, grip.pos_m)
+    per_object = task.success.judge(world, task.table_top_z_m)
     return {"success": all(per_object.values()), "objects": per_object}
 
 
@@ -79,7 +99,7 @@ def _task_for(scene: Any) -> Any:
 
 
 def _recomputed(log: EpisodeLog) -> dict[str, Any] | None:
-    task = _task_for((log.outcome or {}).get("scene"))
+    task = _task_for(log.outcome.scene if log.outcome else None)
     return None if task is None else success_from_log(log, task)
 
 
@@ -87,21 +107,15 @@ def _recomputed(log: EpisodeLog) -> dict[str, Any] | None:
 
 
 def _result_after(log: EpisodeLog, t_from_s: float, t_to_s: float) -> dict[str, Any] | None:
-    """The first ``primitive_end`` (else ``failure``) event in [t_from, t_to)."""
-    chosen = None
+    """The first ``primitive_end`` event in [t_from, t_to)."""
     for ev in log.events:
         if ev.t_s < t_from_s - 1e-9 or ev.t_s >= t_to_s - 1e-9:
             continue
-        if ev.kind == "primitive_end":
-            chosen = ev
-            break
-        if ev.kind == "failure" and chosen is None:
-            chosen = ev
-    if chosen is None:
-        return None
-    d = chosen.data
-    return {"t_s": chosen.t_s, "kind": chosen.kind, "primitive": d.get("primitive"),
-            "success": d.get("success"), "reason": d.get("reason")}
+        if ev.kind is EventKind.PRIMITIVE_END:
+            m = ev.message
+            return {"t_s": ev.t_s, "kind": m.kind.value, "primitive": m.primitive, "success": m.success,
+                    "reason": m.reason}
+    return None
 
 
 def decision_timeline(log: EpisodeLog) -> list[dict[str, Any]]:
@@ -109,14 +123,14 @@ def decision_timeline(log: EpisodeLog) -> list[dict[str, Any]]:
     out = []
     for i, dec in enumerate(log.decisions):
         t_next = log.decisions[i + 1].t_s if i + 1 < len(log.decisions) else math.inf
-        d = dec.data
+        d = dec.message
         out.append({
             "t_s": dec.t_s,
-            "sub_task": dec.sub_task,
-            "labels": d.get("labels"),
-            "pixels_uv": d.get("pixels_uv"),
-            "confidence": d.get("confidence"),
-            "target_world_m": d.get("target_world_m"),
+            "sub_task": d.sub_task,
+            "labels": d.labels,
+            "pixels_uv": d.pixels_uv,
+            "confidence": d.confidence,
+            "target_world_m": d.target_world_m,
             "result": _result_after(log, dec.t_s, t_next),
         })
     return out
@@ -140,7 +154,7 @@ def _episode_dict(log: EpisodeLog, size_bytes: int) -> dict[str, Any]:
              "first_t_s": s.first_t_s, "last_t_s": s.last_t_s}
             for s in sorted(log.topics.values(), key=lambda s: s.topic)
         ],
-        "outcome": log.outcome,
+        "outcome": None if log.outcome is None else to_jsonable(log.outcome),
         "success_from_tf": _recomputed(log),
         "events": _event_counts(log),
         "decisions": decision_timeline(log),
@@ -150,7 +164,7 @@ def _episode_dict(log: EpisodeLog, size_bytes: int) -> dict[str, Any]:
 def _event_counts(log: EpisodeLog) -> dict[str, int]:
     counts: dict[str, int] = {}
     for ev in log.events:
-        counts[ev.kind] = counts.get(ev.kind, 0) + 1
+        counts[ev.kind.value] = counts.get(ev.kind.value, 0) + 1
     return counts
 
 
@@ -205,14 +219,15 @@ def inspect_run(folder: str | Path) -> dict[str, Any]:
             row.update(status="unreadable", error=str(exc), success=None, failure=None, interrupted=None)
             rows.append(row)
             continue
-        out = log.outcome or {}
+        out = log.outcome
         row.update(
-            status="truncated" if log.truncated else ("complete" if log.outcome is not None else "no outcome"),
-            success=out.get("success") if log.outcome is not None else None,
-            failure=out.get("failure"),
-            interrupted=out.get("interrupted"),
+            status="truncated" if log.truncated else ("complete" if out is not None else "no outcome"),
+            success=None if out is None else out.success,
+            failure=None if out is None else out.failure,
+            failure_kind=None if out is None or out.failure_kind is None else out.failure_kind.value,
+            interrupted=None if out is None else out.interrupted,
             sim_s=log.end_t_s,
-            wall_s=out.get("wall_s"),
+            wall_s=None if out is None else out.wall_s,
             messages=log.message_count,
             decisions=len(log.decisions),
         )
@@ -220,8 +235,8 @@ def inspect_run(folder: str | Path) -> dict[str, Any]:
         row["success_from_tf"] = None if recomputed is None else recomputed["success"]
         if log.truncated:
             row["error"] = truncation_message(log, row["size_bytes"])
-        if seed is None and isinstance(out.get("seed"), int):
-            row["seed"] = out["seed"]
+        if seed is None and out is not None:
+            row["seed"] = out.seed
         s = by_seed.get(row["seed"]) if row["seed"] is not None else None
         row["summary_success"] = None if s is None else s.get("success")
         rows.append(row)

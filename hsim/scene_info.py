@@ -2,36 +2,35 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import mujoco
 import numpy as np
 
-from hsim.keypoints import keypoint_body_ids, keypoint_visibility, keypoints_world
+from hsim.camera import perception_camera
 from hsim.render import CameraRenderer
-from hsim.scene import Scene, load
-from perception.camera import CameraModel, intrinsics_from_fovy
+from hsim.truth import keypoint_body_ids, keypoint_visibility, keypoints_world
+from hsim.scene import load
+from perception.camera import intrinsics_from_fovy
 
 
-def perception_camera(scene: Scene, data: mujoco.MjData, calibration: Path | None = None) -> CameraModel:
-    """The camera model downstream code uses: a calibration file if given, else the scene's own."""
-    if calibration is None:
-        return scene.camera_model(data)
-    from hsim.errors import CalibrationError
-    from perception.camera import CameraModelError
+@dataclass(frozen=True)
+class SceneRequest:
+    """What ``hsim scene`` describes.
 
-    try:
-        cam = CameraModel.load(calibration)
-    except CameraModelError as exc:
-        raise CalibrationError(str(exc)) from None
-    t = scene.task.camera
-    if (cam.width_px, cam.height_px) != (t.width, t.height):
-        raise CalibrationError(
-            f"{calibration}: calibration is for {cam.width_px}x{cam.height_px} images but the task's camera "
-            f"renders {t.width}x{t.height}; recalibrate with hsim calibrate"
-        )
-    return cam
+    Attributes:
+        scene: scene MJCF file, e.g. scenes/nut_assembly.xml.
+        seed: placement seed of the description and of --render.
+        render: write the perception frame with every keypoint's projection drawn on it to this PNG.
+        calibration: camera calibration file (default: the scene's own camera).
+    """
+
+    scene: Path = field(metadata={"positional": True})
+    seed: int = 0
+    render: Path | None = field(default=None, metadata={"metavar": "PNG"})
+    calibration: Path | None = None
 
 
 def describe_scene(path: str | Path, seed: int = 0, calibration: Path | None = None) -> dict[str, Any]:

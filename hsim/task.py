@@ -3,8 +3,12 @@
 A task file (``scenes/<scene>.task.json``) names the robot's joints and
 actuators, the perception camera, the objects and their randomised placement
 (robosuite's ranges), the keypoints perception predicts, the ordered sub-tasks
-and the success rule. Nothing in the runner is specific to one task: a second
-scene only needs a second task file.
+and the success rule. Nothing in the loop is specific to one task: a second
+scene only needs a second task file (plus, where it needs a new motion or a new
+success rule, one module in :mod:`hsim.actions` or :mod:`hsim.rules`).
+
+The robot block is :class:`controllers.RobotConfig`'s fields: the one
+description of the robot, which the controllers bind to the model.
 """
 
 from __future__ import annotations
@@ -13,13 +17,14 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
+from hsim.actions import ACTIONS
 from hsim.errors import InvalidTask, SceneNotFound
+from hsim.rules import SuccessRule, success_rule_from_dict
 
-PRIMITIVES = ("pick", "place")
+if TYPE_CHECKING:
+    from controllers import RobotConfig
 
 
 def _require(d: dict[str, Any], key: str, where: str) -> Any:
@@ -33,24 +38,6 @@ def _range(values: Any, where: str) -> tuple[float, float]:
     if not lo <= hi:
         raise InvalidTask(f"{where}: range [{lo}, {hi}] has min > max")
     return lo, hi
-
-
-@dataclass(frozen=True)
-class RobotSpec:
-    arm_joints: tuple[str, ...]
-    arm_actuators: tuple[str, ...]
-    gripper_joints: tuple[str, ...]
-    gripper_actuators: tuple[str, ...]
-    finger_bodies: tuple[str, ...]
-    grip_site: str
-    base_body: str
-    init_qpos: tuple[float, ...]
-
-    def __post_init__(self) -> None:
-        if len(self.arm_joints) != len(self.arm_actuators):
-            raise InvalidTask(f"robot: {len(self.arm_joints)} arm joints but {len(self.arm_actuators)} arm actuators")
-        if len(self.init_qpos) != len(self.arm_joints):
-            raise InvalidTask(f"robot: init_qpos has {len(self.init_qpos)} values for {len(self.arm_joints)} joints")
 
 
 @dataclass(frozen=True)
@@ -118,47 +105,26 @@ class SubtaskSpec:
     keypoints: tuple[str, ...]
 
     def __post_init__(self) -> None:
-        if self.primitive not in PRIMITIVES:
-            raise InvalidTask(f"sub-task {self.name!r}: primitive {self.primitive!r} is not one of {PRIMITIVES}")
-        if not self.keypoints:
-            raise InvalidTask(f"sub-task {self.name!r}: names no keypoints")
-
-
-@dataclass(frozen=True)
-class SuccessSpec:
-    """robosuite's rule: object within ``xy_tolerance_m`` of its target body in x and y, lower
-    than table top + ``max_height_above_table_m``, and the gripper clear:
-    ``1 - tanh(reach_scale_per_m * d) < max_reach_reward``."""
-
-    rule: str
-    pairs: tuple[tuple[str, str], ...]
-    xy_tolerance_m: float
-    max_height_above_table_m: float
-    reach_scale_per_m: float
-    max_reach_reward: float
-
-    def __post_init__(self) -> None:
-        if self.rule != "robosuite_objects_on_pegs":
-            raise InvalidTask(f"success: unknown rule {self.rule!r} (known: 'robosuite_objects_on_pegs')")
-
-    @property
-    def min_gripper_clearance_m(self) -> float:
-        """The gripper-object distance above which the reach term is below its limit."""
-        return math.atanh(1.0 - self.max_reach_reward) / self.reach_scale_per_m
+        if self.primitive not in ACTIONS:
+            raise InvalidTask(f"sub-task {self.name!r}: primitive {self.primitive!r} is not one of {sorted(ACTIONS)}")
+        need = ACTIONS[self.primitive].keypoints
+        if len(self.keypoints) != need:
+            raise InvalidTask(f"sub-task {self.name!r}: primitive {self.primitive!r} takes {need} keypoints, "
+                              f"got {len(self.keypoints)}")
 
 
 @dataclass(frozen=True)
 class Task:
     name: str
     description: str
-    robot: RobotSpec
+    robot: RobotConfig
     camera: CameraSpec
     table_body: str
     table_top_z_m: float
     objects: tuple[ObjectSpec, ...]
     keypoints: tuple[KeypointSpec, ...]
     subtasks: tuple[SubtaskSpec, ...]
-    success: SuccessSpec
+    success: SuccessRule
     time_limit_s: float
     source: Path | None = field(default=None, compare=False)
 
@@ -173,11 +139,11 @@ class Task:
             for k in st.keypoints:
                 if k not in kp_names:
                     raise InvalidTask(f"sub-task {st.name!r}: keypoint {k!r} is not among the keypoints {sorted(kp_names)}")
-        for obj, _target in self.success.pairs:
+        for obj in self.success.objects:
             if obj not in obj_names:
                 raise InvalidTask(f"success: object {obj!r} is not among the objects {sorted(obj_names)}")
-        if self.time_limit_s <= 0:
-            raise InvalidTask(f"time_limit_s must be positive, got {self.time_limit_s}")
+        if not (math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
+            raise InvalidTask(f"time_limit_s must be a positive finite number, got {self.time_limit_s}")
 
     # -- look-ups ------------------------------------------------------------
     @property
@@ -199,27 +165,17 @@ class Task:
 
     def body_names(self) -> list[str]:
         """Every MJCF body the task refers to (checked against the scene at load)."""
-        names = [self.table_body, self.robot.base_body, *self.robot.finger_bodies]
+        names = [self.table_body, *([self.robot.base_body] if self.robot.base_body else []), *self.robot.finger_bodies]
         names += [o.body for o in self.objects]
         names += [k.body for k in self.keypoints]
-        names += [t for _o, t in self.success.pairs]
+        names += list(self.success.target_bodies)
         return list(dict.fromkeys(names))
 
 
 def _parse(raw: dict[str, Any], source: Path | None) -> Task:
     where = str(source) if source else "task"
     try:
-        r = _require(raw, "robot", where)
-        robot = RobotSpec(
-            arm_joints=tuple(r["arm_joints"]),
-            arm_actuators=tuple(r["arm_actuators"]),
-            gripper_joints=tuple(r["gripper_joints"]),
-            gripper_actuators=tuple(r["gripper_actuators"]),
-            finger_bodies=tuple(r["finger_bodies"]),
-            grip_site=str(r["grip_site"]),
-            base_body=str(r["base_body"]),
-            init_qpos=tuple(float(q) for q in r["init_qpos"]),
-        )
+        robot = _robot(_require(raw, "robot", where), where)
         c = _require(raw, "camera", where)
         camera = CameraSpec(name=str(c["name"]), width=int(c["width"]), height=int(c["height"]))
         objects = []
@@ -252,15 +208,7 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
                         keypoints=tuple(s["keypoints"]))
             for s in _require(raw, "subtasks", where)
         )
-        s = _require(raw, "success", where)
-        success = SuccessSpec(
-            rule=str(s["rule"]),
-            pairs=tuple((str(p["object"]), str(p["target_body"])) for p in s["pairs"]),
-            xy_tolerance_m=float(s["xy_tolerance_m"]),
-            max_height_above_table_m=float(s["max_height_above_table_m"]),
-            reach_scale_per_m=float(s["reach_scale_per_m"]),
-            max_reach_reward=float(s["max_reach_reward"]),
-        )
+        success = success_rule_from_dict(_require(raw, "success", where), where)
         t = _require(raw, "table", where)
         return Task(
             name=str(_require(raw, "name", where)),
@@ -282,6 +230,18 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
         raise InvalidTask(f"{where}: malformed task data ({type(exc).__name__}: {exc})") from None
 
 
+def _robot(raw: Any, where: str) -> RobotConfig:
+    """The robot block as controllers' :class:`~controllers.RobotConfig` (its own checks, as InvalidTask)."""
+    from controllers import InvalidConfig, RobotConfig
+
+    if not isinstance(raw, dict):
+        raise InvalidTask(f"{where}: 'robot' must be an object, got {type(raw).__name__}")
+    try:
+        return RobotConfig.from_mapping(raw)
+    except InvalidConfig as exc:
+        raise InvalidTask(f"{where}: robot: {exc}") from None
+
+
 def task_path_for(scene_path: Path) -> Path:
     """``scenes/foo.xml`` -> ``scenes/foo.task.json``."""
     return scene_path.with_suffix(".task.json")
@@ -300,36 +260,3 @@ def load_task(path: str | Path) -> Task:
 
 def task_from_dict(raw: dict[str, Any]) -> Task:
     return _parse(raw, None)
-
-
-# -- success -----------------------------------------------------------------
-
-
-def objects_on_targets(
-    task: Task,
-    object_pos_world: dict[str, np.ndarray],
-    target_pos_world: dict[str, np.ndarray],
-    grip_pos_world: np.ndarray,
-) -> dict[str, bool]:
-    """robosuite's success rule per object (pure function of world positions, metres).
-
-    Args:
-        object_pos_world: object name -> (3,) body position.
-        target_pos_world: target body name -> (3,) body position.
-        grip_pos_world: (3,) position of the gripper's grip site.
-    Returns:
-        object name -> whether it is on its target with the gripper clear.
-    """
-    s = task.success
-    out: dict[str, bool] = {}
-    for obj, target in s.pairs:
-        p = np.asarray(object_pos_world[obj], dtype=float)
-        t = np.asarray(target_pos_world[target], dtype=float)
-        on = (
-            abs(p[0] - t[0]) < s.xy_tolerance_m
-            and abs(p[1] - t[1]) < s.xy_tolerance_m
-            and p[2] < task.table_top_z_m + s.max_height_above_table_m
-        )
-        reach = 1.0 - math.tanh(s.reach_scale_per_m * float(np.linalg.norm(np.asarray(grip_pos_world) - p)))
-        out[obj] = bool(on and reach < s.max_reach_reward)
-    return out

@@ -1,10 +1,11 @@
 """The perception interface: one frame in, one decision out.
 
-Three implementations stand behind it and the runner cannot tell them apart:
+Three implementations stand behind it and the loop cannot tell them apart:
 SEA Net (learned, :mod:`perception.sea_net_policy`), the oracle
-(:mod:`hsim.oracle`, ground-truth keypoints projected through the same camera
-model) and the Transporter baseline (:mod:`perception.transporter_policy`,
-learned, no class head). All answer in pixels; the runner back-projects.
+(:mod:`hsim.policies.oracle`, ground-truth keypoints projected through the same
+camera model) and the Transporter baseline (:mod:`perception.transporter_policy`,
+learned, no class head); ``hsim.policies`` finds them by name. All answer in
+pixels; the loop back-projects.
 """
 
 from __future__ import annotations
@@ -72,8 +73,15 @@ class Decision:
 
 
 class PerceptionPolicy(Protocol):
-    """Anything that turns an observation into a decision."""
+    """Anything that turns an observation into a decision.
+
+    Attributes:
+        name: the policy's name (as in the registry, ``hsim.policies``).
+        needs_segmentation: the observation must carry the segmentation image (only the
+            oracle, which checks which keypoints the camera sees).
+    """
 
     name: str
+    needs_segmentation: bool
 
     def decide(self, observation: Observation) -> Decision: ...

@@ -13,7 +13,7 @@ the model's input image, pixel centres at integers.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 from torch import nn

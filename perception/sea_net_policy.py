@@ -47,6 +47,7 @@ class SeaNetPolicy:
     """
 
     name = "seanet"
+    needs_segmentation = False
 
     def __init__(self, model: SeaNet, subtask_names: list[str], subtask_keypoints: list[list[int]],
                  image_hw: tuple[int, int], config: PolicyConfig = PolicyConfig(),

@@ -74,10 +74,10 @@ class TaskTrainConfig:
     head_lr_scale: float = 10.0
     class_weight: float = 10.0
     head_attend: bool = True
-    model: str = "sea_net"
-    num_threads: int | None = None
+    model: str = field(default="sea_net", metadata={"choices": TASK_MODELS})
+    num_threads: int | None = field(default=None, metadata={"flag": "--threads"})
     seed: int = 0
-    progress: bool = True
+    progress: bool = field(default=True, metadata={"cli": False})
 
     def __post_init__(self) -> None:
         if not self.width > 0:

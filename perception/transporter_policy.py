@@ -6,8 +6,10 @@ pixel gives no grasp yaw. The baseline therefore gets exactly what it
 lacks, from the robot's own record and no simulator state:
 
 * the sub-task is the first one of the task's order that the robot has not
-  done (:func:`next_in_task_order`: holding an object means placing it;
-  else the next object not yet placed is picked; all placed is done);
+  done: the caller passes that rule in as ``next_step(held_object,
+  placed_objects)`` (hsim's :func:`hsim.rules.order.next_subtask` on the
+  robot's record: holding an object means placing it; else the next object
+  not yet placed is picked; all placed is done);
 * its network has three *role* channels (``TRANSPORTER_ROLES`` in
   :mod:`perception.baselines`): the pick point (nut handle), the nut centre
   (the handle-to-centre direction is the grasp yaw) and the place point (peg
@@ -23,6 +25,7 @@ softmax mass makes its keypoint unknown, so the runner looks again.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,33 +40,14 @@ from perception.training import _to_tensor
 
 @dataclass(frozen=True)
 class SubtaskStep:
-    """One sub-task as the order sees it: name, primitive ("pick"/"place"), object,
-    keypoint indices and the role channel that answers each keypoint."""
+    """One sub-task as the baseline sees it: name, keypoint indices and the role channel that answers each."""
 
     name: str
-    primitive: str
-    object: str
     keypoints: tuple[int, ...]
     roles: tuple[int, ...] = ()
 
 
-def next_in_task_order(steps: list[SubtaskStep], held_object: str | None,
-                       placed_objects: tuple[str, ...] | list[str]) -> int | None:
-    """Index of the next sub-task in the task's order, or None when every step is done.
-
-    A pick is done once its object is held or placed, a place once its
-    object is placed; while an object is held only its place can be next.
-    """
-    placed = set(placed_objects)
-    for i, st in enumerate(steps):
-        if st.primitive == "place" and held_object is not None:
-            if st.object == held_object:
-                return i
-            continue
-        if st.object in placed or (st.primitive == "pick" and held_object is not None):
-            continue
-        return i
-    return None
+NextStep = Callable[[str | None, tuple[str, ...]], int | None]
 
 
 class TransporterPolicy:
@@ -72,13 +56,16 @@ class TransporterPolicy:
     Args:
         model: :class:`perception.baselines.TransporterPickNet` with one channel per role (eval mode).
         steps: the task's sub-tasks in order, each with its keypoints' roles.
+        next_step: the task's order: (held object, placed objects) -> index of the next
+            step, or None when all are done.
         num_keypoints: K of the decision's keypoint array.
         image_hw: (H, W) the network expects.
     """
 
     name = "transporter"
+    needs_segmentation = False
 
-    def __init__(self, model: torch.nn.Module, steps: list[SubtaskStep], num_keypoints: int,
+    def __init__(self, model: torch.nn.Module, steps: list[SubtaskStep], next_step: NextStep, num_keypoints: int,
                  image_hw: tuple[int, int], config: PolicyConfig = PolicyConfig(),
                  checkpoint_path: str | None = None) -> None:
         for st in steps:
@@ -87,6 +74,7 @@ class TransporterPolicy:
                                  f"but the network has {model.config.channels} channels")
         self.model = model.eval().to(memory_format=torch.channels_last)  # faster convolutions, as SEA Net's policy
         self.steps = list(steps)
+        self.next_step = next_step
         self.num_keypoints = int(num_keypoints)
         self.image_hw = tuple(image_hw)
         self.config = config
@@ -100,7 +88,7 @@ class TransporterPolicy:
             raise ValueError(f"frame is {rgb.shape[:2]} but the network was trained on {self.image_hw} images")
         uv_all = np.full((self.num_keypoints, 2), np.nan)
         mass_all = np.zeros(self.num_keypoints)
-        c = next_in_task_order(self.steps, observation.held_object, observation.placed_objects)
+        c = self.next_step(observation.held_object, tuple(observation.placed_objects))
         if c is None:
             return Decision(subtask=None, subtask_name=DONE, keypoints_uv=uv_all, keypoint_confidence=mass_all,
                             confidence=1.0)

@@ -11,7 +11,6 @@ from perception.camera import (
     CameraModel,
     CameraModelError,
     T_world_cam_from_mujoco,
-    back_project,
     intrinsics_from_fovy,
     invert_transform,
     project,

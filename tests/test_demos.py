@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 
@@ -10,11 +9,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from hsim.collect import collect_demos
+from hsim.demos.collect import CollectConfig, collect_demos
+from hsim.demos.labelling import label_demo, to_dataset
 from hsim.errors import CheckpointError, InvalidConfig
-from hsim.labelling import label_demo, to_dataset
+from hsim.policies import load_policy
+from hsim.policies.checkpoints import check_meta, task_meta
 from hsim.scene import load
-from hsim.seanet_policy import check_meta, load_for_task, task_meta
 
 from .conftest import NUT_SCENE, REPO
 
@@ -22,7 +22,8 @@ from .conftest import NUT_SCENE, REPO
 @pytest.fixture(scope="module")
 def demo_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("demos")
-    summary = collect_demos(NUT_SCENE, episodes=1, seed=3, out_dir=out, frame_rate_hz=4.0, progress=False)
+    summary = collect_demos(CollectConfig(NUT_SCENE, episodes=1, seed=3, out_dir=out, frame_rate_hz=4.0),
+                            progress=False)
     assert summary["successes"] == 1
     return out
 
@@ -41,7 +42,7 @@ def test_labels_from_the_log_alone(demo_dir) -> None:
     # keypoints of the nuts resting on the table at the start project where a fresh reset projects them
     data = mujoco.MjData(scene.model)
     scene.reset(data, 3)
-    from hsim.keypoints import keypoints_world
+    from hsim.truth import keypoints_world
 
     uv, _ = scene.camera_model(data).project(keypoints_world(scene.model, data, scene.task))
     first = demo.visible[0]
@@ -52,7 +53,7 @@ def test_labels_from_the_log_alone(demo_dir) -> None:
 
 def test_collect_refuses_evaluation_seeds(tmp_path) -> None:
     with pytest.raises(InvalidConfig, match="evaluation seeds"):
-        collect_demos(NUT_SCENE, episodes=5, seed=9998, out_dir=tmp_path, progress=False)
+        CollectConfig(NUT_SCENE, episodes=5, seed=9998, out_dir=tmp_path)
 
 
 def _tiny_checkpoint(path, meta):
@@ -66,17 +67,16 @@ def _tiny_checkpoint(path, meta):
 def test_checkpoint_for_another_task_is_refused(tmp_path) -> None:
     task = load(NUT_SCENE).task
     good = _tiny_checkpoint(tmp_path / "good.pt", task_meta(task))
-    model, meta, _ = load_for_task(good, task)
-    assert meta["keypoints"] == list(task.keypoint_names)
+    assert load_policy("seanet", good, task).checkpoint == good
     other = dict(task_meta(task), task="pick_place_can")
     bad = _tiny_checkpoint(tmp_path / "bad.pt", other)
     with pytest.raises(CheckpointError, match="pick_place_can"):
-        load_for_task(bad, task)
+        load_policy("seanet", bad, task)
     with pytest.raises(CheckpointError, match="keypoints"):
         check_meta(dict(task_meta(task), keypoints=["a"]), task, good)
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError):
-        load_for_task(tmp_path / "junk.pt", task)
+        load_policy("seanet", tmp_path / "junk.pt", task)
 
 
 def test_cli_wrong_checkpoint_is_one_line(tmp_path) -> None:
@@ -92,12 +92,11 @@ def test_cli_wrong_checkpoint_is_one_line(tmp_path) -> None:
 
 def test_sea_net_policy_decides_in_pixels(tmp_path) -> None:
     """A (untrained) checkpoint behind the interface: shapes, class probabilities, NaN for weak keypoints."""
-    from hsim.seanet_policy import SeaNetPolicy
     from perception.policy import Observation
 
     task = load(NUT_SCENE).task
     path = _tiny_checkpoint(tmp_path / "tiny.pt", task_meta(task))
-    policy = SeaNetPolicy.from_checkpoint(path, task)
+    policy = load_policy("seanet", path, task).for_episode(None)
     obs = Observation(rgb=np.zeros((128, 128, 3), np.uint8), depth_m=np.ones((128, 128), np.float32), time_s=0.0)
     d = policy.decide(obs)
     assert d.keypoints_uv.shape == (6, 2) and d.class_probs.shape == (5,)

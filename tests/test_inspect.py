@@ -47,7 +47,7 @@ def test_inspect_episode_file(run_dir):
     assert [d["sub_task"] for d in timeline] == ["pick_square", "place_square"]
     assert timeline[0]["result"] == {"t_s": pytest.approx(0.5), "kind": "primitive_end", "primitive": "pick",
                                      "success": True, "reason": None}
-    assert len(timeline[0]["pixels_uv"]) == 2 and len(timeline[0]["target_world_m"]) == 3
+    assert len(timeline[0]["pixels_uv"]) == 2 and len(timeline[0]["target_world_m"]) == 2
     assert info["bytes_per_sim_s"] > 0
     text = format_inspection(info)
     assert "SUCCESS" in text and "pick_square" in text and "/tf" in text and "50.00 Hz" in text
@@ -123,8 +123,9 @@ def test_success_recomputed_from_tf(tmp_path, ee_offset_m, nut_dz_m, expected):
     import numpy as np
 
     from hsim.inspect_log import success_from_log
-    from hsim.mcap_log import EpisodeLogger
-    from hsim.mcap_read import read_episode
+    from hsim.failures import Outcome
+    from hsim.log.reader import read_episode
+    from hsim.log.writer import EpisodeLogger
     from hsim.task import load_task, task_path_for
 
     scene = Path(__file__).resolve().parents[1] / "scenes" / "nut_assembly.xml"
@@ -140,7 +141,7 @@ def test_success_recomputed_from_tf(tmp_path, ee_offset_m, nut_dz_m, expected):
                  "RoundNut_main": (pegs["peg2"] * [1, 1, 0] + [0, 0.01, z], unit)}
         final["ee"] = (final["SquareNut_main"][0] + [0, 0, ee_offset_m], unit)
         log.log_transforms(5.0, final)
-        log.close({"success": expected, "failure": None})
+        log.close(Outcome(expected))
     rec = success_from_log(read_episode(log.path), task)
     assert rec is not None and rec["success"] is expected
     info = inspect_path(tmp_path)

@@ -11,11 +11,13 @@ import pytest
 
 import hsim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from hsim.errors import InvalidConfig
-from hsim.log_process import LogWriterError, LogWriterProcess, apply_kinematic_state, kinematic_state
-from hsim.mcap_log import EpisodeLogger
-from hsim.mcap_read import read_episode
+from hsim.failures import FailureKind, Outcome
+from hsim.log.messages import EventKind, EventMessage
+from hsim.log.process import LogWriterError, LogWriterProcess, apply_kinematic_state, kinematic_state
+from hsim.log.reader import read_episode
+from hsim.log.writer import EpisodeLogger
+from hsim.loop import RunConfig
 from hsim.render import CameraRenderer
-from hsim.runner import RunConfig
 
 SCENE = "scenes/nut_assembly.xml"
 
@@ -53,20 +55,21 @@ def test_stream_frames_from_the_writer_equal_in_process_renders(nut_scene, tmp_p
         with writer.open(tmp_path / "proc", 1) as log:
             for i, d in enumerate(states):
                 log.log_camera_frame(0.5 * i, cam.name, d)
-                log.log_event(0.5 * i, {"kind": "frame", "i": i})
+                log.log_event(0.5 * i, EventMessage(kind=EventKind.EXPERT_PHASE, phase=i))
     with CameraRenderer(nut_scene.model, cam.name, cam.width, cam.height) as r, \
             EpisodeLogger(tmp_path / "inline", 1) as inline:
         expected = [r.rgb(d) for d in states]
         for i, d in enumerate(states):
             inline.log_camera_frame(0.5 * i, cam.name, d, r)
-            inline.log_event(0.5 * i, {"kind": "frame", "i": i})
+            inline.log_event(0.5 * i, EventMessage(kind=EventKind.EXPERT_PHASE, phase=i))
     proc, ref = read_episode(tmp_path / "proc" / "episode_1.mcap"), read_episode(tmp_path / "inline" / "episode_1.mcap")
     assert [im.t_s for im in proc.images] == [0.0, 0.5, 1.0, 1.5]
     for got, want, inl in zip(proc.images, expected, ref.images):
         assert np.array_equal(got.rgb, want)
         assert got.data == inl.data  # the same PNG bytes
     assert {k: v.count for k, v in proc.topics.items()} == {k: v.count for k, v in ref.topics.items()}
-    assert proc.outcome["interrupted"] is False and not proc.truncated
+    assert proc.outcome.interrupted is False and not proc.truncated
+    assert [e.message for e in proc.events] == [e.message for e in ref.events]
 
 
 def test_preview_stream_is_close_to_perception_frames(nut_scene, tmp_path):
@@ -97,17 +100,17 @@ def test_writer_errors_surface_at_close(tmp_path):
         log = writer.open(tmp_path, 2)
         log.log_joint_states(0.0, ["a", "b"], [1.0])  # 1 position for 2 names
         with pytest.raises(LogWriterError, match="log_joint_states: ValueError: positions has 1 values for 2"):
-            log.close({"success": False, "failure": None})
+            log.close(Outcome(False))
         # the writer survives and serves the next episode
         with writer.open(tmp_path, 3) as log3:
-            log3.log_event(0.0, {"kind": "x"})
-    assert read_episode(tmp_path / "episode_3.mcap").outcome["success"] is False
+            log3.log_event(0.0, EventMessage(kind=EventKind.GRASP))
+    assert read_episode(tmp_path / "episode_3.mcap").outcome.success is False
 
 
 _ORPHAN_SCRIPT = """
 import os, sys
 import numpy as np
-from hsim.log_process import LogWriterProcess
+from hsim.log.process import LogWriterProcess
 def main():
     writer = LogWriterProcess("scenes/nut_assembly.xml", "hsim_perception", 128, 128)
     log = writer.open(sys.argv[1], 7)
@@ -137,8 +140,7 @@ def test_physics_process_death_leaves_a_complete_file(tmp_path):
     else:
         pytest.fail("the orphaned writer did not finish the file")
     assert not log.truncated
-    assert log.outcome["interrupted"] is True
-    assert "physics process ended" in log.outcome["failure"]
+    assert log.outcome.interrupted is True and log.outcome.failure_kind is FailureKind.INTERRUPTED
     assert log.topics["/tf"].count == 100
 
 

@@ -12,14 +12,16 @@ import pytest
 
 import hsim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from hsim.errors import InvalidConfig, McapReadError, TruncatedMcap
-from hsim.mcap_log import (
+from hsim.failures import Failure, FailureKind, Outcome
+from hsim.log.messages import DecisionMessage, EventKind, EventMessage
+from hsim.log.reader import iter_records, read_episode
+from hsim.log.writer import (
     EpisodeLogger,
     LogRates,
     camera_topic,
     draw_overlay,
     quat_wxyz_from_matrix,
 )
-from hsim.mcap_read import iter_records, read_episode
 
 JOINTS = [f"robot0_joint{i}" for i in range(1, 8)]
 BODIES = ["SquareNut_main", "RoundNut_main"]
@@ -38,9 +40,10 @@ class Truth:
     overlay: dict[float, np.ndarray] = field(default_factory=dict)
     poses: dict[float, dict[str, tuple[np.ndarray, np.ndarray]]] = field(default_factory=dict)
     joints: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
-    decisions: list[tuple[float, dict]] = field(default_factory=list)
-    events: list[tuple[float, dict]] = field(default_factory=list)
-    outcome: dict = field(default_factory=dict)
+    decisions: list[tuple[float, DecisionMessage]] = field(default_factory=list)
+    events: list[tuple[float, EventMessage]] = field(default_factory=list)
+    outcome: Outcome | None = None
+    logger: EpisodeLogger | None = None
 
 
 @pytest.fixture(scope="session")
@@ -96,22 +99,25 @@ def write_synthetic_episode(out_dir: Path, seed: int, rendered, *, sim_s: float 
             ov = draw_overlay(truth.rgb[t], uv, ["handle", "peg"])
             log.log_overlay(t, cam.name, ov)
             truth.overlay[t] = ov
-            d = {"sub_task": decision, "sub_task_index": len(truth.decisions), "camera": cam.name,
-                 "labels": ["handle", "peg"], "pixels_uv": uv, "confidence": 0.75, "target_world_m": rng.normal(size=3)}
+            d = DecisionMessage(sub_task=decision, sub_task_index=len(truth.decisions), camera=cam.name,
+                                labels=["handle", "peg"], pixels_uv=uv.tolist(),
+                                all_pixels_uv={"handle": uv[0].tolist(), "peg": uv[1].tolist()}, confidence=0.75,
+                                class_probs=None,
+                                target_world_m={"handle": rng.normal(size=3).tolist(), "peg": [None, None, None]})
             log.log_decision(t, d)
             truth.decisions.append((t, d))
-            ev = {"kind": "primitive_start", "primitive": decision.split("_")[0]}
+            ev = EventMessage(kind=EventKind.PRIMITIVE_START, primitive=decision.split("_")[0])
             log.log_event(t, ev)
             truth.events.append((t, ev))
-            ev = {"kind": "primitive_end", "primitive": decision.split("_")[0], "success": True, "reason": None}
+            ev = EventMessage(kind=EventKind.PRIMITIVE_END, primitive=decision.split("_")[0], success=True)
             log.log_event(t + 0.5, ev)
             truth.events.append((t + 0.5, ev))
-    truth.outcome = {"success": success, "failure": None if success else "nut not on peg"}
+    truth.outcome = Outcome(success, None if success else Failure(FailureKind.NOT_ON_TARGET, "nut not on peg"))
     if close:
         log.close(truth.outcome)
     else:
         log.flush()
-        truth.outcome = {"_logger": log}
+        truth.logger = log
     return truth
 
 
@@ -172,8 +178,8 @@ def test_decision_keypoints_as_foxglove_image_annotations(episode):
     for (_s, _c, m, ann), (t, d) in zip(msgs, episode.decisions):
         assert m.log_time == round(t * 1e9)
         got = [(c.position.x, c.position.y) for c in ann.circles]
-        np.testing.assert_allclose(got, np.asarray(d["pixels_uv"]) + 0.5)  # Foxglove: origin at a pixel corner
-        assert [x.text for x in ann.texts] == d["labels"]
+        np.testing.assert_allclose(got, np.asarray(d.pixels_uv) + 0.5)  # Foxglove: origin at a pixel corner
+        assert [x.text for x in ann.texts] == d.labels
 
 
 def test_transforms_and_joint_states_round_trip_exactly(episode):
@@ -228,19 +234,17 @@ def test_images_depth_overlay_calibration_round_trip(episode):
 
 def test_decisions_events_and_outcome(episode):
     log = read_episode(episode.path, decode_images=False)
-    assert [d.sub_task for d in log.decisions] == ["pick_square", "place_square"]
+    assert [d.message.sub_task for d in log.decisions] == ["pick_square", "place_square"]
     for rec, (t, want) in zip(log.decisions, episode.decisions):
         assert rec.t_s == pytest.approx(t)
-        np.testing.assert_allclose(rec.data["pixels_uv"], want["pixels_uv"], atol=1e-12)
-        np.testing.assert_allclose(rec.data["target_world_m"], want["target_world_m"], atol=1e-12)
-        assert rec.data["confidence"] == 0.75
-    assert [(e.kind, e.t_s) for e in log.events] == [(k["kind"], pytest.approx(t)) for t, k in sorted(
+        assert rec.message == want  # the same dataclass back, every field
+    assert [(e.t_s, e.message) for e in log.events] == [(pytest.approx(t), m) for t, m in sorted(
         episode.events, key=lambda x: x[0])]
     out = log.outcome
-    assert out["success"] is True and out["failure"] is None and out["interrupted"] is False
-    assert out["seed"] == 7 and out["scene"] == "scenes/nut_assembly.xml" and out["perception"] == "oracle"
-    assert "checkpoint" in out and {"mujoco", "foxglove-sdk", "mcap", "numpy"} <= set(out["versions"])
-    assert out["sim_s"] == pytest.approx(2.0)
+    assert out.success is True and out.failure is None and out.failure_kind is None and out.interrupted is False
+    assert out.seed == 7 and out.scene == "scenes/nut_assembly.xml" and out.perception == "oracle"
+    assert out.checkpoint is None and {"mujoco", "foxglove-sdk", "mcap", "numpy"} <= set(out.versions)
+    assert out.sim_s == pytest.approx(2.0)
 
 
 def test_episode_message_is_last_in_file_and_time_order(episode):
@@ -293,7 +297,7 @@ def test_open_logger_file_is_readable_up_to_the_last_flush(tmp_path, rendered):
     truth = write_synthetic_episode(tmp_path, 2, rendered, sim_s=3.0, close=False)
     snapshot = tmp_path / "killed.mcap"
     shutil.copyfile(truth.path, snapshot)  # the file as it is on disk while the logger is still open
-    truth.outcome["_logger"].close({"success": True, "failure": None})
+    truth.logger.close(Outcome(True))
     with pytest.raises(TruncatedMcap):
         read_episode(snapshot)
     partial = read_episode(snapshot, allow_truncated=True)
@@ -310,17 +314,17 @@ def test_exception_inside_with_closes_with_outcome(tmp_path, exc_type):
             raise exc_type("boom")
     assert log.closed
     out = read_episode(tmp_path / "episode_3.mcap").outcome
-    assert out["interrupted"] is True and out["success"] is False
-    assert ("KeyboardInterrupt" if exc_type is KeyboardInterrupt else "RuntimeError: boom") in out["failure"]
-    assert out["sim_s"] == pytest.approx(29 * 0.02)
+    assert out.interrupted is True and out.success is False
+    assert out.failure_kind is (FailureKind.INTERRUPTED if exc_type is KeyboardInterrupt else FailureKind.CRASHED)
+    assert out.sim_s == pytest.approx(29 * 0.02)
 
 
 def test_close_is_idempotent_and_logging_after_close_fails(tmp_path):
     log = EpisodeLogger(tmp_path, 4)
-    log.close({"success": False, "failure": "x"})
-    assert log.close({"success": True}) == {}
+    log.close(Outcome(False, Failure(FailureKind.NOT_ON_TARGET, "x")))
+    assert log.close(Outcome(True)) is None
     with pytest.raises(RuntimeError, match="closed"):
-        log.log_event(0.0, {"kind": "x"})
+        log.log_event(0.0, EventMessage(kind=EventKind.GRASP))
 
 
 # -- scheduling, config, helpers -----------------------------------------------------
@@ -337,7 +341,7 @@ def test_due_schedules_follow_the_rate_grid(tmp_path):
             if log.due_image(t):
                 log.log_image(t, "cam", np.zeros((4, 4, 3), np.uint8))
                 images += 1
-        log.close({"success": True, "failure": None})
+        log.close(Outcome(True))
     assert (images, states) == (5, 51)  # t = 0 and 1 s both included
 
 
@@ -357,9 +361,9 @@ def test_bad_inputs_are_rejected(tmp_path):
             log.log_image(0.0, "cam", np.zeros((4, 4, 3), np.float32))
         with pytest.raises(ValueError, match="3 values for 2"):
             log.log_joint_states(0.0, ["a", "b"], [1.0, 2.0, 3.0])
-        with pytest.raises(ValueError, match="sub_task"):
+        with pytest.raises(TypeError, match="DecisionMessage"):
             log.log_decision(0.0, {"pixels_uv": []})
-        log.close({"success": True, "failure": None})
+        log.close(Outcome(True))
 
 
 def test_read_errors_name_the_file(tmp_path):
@@ -386,7 +390,7 @@ def test_draw_overlay_marks_keypoints_and_blends_heatmap(rendered):
 
 
 def test_quat_from_matrix_matches_camera_rotation(rendered):
-    from hsim.mcap_read import Pose
+    from hsim.log.reader import Pose
 
     T = rendered[2].T_world_cam
     q = quat_wxyz_from_matrix(T[:3, :3])
@@ -396,7 +400,7 @@ def test_quat_from_matrix_matches_camera_rotation(rendered):
 _WRITER_SCRIPT = """
 import sys, time
 import numpy as np
-from hsim.mcap_log import EpisodeLogger
+from hsim.log.writer import EpisodeLogger
 log = EpisodeLogger(sys.argv[1], 9)
 for i in range(int(sys.argv[2])):
     t = i * 0.02

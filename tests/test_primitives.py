@@ -92,7 +92,7 @@ def test_missed_grasp_is_reported_and_reopens(env):
     shift = np.array([0.0, 0.12, 0.0])
     res = prims.pick(data, handle + shift, center + shift, 0.0075)
     assert not res.success and res.failure_kind == "GraspFailed"
-    assert "closed fully" in res.failure
+    assert not res.grasp_state.grasped and res.grasp_state.opening_m < prims.grasp_config.min_opening_m  # closed fully
     assert np.sum(np.abs(data.qpos[robot.gripper_qpos_adr])) > 0.06  # reopened
     p, _R = robot.grip_pose(data)
     assert p[2] > handle[2] + 0.08  # back up at the pre-grasp height

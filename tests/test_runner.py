@@ -8,13 +8,13 @@ import subprocess
 import sys
 import time
 
-import mujoco
 import numpy as np
 import pytest
 
+from hsim.failures import FailureKind
 from hsim.inspect_log import success_from_log
-from hsim.mcap_read import read_episode
-from hsim.runner import Episode, Resources, RunConfig, run_episode, run_episodes
+from hsim.log.reader import read_episode
+from hsim.loop import Episode, Resources, RunConfig, run_episode, run_episodes
 from perception.policy import Decision
 
 from .conftest import NUT_SCENE, REPO
@@ -37,7 +37,9 @@ def test_oracle_solves_seeded_episodes(oracle_run) -> None:
     for key in ("scene", "perception", "episodes", "successes", "success_rate", "episodes_list"):
         assert key in summary
     for e in summary["episodes_list"]:
-        assert set(e) >= {"seed", "success", "wall_s", "sim_s", "mcap", "failure"}
+        assert set(e) >= {"seed", "success", "wall_s", "sim_s", "mcap", "failure", "failure_kind"}
+        assert e["failure_kind"] is None and e["failure"] is None
+    assert summary["failures_by_kind"] == {}
 
 
 @pytest.mark.slow
@@ -50,10 +52,11 @@ def test_log_recomputes_success_and_final_state(oracle_run) -> None:
     assert on_disk["successes"] == summary["successes"]
     for entry in summary["episodes_list"]:
         log = read_episode(entry["mcap"])
-        assert log.outcome["success"] == entry["success"] and log.outcome["interrupted"] is False
+        assert log.outcome.success == entry["success"] and log.outcome.interrupted is False
+        assert log.outcome.failure_kind is None
         recomputed = success_from_log(log, scene.task)
         assert recomputed is not None and recomputed["success"] == entry["success"]
-        assert log.decisions and log.decisions[0].data["sub_task"] == "pick_SquareNut"
+        assert log.decisions and log.decisions[0].message.sub_task == scene.task.subtasks[0].name
 
 
 @pytest.mark.slow
@@ -64,12 +67,12 @@ def test_final_tf_equals_simulator_state(tmp_path) -> None:
 
     def factory(ep: Episode):
         captured["ep"] = ep
-        from hsim.oracle import OraclePolicy
+        from hsim.policies.oracle import OraclePolicy
 
         return OraclePolicy(ep.scene, ep.data, ep.camera)
 
     with Resources(config) as res:
-        entry = run_episode(config, 5, res, policy_factory=factory)
+        entry = run_episode(config, 5, res, policy_for=factory)
     ep = captured["ep"]
     poses = read_episode(entry["mcap"]).final_poses()
     for obj in ep.task.objects:
@@ -85,7 +88,8 @@ def test_workers_match_serial(tmp_path) -> None:
     parallel = run_episodes(RunConfig(scene=NUT_SCENE, perception="oracle", episodes=2, seed=3,
                                       out_dir=tmp_path / "b", log=False, workers=2), progress=False)
     for a, b in zip(serial["episodes_list"], parallel["episodes_list"]):
-        assert (a["seed"], a["success"], a["sim_s"], a["failure"]) == (b["seed"], b["success"], b["sim_s"], b["failure"])
+        assert (a["seed"], a["success"], a["sim_s"], a["failure_kind"]) == \
+            (b["seed"], b["success"], b["sim_s"], b["failure_kind"])
 
 
 class _NonsensePolicy:
@@ -107,18 +111,18 @@ class _NonsensePolicy:
 def test_nonsense_target_is_a_recorded_failure(tmp_path, pixel_uv) -> None:
     config = RunConfig(scene=NUT_SCENE, perception="oracle", episodes=1, seed=0, out_dir=tmp_path, log=False)
     with Resources(config) as res:
-        entry = run_episode(config, 0, res, policy_factory=lambda ep: _NonsensePolicy(ep.task, pixel_uv))
+        entry = run_episode(config, 0, res, policy_for=lambda ep: _NonsensePolicy(ep.task, pixel_uv))
     assert entry["success"] is False
     # the failure says what went wrong and why: the keypoints were off (diagnosed against ground truth)
-    assert entry["failure"].startswith("keypoint off by") and "pick failed" in entry["failure"], entry["failure"]
+    assert entry["failure_kind"] == FailureKind.KEYPOINT_OFF.value, entry["failure"]
 
 
 def test_invalid_depth_makes_the_runner_look_again(tmp_path) -> None:
     config = RunConfig(scene=NUT_SCENE, perception="oracle", episodes=1, seed=0, out_dir=tmp_path, log=False,
                        max_looks=2)
     with Resources(config) as res:
-        entry = run_episode(config, 0, res, policy_factory=lambda ep: _NonsensePolicy(ep.task, (np.nan, 5.0)))
-    assert entry["failure"].startswith("perception: no valid depth"), entry["failure"]
+        entry = run_episode(config, 0, res, policy_for=lambda ep: _NonsensePolicy(ep.task, (np.nan, 5.0)))
+    assert entry["failure_kind"] == FailureKind.UNSURE_PERCEPTION.value, entry["failure"]
     assert entry["stats"]["decisions"] == 2
 
 
@@ -153,13 +157,13 @@ def test_sigint_during_third_episode_keeps_finished_ones(tmp_path) -> None:
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] is True and [e["seed"] for e in summary["episodes_list"]] == [0, 1]
     for seed in (0, 1):
-        assert read_episode(out / f"episode_{seed}.mcap").outcome["interrupted"] is False
+        assert read_episode(out / f"episode_{seed}.mcap").outcome.interrupted is False
     third = read_episode(out / "episode_2.mcap")
-    assert third.outcome["interrupted"] is True
+    assert third.outcome.interrupted is True and third.outcome.failure_kind is FailureKind.INTERRUPTED
 
 
 def test_grasp_gating_picks_the_most_probable_possible_subtask() -> None:
-    from hsim.runner import gate_decision
+    from hsim.loop.decisions import gate_decision
     from hsim.scene import load
 
     task = load(NUT_SCENE).task

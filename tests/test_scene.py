@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from hsim.errors import CameraNotFound, InvalidTask, MalformedScene, SceneNotFound
-from hsim.keypoints import keypoint_body_ids, keypoint_visibility, keypoints_world
+from hsim.truth import keypoint_body_ids, keypoint_visibility, keypoints_world
 from hsim.render import CameraRenderer
 from hsim.scene import load
-from hsim.task import objects_on_targets
+from hsim.rules import WorldPoints
 from perception.camera import sample_depth
 
 from .conftest import NUT_SCENE
@@ -122,15 +122,18 @@ def test_success_rule_matches_robosuite_definition(nut_scene) -> None:
     targets = {"peg1": peg1, "peg2": peg2}
     on = {"SquareNut": peg1 + [0.01, -0.02, -0.02], "RoundNut": peg2 + [0, 0, -0.02]}
     far_gripper = np.array([0.0, 0.0, 1.2])
-    assert all(objects_on_targets(task, on, targets, far_gripper).values())
+    def judge(objects, grip):
+        return task.success.judge(WorldPoints(objects, targets, grip), task.table_top_z_m)
+
+    assert all(judge(on, far_gripper).values())
     # gripper within 4 cm of a nut: not clear
-    assert not objects_on_targets(task, on, targets, on["SquareNut"] + [0, 0, 0.04])["SquareNut"]
+    assert not judge(on, on["SquareNut"] + [0, 0, 0.04])["SquareNut"]
     # too high on the peg (z >= table + 5 cm)
     high = dict(on, RoundNut=peg2 + [0, 0, 0.03])
-    assert not objects_on_targets(task, high, targets, far_gripper)["RoundNut"]
+    assert not judge(high, far_gripper)["RoundNut"]
     # 3 cm off in x
     off = dict(on, SquareNut=peg1 + [0.031, 0, -0.02])
-    assert not objects_on_targets(task, off, targets, far_gripper)["SquareNut"]
+    assert not judge(off, far_gripper)["SquareNut"]
 
 
 # -- errors -------------------------------------------------------------------

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from hsim.runner import RunConfig, run_episodes
+from hsim.loop import RunConfig, run_episodes
+from hsim.policies.checkpoints import default_checkpoint, load_for_task
+from hsim.policies.registry import PERCEPTION_OF_KIND
 from hsim.scene import load
-from hsim.seanet_policy import default_checkpoint, load_for_task
 
 from .conftest import NUT_SCENE
 
@@ -16,7 +17,7 @@ def test_default_checkpoint_is_shipped_small_and_for_this_task() -> None:
     path = default_checkpoint(task)
     assert path.is_file(), f"{path} missing: train it with the command in the README"
     assert path.stat().st_size < 25e6
-    _model, meta, _ = load_for_task(path, task)
+    _model, meta = load_for_task(path, task, "sea_net", PERCEPTION_OF_KIND)
     assert max(meta["train_seeds"] + meta["val_seeds"]) < 10000  # never an evaluation seed
     assert meta["val_metrics"]["classification"] >= 0.9
 

@@ -96,16 +96,20 @@ def test_variant_cells_are_cached_apart_and_shown_as_an_ablation(tmp_path, monke
 
 
 def test_cli_parses_and_reports_errors():
-    from hsim import cli_study
+    from hsim.cli import study as cli_study
+    from hsim.cli.args import config_from_args
     from hsim.errors import HsimError, StudyError
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="cmd")
     cli_study.add_parser(sub)
     args = parser.parse_args(["study", "simplified-sequential", "--preset", "thesis", "--models", "sea_net",
                               "--json"])
-    assert args.dataset == "simplified-sequential" and args.preset == "thesis" and args.models == ["sea_net"]
-    assert args.json and callable(args.func) and args.variant is None
-    assert parser.parse_args(["study", "dual-target", "--variant", "one-hot"]).variant == "one-hot"
+    req = config_from_args(cli_study.StudyRequest, args)
+    assert req.dataset == "simplified-sequential" and req.preset == "thesis" and req.models == ("sea_net",)
+    assert args.json and callable(args.func) and req.variant is None and req.progress
+    args = parser.parse_args(["study", "dual-target", "--variant", "one-hot", "--no-progress"])
+    assert config_from_args(cli_study.StudyRequest, args).variant == "one-hot"
+    assert not config_from_args(cli_study.StudyRequest, args).progress
     with pytest.raises(SystemExit):
         parser.parse_args(["study", "dual-target", "--variant", "sharp"])
     with pytest.raises(SystemExit):

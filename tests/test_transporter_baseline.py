@@ -10,32 +10,40 @@ import numpy as np
 import pytest
 
 from hsim.errors import CheckpointError
-from hsim.runner import Resources, RunConfig, run_episode
+from hsim.failures import FailureKind
+from hsim.loop import Resources, RunConfig, run_episode
+from hsim.policies import load_policy
+from hsim.policies.checkpoints import task_meta
+from hsim.rules.order import next_subtask, record_states
 from hsim.scene import load
-from hsim.seanet_policy import load_for_task, task_meta
-from hsim.transporter_policy import TransporterPolicy
 from perception.keypoint_data import KeypointDataset
 from perception.task_training import TaskTrainConfig, build_task_model, role_metrics, role_targets, train_on_task
-from perception.transporter_policy import SubtaskStep, next_in_task_order
+from perception.transporter_policy import SubtaskStep
 
 from .conftest import NUT_SCENE, REPO
 
-STEPS = [SubtaskStep("pick_A", "pick", "A", (0, 1), (0, 1)), SubtaskStep("place_A", "place", "A", (2,), (2,)),
-         SubtaskStep("pick_B", "pick", "B", (3, 4), (0, 1)), SubtaskStep("place_B", "place", "B", (5,), (2,))]
+STEPS = [SubtaskStep("pick_A", (0, 1), (0, 1)), SubtaskStep("place_A", (2,), (2,)),
+         SubtaskStep("pick_B", (3, 4), (0, 1)), SubtaskStep("place_B", (5,), (2,))]
 SUBTASK_KEYPOINTS = [list(s.keypoints) for s in STEPS]
 SUBTASK_ROLES = [list(s.roles) for s in STEPS]
 
 
 def test_task_order_from_the_robots_own_record() -> None:
-    assert next_in_task_order(STEPS, None, ()) == 0
-    assert next_in_task_order(STEPS, "A", ()) == 1
-    assert next_in_task_order(STEPS, None, ("A",)) == 2
-    assert next_in_task_order(STEPS, "B", ("A",)) == 3
-    assert next_in_task_order(STEPS, None, ("A", "B")) is None
+    task = load(NUT_SCENE).task
+    A, B = (o.name for o in task.objects)
+
+    def order(held, placed):
+        return next_subtask(task, record_states(task, held, placed))
+
+    assert order(None, ()) == 0
+    assert order(A, ()) == 1
+    assert order(None, (A,)) == 2
+    assert order(B, (A,)) == 3
+    assert order(None, (A, B)) is None
     # holding an object only ever leads to its own place, whatever was placed before
-    assert next_in_task_order(STEPS, "B", ()) == 3
+    assert order(B, ()) == 3
     # a missed grasp (nothing held, nothing placed) asks for the same pick again
-    assert next_in_task_order(STEPS, None, ()) == next_in_task_order(STEPS, None, [])
+    assert order(None, ()) == order(None, [])
 
 
 def _frames(labels: list[int]) -> KeypointDataset:
@@ -115,14 +123,13 @@ def _transporter_checkpoint(path, meta):
 def test_checkpoint_kinds_are_not_interchangeable(tmp_path) -> None:
     task = load(NUT_SCENE).task
     path = _transporter_checkpoint(tmp_path / "t.pt", task_meta(task))
-    model, _meta, _ = load_for_task(path, task, kind="transporter")
-    assert model.kind == "transporter"
+    assert load_policy("transporter", path, task).for_episode(None).model.kind == "transporter"
     with pytest.raises(CheckpointError, match="--perception transporter"):
-        load_for_task(path, task)  # as SEA Net
+        load_policy("seanet", path, task)
     with pytest.raises(CheckpointError, match="--perception seanet"):
-        load_for_task(REPO / "scenes" / "nut_assembly.seanet.pt", task, kind="transporter")
+        load_policy("transporter", REPO / "scenes" / "nut_assembly.seanet.pt", task)
     with pytest.raises(CheckpointError, match="needs --checkpoint"):
-        TransporterPolicy.check_checkpoint(None, task)
+        load_policy("transporter", None, task)
 
 
 def test_cli_transporter_without_checkpoint_is_one_line(tmp_path) -> None:
@@ -147,6 +154,7 @@ class _Recorder:
 
     def __init__(self, inner) -> None:
         self.inner, self.name, self.seen = inner, inner.name, []
+        self.needs_segmentation = inner.needs_segmentation
 
     def decide(self, observation):
         d = self.inner.decide(observation)
@@ -157,22 +165,20 @@ class _Recorder:
 @pytest.mark.slow
 def test_task_order_agrees_with_the_oracle_through_an_episode(tmp_path) -> None:
     """The robot's own record, fed through the order, names the sub-task the oracle sees from the simulator."""
-    from hsim.runner import make_policy
-
     config = RunConfig(scene=NUT_SCENE, perception="oracle", episodes=1, seed=10002, out_dir=tmp_path, log=False)
     recorders = []
 
-    def factory(ep):
-        recorders.append(_Recorder(make_policy(config, ep.scene, ep.data, ep.camera)))
-        return recorders[-1]
-
     with Resources(config) as res:
-        entry = run_episode(config, 10002, res, policy_factory=factory)
+        def factory(ep):
+            recorders.append(_Recorder(res.policy.for_episode(ep)))
+            return recorders[-1]
+
+        entry = run_episode(config, 10002, res, policy_for=factory)
         task = res.scene.task
     assert entry["success"], entry["failure"]
-    steps = [SubtaskStep(s.name, s.primitive, s.object, (), ()) for s in task.subtasks]
     seen = recorders[0].seen
-    assert [next_in_task_order(steps, held, placed) for held, placed, _ in seen] == [s for _, _, s in seen]
+    assert [next_subtask(task, record_states(task, held, placed)) for held, placed, _ in seen] == \
+        [s for _, _, s in seen]
     assert seen[0][:2] == (None, ()) and seen[-1][:2] == (None, ("SquareNut", "RoundNut"))
 
 
@@ -186,8 +192,8 @@ def test_untrained_transporter_runs_the_loop_and_its_failure_is_classified(tmp_p
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads(proc.stdout)
     assert summary["perception"] == "transporter" and summary["successes"] == 0
-    failure = summary["episodes_list"][0]["failure"]
-    assert failure.startswith(("keypoint off", "perception:")), failure
+    kind = summary["episodes_list"][0]["failure_kind"]
+    assert kind in (FailureKind.KEYPOINT_OFF.value, FailureKind.UNSURE_PERCEPTION.value), kind
     assert (tmp_path / "run" / "episode_10000.mcap").stat().st_size > 0
 
 
@@ -202,8 +208,9 @@ def test_transporter_policy_answers_the_ordered_subtask_on_its_role_channels(tmp
     from perception.transporter_policy import TransporterPolicy as Policy
 
     task = load(NUT_SCENE).task
-    loaded = TransporterPolicy.from_checkpoint(_transporter_checkpoint(tmp_path / "t.pt", task_meta(task)), task)
-    policy = Policy(loaded.model, loaded.steps, 6, (128, 128), PolicyConfig(min_keypoint_mass=0.0))
+    path = _transporter_checkpoint(tmp_path / "t.pt", task_meta(task))
+    loaded = load_policy("transporter", path, task).for_episode(None)
+    policy = Policy(loaded.model, loaded.steps, loaded.next_step, 6, (128, 128), PolicyConfig(min_keypoint_mass=0.0))
     rgb = np.random.default_rng(0).integers(0, 255, (128, 128, 3), dtype=np.uint8)
 
     def decide(held, placed):
@@ -225,11 +232,12 @@ def test_transporter_policy_answers_the_ordered_subtask_on_its_role_channels(tmp
     # untrained, the default mass threshold leaves every keypoint unknown: the runner would look again
     assert np.isnan(loaded.decide(Observation(rgb=rgb, depth_m=np.ones((128, 128)), time_s=0.0)).keypoints_uv).all()
     with pytest.raises(ValueError, match="channels"):
-        Policy(TransporterPickNet(TransporterConfig(channels=2, width=0.125)), loaded.steps, 6, (128, 128))
+        Policy(TransporterPickNet(TransporterConfig(channels=2, width=0.125)), loaded.steps, loaded.next_step, 6,
+               (128, 128))
 
 
 def test_order_decision_replaces_the_class_and_keeps_the_pixels() -> None:
-    from hsim.runner import order_decision
+    from hsim.loop.decisions import order_decision
     from perception.policy import Decision
 
     task = load(NUT_SCENE).task

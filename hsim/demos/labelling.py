@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from hsim.errors import HsimError
-from hsim.mcap_read import read_episode
+from hsim.log.messages import EventKind
+from hsim.log.reader import read_episode
 from hsim.task import Task
 from perception.camera import CameraModel
 from perception.keypoint_data import KeypointDataset
@@ -78,13 +79,14 @@ def label_demo(path: str | Path, task: Task, window_s: float = DEFAULT_WINDOW_S)
         img = images.get(round(lab.t_s, 6))
         if img is None:
             continue
-        if list(lab.data["keypoint_names"]) != names:
-            raise NoDemonstrations(f"{path}: keypoints {lab.data['keypoint_names']} are not the task's {names}")
-        uv, z = camera.project(np.asarray(lab.data["keypoints_world_m"], dtype=float))
+        label = lab.message
+        if list(label.keypoint_names) != names:
+            raise NoDemonstrations(f"{path}: keypoints {label.keypoint_names} are not the task's {names}")
+        uv, z = camera.project(np.asarray(label.keypoints_world_m, dtype=float))
         frames.append(img.rgb if img.rgb is not None else img.decode())
         kp_uv.append(uv.astype(np.float32))
-        vis.append(np.asarray(lab.data["visible"], dtype=bool) & camera.in_image(uv) & (z > 0))
-        closed.append(bool(lab.data["gripper_closed"]))
+        vis.append(np.asarray(label.visible, dtype=bool) & camera.in_image(uv) & (z > 0))
+        closed.append(bool(label.gripper_closed))
         times.append(lab.t_s)
     if not frames:
         raise NoDemonstrations(f"{path}: no image matches a /hsim/label timestamp")
@@ -93,14 +95,14 @@ def label_demo(path: str | Path, task: Task, window_s: float = DEFAULT_WINDOW_S)
     window = max(1, int(round(window_s * rate_hz)))
     num_classes = len(task.subtasks) + 1
     labels = segment_labels(np.asarray(closed, dtype=np.int64), window, num_classes)
-    boundaries = sorted(e.t_s for e in log.events if e.kind == "expert_phase")
+    boundaries = sorted(e.t_s for e in log.events if e.kind is EventKind.EXPERT_PHASE)
     expert = np.minimum(np.searchsorted(np.asarray(boundaries), t, side="right"), num_classes - 1)
     kp = np.stack(kp_uv)
     visible = np.stack(vis)
     kp[~visible] = 0.0  # invisible keypoints carry no label
-    return LabelledDemo(seed=int(log.outcome.get("seed", -1)) if log.outcome else -1, images_rgb=np.stack(frames),
+    return LabelledDemo(seed=log.outcome.seed if log.outcome else -1, images_rgb=np.stack(frames),
                         keypoints_uv=kp, visible=visible, labels=labels, expert_phase=expert.astype(np.int64),
-                        t_s=t, success=bool(log.outcome and log.outcome.get("success")))
+                        t_s=t, success=bool(log.outcome and log.outcome.success))
 
 
 def demo_files(demos_dir: str | Path) -> list[Path]:

@@ -1,8 +1,9 @@
-"""World positions of a task's keypoints in the simulator's current state.
+"""Ground truth read from the simulator: keypoint positions, their visibility, object states.
 
-This is ground truth: the oracle projects it through the camera model, and
-the labeller projects logged copies of it to make training labels. The
-controller never reads it.
+The oracle projects the keypoints through the camera model, demonstrations log
+them for the labeller, and the diagnosis compares decisions with them; the
+success rule judges the object positions. The controllers and the learned
+policies never read any of it.
 """
 
 from __future__ import annotations
@@ -10,7 +11,11 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from hsim.rules.base import ObjectState, WorldPoints
 from hsim.task import KeypointSpec, Task
+
+HELD_MIN_LIFT_M = 0.02  # an object this far above its resting height, next to the gripper, is held
+HELD_MAX_GRIP_DIST_M = 0.12
 
 
 def keypoint_pos_world(model: mujoco.MjModel, data: mujoco.MjData, kp: KeypointSpec) -> np.ndarray:
@@ -67,3 +72,35 @@ def keypoint_visibility(
         window = segmentation_body[max(r - win, 0) : r + win + 1, max(c - win, 0) : c + win + 1]
         out[i] = bool(np.any(window == b))
     return out
+
+
+def _body_pos(model: mujoco.MjModel, data: mujoco.MjData, body: str) -> np.ndarray:
+    return data.xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)].copy()
+
+
+def world_points(model: mujoco.MjModel, data: mujoco.MjData, task: Task) -> WorldPoints:
+    """What the task's success rule reads, from the simulator's current state."""
+    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, task.robot.grip_site)
+    return WorldPoints(objects={o.name: _body_pos(model, data, o.body) for o in task.objects},
+                       bodies={b: _body_pos(model, data, b) for b in task.success.target_bodies},
+                       grip_world_m=data.site_xpos[sid].copy())
+
+
+def object_states(model: mujoco.MjModel, data: mujoco.MjData, task: Task) -> dict[str, ObjectState]:
+    """Each object's state in the world: placed (the success rule's test without the gripper term),
+    held (lifted off its resting height next to the gripper) or free."""
+    world = world_points(model, data, task)
+    placed = task.success.placed(world, task.table_top_z_m)
+    out: dict[str, ObjectState] = {}
+    for obj in task.objects:
+        p = world.objects[obj.name]
+        rest_z = obj.placement.reference_pos_m[2] + 0.01
+        held = p[2] > rest_z + HELD_MIN_LIFT_M and np.linalg.norm(world.grip_world_m - p) < HELD_MAX_GRIP_DIST_M
+        out[obj.name] = (ObjectState.PLACED if placed.get(obj.name) else
+                         ObjectState.HELD if held else ObjectState.FREE)
+    return out
+
+
+def task_success(model: mujoco.MjModel, data: mujoco.MjData, task: Task) -> bool:
+    """The task's success rule on the simulator's current state."""
+    return all(task.success.judge(world_points(model, data, task), task.table_top_z_m).values())

@@ -18,8 +18,12 @@ topic                          schema                         what
 ``/joint_states``              ``foxglove.JointStates``       name, position, velocity, effort
 ``/hsim/decision``             ``hsim.Decision`` (JSON)       sub-task, pixels, 3D target
 ``/hsim/event``                ``hsim.Event`` (JSON)          primitive start/end, grasp, ...
+``/hsim/label``                ``hsim.Label`` (JSON)          demonstrations' ground truth
 ``/hsim/episode``              ``hsim.Episode`` (JSON)        the outcome; the LAST message
 =============================  =============================  ==========================
+
+hsim's JSON messages are the dataclasses of :mod:`hsim.log.messages`; each
+channel's JSON schema is generated from its dataclass.
 
 Every timestamp (MCAP ``log_time``/``publish_time`` and the messages' own
 ``timestamp``) is simulation time, ``round(t_s * 1e9)`` nanoseconds.
@@ -29,7 +33,7 @@ leaves whatever reached the disk. foxglove-sdk's writer buffers the current
 chunk in memory; the logger calls ``MCAPWriter.flush()`` (which finishes the
 chunk and flushes the file) every ``LogRates.flush_period_s`` of simulation
 time and after every decision, so a hard kill loses at most that much of the
-log; :func:`hsim.mcap_read.read_episode` reports such a file as truncated with
+log; :func:`hsim.log.reader.read_episode` reports such a file as truncated with
 the messages it recovered. An exception (``KeyboardInterrupt`` and
 ``SystemExit`` included) escaping a ``with EpisodeLogger(...)`` block writes a
 final ``/hsim/episode`` that says ``interrupted`` / ``failure`` and closes the
@@ -83,16 +87,25 @@ from foxglove.messages import (
 )
 
 from hsim.errors import InvalidConfig
+from hsim.failures import Failure, FailureKind, Outcome, interrupted_outcome
+from hsim.log.messages import (
+    EPISODE_SCHEMA_VERSION,
+    MESSAGE_OF_TOPIC,
+    TOPIC_DECISION,
+    TOPIC_EPISODE,
+    TOPIC_EVENT,
+    TOPIC_LABEL,
+    DecisionMessage,
+    EpisodeMessage,
+    EventMessage,
+    LabelMessage,
+)
+from hsim.schema import json_schema, to_jsonable
 
 WORLD_FRAME = "world"
 TOPIC_TF = "/tf"
 TOPIC_JOINT_STATES = "/joint_states"
-TOPIC_DECISION = "/hsim/decision"
-TOPIC_EVENT = "/hsim/event"
-TOPIC_EPISODE = "/hsim/episode"
-TOPIC_LABEL = "/hsim/label"
 IMAGE_FORMATS = ("png", "jpeg")
-EPISODE_SCHEMA_VERSION = 1
 _EPS_S = 1e-9
 
 
@@ -104,82 +117,6 @@ def camera_topic(camera: str, kind: str) -> str:
 def episode_path(out_dir: str | Path, seed: int) -> Path:
     """Where the episode of ``seed`` is logged: ``out_dir/episode_<seed>.mcap``."""
     return Path(out_dir) / f"episode_{seed}.mcap"
-
-
-# -- JSON schemas of hsim's own messages -------------------------------------------
-
-DECISION_SCHEMA: dict[str, Any] = {
-    "title": "hsim.Decision",
-    "type": "object",
-    "description": "One perception decision: which sub-task comes next and where (pixels and world).",
-    "properties": {
-        "sub_task": {"type": "string", "description": "name of the chosen sub-task"},
-        "sub_task_index": {"type": "integer", "description": "index of the chosen sub-task / channel"},
-        "camera": {"type": "string", "description": "camera whose frame was used"},
-        "labels": {"type": "array", "items": {"type": "string"}, "description": "keypoint names"},
-        "pixels_uv": {
-            "type": "array",
-            "items": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
-            "description": "keypoint pixels (u right, v down), one per label",
-        },
-        "confidence": {"type": "number", "description": "classification / heatmap confidence in [0, 1]"},
-        "target_world_m": {
-            "type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
-            "description": "back-projected 3D target, world frame, metres",
-        },
-    },
-    "required": ["sub_task"],
-}
-
-LABEL_SCHEMA: dict[str, Any] = {
-    "title": "hsim.Label",
-    "type": "object",
-    "description": "Ground truth logged with a demonstration frame (same timestamp as the image), "
-                   "from which training labels are made: keypoint world poses, their visibility in the "
-                   "rendered segmentation, and the gripper actuation command.",
-    "properties": {
-        "camera": {"type": "string"},
-        "keypoint_names": {"type": "array", "items": {"type": "string"}},
-        "keypoints_world_m": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
-        "visible": {"type": "array", "items": {"type": "boolean"}},
-        "gripper_closed": {"type": "boolean", "description": "the gripper actuation command at this frame"},
-    },
-    "required": ["camera", "keypoint_names", "keypoints_world_m", "visible", "gripper_closed"],
-}
-
-EVENT_SCHEMA: dict[str, Any] = {
-    "title": "hsim.Event",
-    "type": "object",
-    "description": "A discrete event: primitive_start, primitive_end, grasp, failure, ...",
-    "properties": {
-        "kind": {"type": "string", "description": "primitive_start | primitive_end | grasp | failure | ..."},
-        "primitive": {"type": "string", "description": "pick | place | ... (primitive events)"},
-        "success": {"type": "boolean", "description": "result (primitive_end, grasp)"},
-        "reason": {"type": ["string", "null"], "description": "why it failed, if it did"},
-    },
-    "required": ["kind"],
-}
-
-EPISODE_SCHEMA: dict[str, Any] = {
-    "title": "hsim.Episode",
-    "type": "object",
-    "description": "The episode's outcome; always the last message of the file.",
-    "properties": {
-        "success": {"type": "boolean"},
-        "failure": {"type": ["string", "null"], "description": "null or the reason"},
-        "interrupted": {"type": "boolean", "description": "true if Ctrl-C / SIGTERM / an exception ended it"},
-        "seed": {"type": "integer"},
-        "scene": {"type": "string"},
-        "perception": {"type": "string"},
-        "checkpoint": {"type": ["string", "null"]},
-        "sim_s": {"type": "number", "description": "last simulation time logged, seconds"},
-        "wall_s": {"type": "number", "description": "wall time from logger open to close, seconds"},
-        "versions": {"type": "object", "additionalProperties": {"type": "string"}},
-        "message_counts": {"type": "object", "additionalProperties": {"type": "integer"}},
-        "schema_version": {"type": "integer"},
-    },
-    "required": ["success", "failure", "interrupted", "seed", "scene", "perception", "checkpoint", "versions"],
-}
 
 
 # -- config ------------------------------------------------------------------------
@@ -227,16 +164,6 @@ def is_due(t_s: float, next_t_s: float) -> bool:
     return t_s + _EPS_S >= next_t_s
 
 
-def interrupted_outcome(exc_type: type[BaseException] | None, exc: BaseException | None) -> dict[str, Any] | None:
-    """The ``/hsim/episode`` outcome of an episode that an exception ended (None if none did)."""
-    if exc_type is None:
-        return None
-    if issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
-        return {"success": False, "failure": f"interrupted ({exc_type.__name__})", "interrupted": True}
-    first = str(exc).strip().splitlines()[0] if exc is not None and str(exc).strip() else ""
-    return {"success": False, "failure": f"{exc_type.__name__}: {first}".rstrip(": "), "interrupted": True}
-
-
 def _stamp(t_ns: int) -> Timestamp:
     return Timestamp(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
 
@@ -246,27 +173,6 @@ def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
     q = np.empty(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).reshape(9))
     return q
-
-
-def to_jsonable(obj: Any) -> Any:
-    """numpy arrays / scalars, tuples, Paths -> plain JSON types (recursively)."""
-    if isinstance(obj, Mapping):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.floating):
-        return float(obj)
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None  # JSON has no NaN/inf
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 def package_versions() -> dict[str, str]:
@@ -377,7 +283,7 @@ class EpisodeLogger:
                     log.log_joint_states(t_s, names, q, qd, tau)
                 if log.due_image(t_s):
                     log.log_image(t_s, cam.name, renderer.rgb(data))
-            log.close({"success": ok, "failure": reason})
+            log.close(Outcome(success=ok, failure=failure))
 
     Args:
         out_dir: folder of the run (created if missing).
@@ -426,11 +332,8 @@ class EpisodeLogger:
                                           writer_options=options)
         self._tf = FrameTransformsChannel(TOPIC_TF, context=self._ctx)
         self._joints = JointStatesChannel(TOPIC_JOINT_STATES, context=self._ctx)
-        self._decision = foxglove.Channel(TOPIC_DECISION, schema=DECISION_SCHEMA, context=self._ctx)
-        self._event = foxglove.Channel(TOPIC_EVENT, schema=EVENT_SCHEMA, context=self._ctx)
-        self._episode = foxglove.Channel(TOPIC_EPISODE, schema=EPISODE_SCHEMA, context=self._ctx)
+        self._json_channels: dict[str, foxglove.Channel] = {}  # created on first use
         self._camera_channels: dict[str, Any] = {}
-        self._label: foxglove.Channel | None = None  # created on first use (demonstrations only)
 
         self._closed = False
         self._wall_start = time.perf_counter()
@@ -607,26 +510,27 @@ class EpisodeLogger:
         self._logged(TOPIC_JOINT_STATES, t_ns)
         self._next_state_t_s = next_on_grid(t_s, self.rates.state_rate_hz)
 
-    def _log_json(self, channel: foxglove.Channel, topic: str, t_s: float, message: Mapping[str, Any]) -> None:
+    def _log_json(self, topic: str, t_s: float, message: Any) -> None:
+        """Log one of hsim's message dataclasses on its topic (channel and JSON schema made on first use)."""
         self._check_open()
+        cls = MESSAGE_OF_TOPIC[topic]
+        if not isinstance(message, cls):
+            raise TypeError(f"{topic} takes a {cls.__name__}, got {type(message).__name__}")
+        channel = self._json_channels.get(topic)
+        if channel is None:
+            channel = self._json_channels[topic] = foxglove.Channel(topic, schema=json_schema(cls), context=self._ctx)
         t_ns = seconds_to_ns(t_s)
-        data = json.dumps(to_jsonable(message), allow_nan=False, default=str).encode("utf-8")
+        data = json.dumps(to_jsonable(message), allow_nan=False).encode("utf-8")
         channel.log(data, log_time=t_ns)
         self._logged(topic, t_ns)
 
-    def log_decision(self, t_s: float, decision: Mapping[str, Any]) -> None:
-        """Log a perception decision on ``/hsim/decision`` and flush.
-
-        Args:
-            decision: JSON-able mapping (numpy values are converted) with at least
-                ``sub_task``; by convention also ``sub_task_index``, ``camera``,
-                ``labels``, ``pixels_uv`` (N, 2), ``confidence``, ``target_world_m`` (3,).
-        """
-        if "sub_task" not in decision:
-            raise ValueError(f"a decision needs a 'sub_task', got keys {sorted(decision)}")
-        self._log_json(self._decision, TOPIC_DECISION, t_s, decision)
-        if decision.get("camera") and decision.get("pixels_uv") is not None:
-            self.log_keypoints(t_s, str(decision["camera"]), decision["pixels_uv"], decision.get("labels"))
+    def log_decision(self, t_s: float, decision: DecisionMessage) -> None:
+        """Log a perception decision on ``/hsim/decision`` (and its keypoints for the image panel), then flush."""
+        self._log_json(TOPIC_DECISION, t_s, decision)
+        if decision.camera and decision.pixels_uv:
+            self.log_keypoints(t_s, decision.camera,
+                               [[math.nan if c is None else c for c in uv] for uv in decision.pixels_uv],
+                               decision.labels)
         self.flush()
 
     def log_keypoints(self, t_s: float, camera: str, pixels_uv: np.ndarray | Sequence[Sequence[float]],
@@ -656,23 +560,13 @@ class EpisodeLogger:
         self._camera(camera, "keypoints").log(ImageAnnotations(circles=circles, texts=texts), log_time=t_ns)
         self._logged(camera_topic(camera, "keypoints"), t_ns)
 
-    def log_label(self, t_s: float, label: Mapping[str, Any]) -> None:
-        """Log a demonstration frame's ground truth on ``/hsim/label`` (see ``LABEL_SCHEMA``)."""
-        if self._label is None:
-            self._label = foxglove.Channel(TOPIC_LABEL, schema=LABEL_SCHEMA, context=self._ctx)
-        self._log_json(self._label, TOPIC_LABEL, t_s, label)
+    def log_label(self, t_s: float, label: LabelMessage) -> None:
+        """Log a demonstration frame's ground truth on ``/hsim/label``."""
+        self._log_json(TOPIC_LABEL, t_s, label)
 
-    def log_event(self, t_s: float, event: Mapping[str, Any]) -> None:
-        """Log a discrete event on ``/hsim/event``.
-
-        Args:
-            event: JSON-able mapping with at least ``kind`` (``primitive_start``,
-                ``primitive_end``, ``grasp``, ``failure``, ...); by convention
-                ``primitive``, ``success`` and ``reason`` where they apply.
-        """
-        if "kind" not in event:
-            raise ValueError(f"an event needs a 'kind', got keys {sorted(event)}")
-        self._log_json(self._event, TOPIC_EVENT, t_s, event)
+    def log_event(self, t_s: float, event: EventMessage) -> None:
+        """Log a discrete event on ``/hsim/event``."""
+        self._log_json(TOPIC_EVENT, t_s, event)
 
     # -- closing ---------------------------------------------------------------------
     @property
@@ -684,41 +578,31 @@ class EpisodeLogger:
         """The latest simulation time logged so far, seconds."""
         return self._last_t_ns * 1e-9
 
-    def close(self, outcome: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    def close(self, outcome: Outcome | None = None) -> EpisodeMessage | None:
         """Write ``/hsim/episode`` as the last message and close the file.
 
         Args:
-            outcome: at least ``success`` (bool) and ``failure`` (None or a reason);
-                ``interrupted`` defaults to False; anything else is kept. seed,
-                scene, perception, checkpoint and package versions are added.
+            outcome: how the episode ended (None: it ended without one, which is recorded as
+                interrupted). Seed, scene, perception, checkpoint, times, counts and package
+                versions are added.
         Returns:
-            The episode record as written. Closing twice is a no-op (returns {}).
+            The episode message as written; None when already closed (closing twice is a no-op).
         """
         if self._closed:
-            return {}
-        given = dict(outcome or {})
+            return None
         if outcome is None:
-            given = {"success": False, "failure": "the episode ended without an outcome"}
-        record: dict[str, Any] = {
-            "success": bool(given.pop("success", False)),
-            "failure": given.pop("failure", None),
-            "interrupted": bool(given.pop("interrupted", False)),
-            "seed": self.seed,
-            "scene": self.scene,
-            "perception": self.perception,
-            "checkpoint": self.checkpoint,
-            "sim_s": self.last_t_s,
-            "wall_s": time.perf_counter() - self._wall_start,
-            "versions": package_versions(),
-            "message_counts": dict(self.counts),
-            "schema_version": EPISODE_SCHEMA_VERSION,
-        }
-        record.update(given)
-        record = to_jsonable(record)
+            outcome = Outcome(False, Failure(FailureKind.CRASHED, "the episode ended without an outcome"))
+        failure = outcome.failure
+        record = EpisodeMessage(
+            success=bool(outcome.success), failure=None if failure is None else failure.detail,
+            failure_kind=None if failure is None else failure.kind, interrupted=bool(outcome.interrupted),
+            seed=self.seed, scene=self.scene, perception=self.perception, checkpoint=self.checkpoint,
+            sim_s=self.last_t_s, wall_s=time.perf_counter() - self._wall_start, versions=package_versions(),
+            message_counts=dict(self.counts), schema_version=EPISODE_SCHEMA_VERSION, stats=outcome.stats,
+        )
         try:
             # Last message: at the last logged time, so it sorts last in log-time order too.
-            data = json.dumps(record, allow_nan=False, default=str).encode("utf-8")
-            self._episode.log(data, log_time=self._last_t_ns)
+            self._log_json(TOPIC_EPISODE, self.last_t_s, record)
         finally:
             self._closed = True
             self._writer.close()

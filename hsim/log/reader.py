@@ -1,8 +1,9 @@
-"""The episode reader: an MCAP file written by :mod:`hsim.mcap_log` -> typed records.
+"""The episode reader: an MCAP file written by :mod:`hsim.log.writer` -> typed records.
 
 Decoding uses ``mcap`` with ``mcap_protobuf.decoder.DecoderFactory`` for the
 Foxglove (protobuf) topics and ``json`` for hsim's own JSON topics, so any tool
-with those two packages can read a log.
+with those two packages can read a log. hsim's own topics come back as the
+message dataclasses the writer logged (:mod:`hsim.log.messages`).
 
 - :func:`read_episode` reads a whole file into an :class:`EpisodeLog`
   (optionally only some topics, optionally without decoding the images).
@@ -36,7 +37,20 @@ from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
 from hsim.errors import McapReadError, TruncatedMcap
-from hsim.mcap_log import TOPIC_DECISION, TOPIC_EPISODE, TOPIC_EVENT, TOPIC_LABEL, WORLD_FRAME
+from hsim.log.messages import (
+    MESSAGE_OF_TOPIC,
+    TOPIC_DECISION,
+    TOPIC_EPISODE,
+    TOPIC_EVENT,
+    TOPIC_LABEL,
+    DecisionMessage,
+    EpisodeMessage,
+    EventKind,
+    EventMessage,
+    LabelMessage,
+)
+from hsim.log.writer import WORLD_FRAME
+from hsim.schema import from_jsonable
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -137,43 +151,46 @@ class JointStatesRecord:
 
 @dataclass(frozen=True)
 class DecisionRecord:
-    """One ``/hsim/decision``: ``data`` holds sub_task, pixels_uv, confidence, target_world_m, ..."""
+    """One ``/hsim/decision`` at ``t_s``."""
 
     t_s: float
-    data: dict[str, Any]
-
-    @property
-    def sub_task(self) -> str:
-        return str(self.data.get("sub_task", ""))
+    message: DecisionMessage
 
 
 @dataclass(frozen=True)
 class LabelRecord:
-    """One ``/hsim/label`` (demonstrations): keypoint world poses, visibility, gripper command."""
+    """One ``/hsim/label`` (demonstrations) at ``t_s``."""
 
     t_s: float
-    data: dict[str, Any]
+    message: LabelMessage
 
 
 @dataclass(frozen=True)
 class EventRecord:
-    """One ``/hsim/event``: ``kind`` and the whole message in ``data``."""
+    """One ``/hsim/event`` at ``t_s``."""
 
     t_s: float
-    kind: str
-    data: dict[str, Any]
+    message: EventMessage
+
+    @property
+    def kind(self) -> EventKind:
+        return self.message.kind
 
 
 @dataclass(frozen=True)
 class EpisodeRecord:
-    """The ``/hsim/episode`` outcome message."""
+    """The ``/hsim/episode`` outcome message at ``t_s``."""
 
     t_s: float
-    data: dict[str, Any]
+    message: EpisodeMessage
 
 
 Record = Union[ImageRecord, DepthRecord, CalibrationRecord, TransformsRecord, JointStatesRecord,
                DecisionRecord, EventRecord, EpisodeRecord, LabelRecord]
+
+
+_RECORD_OF_TOPIC: dict[str, type] = {TOPIC_DECISION: DecisionRecord, TOPIC_EVENT: EventRecord,
+                                     TOPIC_EPISODE: EpisodeRecord, TOPIC_LABEL: LabelRecord}
 
 
 @dataclass
@@ -208,7 +225,7 @@ class EpisodeLog:
     decisions: list[DecisionRecord] = field(default_factory=list)
     events: list[EventRecord] = field(default_factory=list)
     labels: list[LabelRecord] = field(default_factory=list)
-    outcome: dict[str, Any] | None = None
+    outcome: EpisodeMessage | None = None
     truncated: bool = False
     message_count: int = 0
 
@@ -255,7 +272,7 @@ class EpisodeLog:
         elif isinstance(rec, LabelRecord):
             self.labels.append(rec)
         elif isinstance(rec, EpisodeRecord):
-            self.outcome = rec.data
+            self.outcome = rec.message
 
 
 # -- decoding ----------------------------------------------------------------------
@@ -297,18 +314,17 @@ class _Decoders:
     def _make(self, schema: Schema | None, channel: Channel) -> Callable[[Message], Record | None]:
         topic = channel.topic
         if channel.message_encoding == "json":
-            def json_record(m: Message) -> Record | None:
-                t_s = m.log_time * 1e-9
-                data = json.loads(m.data)
-                if topic == TOPIC_DECISION:
-                    return DecisionRecord(t_s, data)
-                if topic == TOPIC_EVENT:
-                    return EventRecord(t_s, str(data.get("kind", "")), data)
-                if topic == TOPIC_EPISODE:
-                    return EpisodeRecord(t_s, data)
-                if topic == TOPIC_LABEL:
-                    return LabelRecord(t_s, data)
-                return None
+            cls = MESSAGE_OF_TOPIC.get(topic)
+            if cls is None:
+                return lambda m: None
+            record_type = _RECORD_OF_TOPIC[topic]
+
+            def json_record(m: Message) -> Record:
+                try:
+                    message = from_jsonable(cls, json.loads(m.data))
+                except (ValueError, TypeError, KeyError) as exc:
+                    raise McapReadError(f"{topic}: a message does not match {cls.__name__} ({exc})") from None
+                return record_type(m.log_time * 1e-9, message)
             return json_record
         if channel.message_encoding != "protobuf" or schema is None:
             return lambda m: None

@@ -7,7 +7,7 @@ software GL, more than the physics of a third of a simulated second). On a
 machine with a spare core neither has to happen in the physics process.
 
 :class:`LogWriterProcess` is a child process (``spawn``) that owns the
-:class:`hsim.mcap_log.EpisodeLogger` of the current episode and its own
+:class:`hsim.log.writer.EpisodeLogger` of the current episode and its own
 :class:`hsim.render.CameraRenderer`. :class:`ProcessEpisodeLogger` is the
 physics side: the same methods as ``EpisodeLogger``; each call is pickled at
 once (so later changes to the caller's arrays cannot leak in) and sent in
@@ -49,8 +49,9 @@ import mujoco
 import numpy as np
 
 from hsim.errors import HsimError
-from hsim.mcap_log import (EpisodeLogger, LogRates, encode_rgb, episode_path, interrupted_outcome, is_due,
-                           next_on_grid)
+from hsim.failures import Failure, FailureKind, Outcome, interrupted_outcome
+from hsim.log.messages import DecisionMessage, EpisodeMessage, EventMessage, LabelMessage
+from hsim.log.writer import EpisodeLogger, LogRates, encode_rgb, episode_path, is_due, next_on_grid
 
 #: The MjData fields ``mjv_updateScene`` reads to draw a frame: what a stream
 #: frame carries from the physics process to the writer.
@@ -104,8 +105,8 @@ def _serve(conn: Any, scene_path: str, camera: str, width_px: int, height_px: in
                 batch = conn.recv()
             except EOFError:  # the physics process died without closing
                 if logger is not None and not logger.closed:
-                    logger.close({"success": False, "interrupted": True,
-                                  "failure": "interrupted (the physics process ended without closing the log)"})
+                    logger.close(Outcome(False, Failure(FailureKind.INTERRUPTED, "interrupted (the physics process "
+                                                        "ended without closing the log)"), interrupted=True))
                 return
             for blob in batch:
                 op, args, kwargs = pickle.loads(blob)
@@ -122,7 +123,7 @@ def _serve(conn: Any, scene_path: str, camera: str, width_px: int, height_px: in
                         logger.log_transforms(t_s, {n: (r[:3], r[3:]) for n, r in zip(names, pose_rows)},
                                               _schedule=schedule)
                     elif op == "close":
-                        record = logger.close(*args) if logger is not None else {}
+                        record = logger.close(*args) if logger is not None else None
                         conn.send(("closed", record, error))
                         logger = None
                     elif op == "exit":
@@ -133,7 +134,7 @@ def _serve(conn: Any, scene_path: str, camera: str, width_px: int, height_px: in
                     if error is None:
                         error = f"{op}: {type(exc).__name__}: {exc}"
                     if op == "close":
-                        conn.send(("closed", {}, error))
+                        conn.send(("closed", None, error))
                         logger = None
                 if _PROFILE:
                     _prof[op] = _prof.get(op, 0.0) + time.perf_counter() - _t0
@@ -295,18 +296,18 @@ class ProcessEpisodeLogger:
                                                             for a in (positions, velocities, efforts)))
         self._next_state_t_s = next_on_grid(t_s, self.rates.state_rate_hz)
 
-    def log_decision(self, t_s: float, decision: Mapping[str, Any]) -> None:
-        self._call("log_decision", t_s, dict(decision))
+    def log_decision(self, t_s: float, decision: DecisionMessage) -> None:
+        self._call("log_decision", t_s, decision)
         self._send()
 
     def log_keypoints(self, t_s: float, camera: str, pixels_uv: Any, labels: Sequence[str] | None = None) -> None:
         self._call("log_keypoints", t_s, camera, pixels_uv, labels)
 
-    def log_label(self, t_s: float, label: Mapping[str, Any]) -> None:
-        self._call("log_label", t_s, dict(label))
+    def log_label(self, t_s: float, label: LabelMessage) -> None:
+        self._call("log_label", t_s, label)
 
-    def log_event(self, t_s: float, event: Mapping[str, Any]) -> None:
-        self._call("log_event", t_s, dict(event))
+    def log_event(self, t_s: float, event: EventMessage) -> None:
+        self._call("log_event", t_s, event)
 
     def flush(self) -> None:
         self._call("flush")
@@ -317,15 +318,15 @@ class ProcessEpisodeLogger:
     def closed(self) -> bool:
         return self._closed
 
-    def close(self, outcome: Mapping[str, Any] | None = None) -> dict[str, Any]:
-        """Finish the file in the child and wait for it; returns the episode record.
+    def close(self, outcome: Outcome | None = None) -> EpisodeMessage | None:
+        """Finish the file in the child and wait for it; returns the episode message.
 
         Raises:
             LogWriterError: the child reported an error during the episode or died.
         """
         if self._closed:
-            return {}
-        self._call("close", None if outcome is None else dict(outcome))
+            return None
+        self._call("close", outcome)
         self._closed = True
         self._send()
         tag, record, error = self._writer._recv(_CLOSE_TIMEOUT_S)

@@ -1,13 +1,14 @@
-"""Loading perception checkpoints for a task, with the checks a user needs.
+"""Perception checkpoints for a task: where the default lies, what a checkpoint records, the checks.
 
 A checkpoint holds the weights and what they were made for (scene, task,
 sub-tasks, keypoints, camera and image size, training seeds, hsim version).
-Loading one for another task, or a Transporter baseline's where SEA Net is
-asked for (and the other way round), fails with one clear line.
+Loading one for another task, or one of another model kind than the
+perception asked for, fails with one clear line (:class:`CheckpointError`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +37,7 @@ def task_meta(task: Task) -> dict[str, Any]:
 
 
 def check_meta(meta: dict[str, Any], task: Task, path: Path) -> None:
+    """Raise CheckpointError unless the checkpoint was made for ``task``."""
     want = task_meta(task)
     for key in ("task", "subtasks", "keypoints", "camera", "image_hw"):
         got = meta.get(key)
@@ -48,18 +50,13 @@ def check_meta(meta: dict[str, Any], task: Task, path: Path) -> None:
             )
 
 
-PERCEPTION_OF_KIND = {"sea_net": "seanet", "transporter": "transporter"}
+def load_for_task(path: Path, task: Task, kind: str, perception_of_kind: Mapping[str, str]) -> tuple[Any, dict[str, Any]]:
+    """(model, meta) of the checkpoint at ``path``, checked to hold a ``kind`` model made for ``task``.
 
-
-def load_for_task(path: Path | None, task: Task, kind: str = "sea_net") -> tuple[Any, dict[str, Any], Path]:
-    """(model, meta, path) of a checkpoint of model ``kind`` checked against ``task``.
-
-    ``path`` None means the shipped default, which exists for SEA Net only.
+    Args:
+        perception_of_kind: model kind -> the ``--perception`` name that runs it (for the message
+            when the kinds differ).
     """
-    if path is None and kind != "sea_net":
-        raise CheckpointError(f"--perception {PERCEPTION_OF_KIND.get(kind, kind)} needs --checkpoint (train one with "
-                              f"`hsim train SCENE --model {kind}`); only SEA Net ships a default")
-    path = Path(path) if path is not None else default_checkpoint(task)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist (train one with `hsim train`, or pass --checkpoint)")
     from perception.training import load_checkpoint
@@ -70,31 +67,6 @@ def load_for_task(path: Path | None, task: Task, kind: str = "sea_net") -> tuple
         raise CheckpointError(str(exc).splitlines()[0]) from None
     if model.kind != kind:
         raise CheckpointError(f"{path} holds a {model.kind} model, not {kind}; run it with "
-                              f"--perception {PERCEPTION_OF_KIND.get(model.kind, model.kind)}")
+                              f"--perception {perception_of_kind.get(model.kind, model.kind)}")
     check_meta(meta, task, path)
-    return model, meta, path
-
-
-class SeaNetPolicy:
-    """Factory for :class:`perception.sea_net_policy.SeaNetPolicy` from a checkpoint."""
-
-    @staticmethod
-    def check_checkpoint(path: Path | None, task: Task) -> Path:
-        """Fail fast (before any episode) on a missing or mismatched checkpoint."""
-        _model, _meta, path = load_for_task(path, task)
-        return path
-
-    @staticmethod
-    def from_checkpoint(path: Path | None, task: Task, num_threads: int | None = None):  # noqa: ANN205
-        import os
-
-        from perception.sea_net_policy import PolicyConfig
-        from perception.sea_net_policy import SeaNetPolicy as Policy
-
-        model, meta, path = load_for_task(path, task)
-        subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
-        threads = num_threads or min(2, os.cpu_count() or 1)
-        return Policy(model, list(task.subtask_names), subtask_keypoints,
-                      (task.camera.height, task.camera.width), PolicyConfig(num_threads=threads),
-                      checkpoint_path=str(path))
-
+    return model, meta

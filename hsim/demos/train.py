@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -12,17 +12,45 @@ import numpy as np
 
 from hsim import __version__
 from hsim.errors import HsimError
-from hsim.labelling import DEFAULT_WINDOW_S, demo_files, label_demo, label_report, to_dataset
+from hsim.demos.labelling import DEFAULT_WINDOW_S, demo_files, label_demo, label_report, to_dataset
 from hsim.scene import load
-from hsim.seanet_policy import task_meta
+from hsim.policies.checkpoints import task_meta
 
 VAL_FRACTION = 0.2
 
 
-def train_from_demos(scene_path: Path, demos_dir: Path, out_path: Path, config: Any = None,
-                     max_demos: int | None = None, window_s: float = DEFAULT_WINDOW_S,
-                     frame_stride: int = 1, progress: bool = True) -> dict[str, Any]:
-    """Label ``demos_dir``, hold out the last 20% of demonstrations, train, write the checkpoint.
+@dataclass(frozen=True)
+class TrainRequest:
+    """What to train on and where the checkpoint goes.
+
+    Attributes:
+        scene: scene MJCF file, e.g. scenes/nut_assembly.xml.
+        demos: folder written by hsim collect.
+        out: checkpoint to write (default runs/seanet.pt, or runs/transporter.pt with --model transporter).
+        max_demos: use only the first N successful demonstrations.
+        frame_stride: train on every n-th frame of each demonstration (validation uses all).
+        window_s: gripper actuations shorter than this are noise when segmenting (Algorithm 2's window).
+    """
+
+    scene: Path = field(metadata={"positional": True})
+    demos: Path = Path("runs/demos")
+    out: Path | None = None
+    max_demos: int | None = None
+    frame_stride: int = 2
+    window_s: float = field(default=DEFAULT_WINDOW_S, metadata={"cli": False})
+
+    def __post_init__(self) -> None:
+        if self.frame_stride < 1:
+            raise HsimError(f"frame stride must be >= 1, got {self.frame_stride}")
+        if self.max_demos is not None and self.max_demos < 2:
+            raise HsimError(f"max demos must be >= 2 (one to train, one to validate), got {self.max_demos}")
+
+    def out_path(self, model: str) -> Path:
+        return self.out if self.out is not None else Path(f"runs/{model.replace('_', '')}.pt")
+
+
+def train_from_demos(request: TrainRequest, config: Any = None, progress: bool = True) -> dict[str, Any]:
+    """Label the demonstrations, hold out the last 20% of them, train, write the checkpoint.
 
     Returns a report: label agreement, frame counts, validation metrics per
     epoch and of the kept model, wall times.
@@ -31,6 +59,9 @@ def train_from_demos(scene_path: Path, demos_dir: Path, out_path: Path, config: 
     from perception.training import save_checkpoint
 
     config = config or TaskTrainConfig(progress=progress)
+    scene_path, demos_dir, max_demos = request.scene, request.demos, request.max_demos
+    window_s, frame_stride = request.window_s, request.frame_stride
+    out_path = request.out_path(config.model)
     t0 = time.perf_counter()
     scene = load(scene_path)
     task = scene.task
@@ -52,8 +83,6 @@ def train_from_demos(scene_path: Path, demos_dir: Path, out_path: Path, config: 
     n_val = max(1, int(round(VAL_FRACTION * len(demos))))
     train_demos, val_demos = demos[:-n_val], demos[-n_val:]
     labelling_s = time.perf_counter() - t0
-    if frame_stride < 1:
-        raise HsimError(f"frame stride must be >= 1, got {frame_stride}")
     train_set, val_set = to_dataset(train_demos, task), to_dataset(val_demos, task)
     if frame_stride > 1:  # neighbouring frames are near duplicates; validation keeps every frame
         from perception.keypoint_data import KeypointDataset

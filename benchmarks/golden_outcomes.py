@@ -1,0 +1,68 @@
+"""Per-seed outcomes against the golden file: a refactor must change no outcome.
+
+Runs the oracle and SEA Net (the checkpoint the golden file names) on the
+golden file's seeds and prints every seed whose success, failure kind or
+simulated time differs, then one line per run.
+
+    python benchmarks/golden_outcomes.py                 # all 200 seeds (about 3 min with 2 workers)
+    python benchmarks/golden_outcomes.py --first 5       # the CI test's seeds
+    python benchmarks/golden_outcomes.py --write         # re-record the golden file (after an intended change)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+GOLDEN = REPO / "tests" / "data" / "golden_outcomes.json"
+SCENE = REPO / "scenes" / "nut_assembly.xml"
+
+
+def run_golden(name: str, first: int | None = None, workers: int = 2) -> tuple[dict, dict]:
+    """(golden episodes, measured episodes) of one golden run: seed -> {success, failure_kind, sim_s}."""
+    from hsim.loop import RunConfig, run_episodes
+
+    golden = json.loads(GOLDEN.read_text())["runs"][name]
+    seeds = sorted(int(s) for s in golden["episodes"])
+    if first is not None:
+        seeds = seeds[:first]
+    checkpoint = None if golden["checkpoint"] is None else REPO / golden["checkpoint"]
+    with tempfile.TemporaryDirectory() as out:
+        config = RunConfig(scene=SCENE, perception=golden["perception"], checkpoint=checkpoint, episodes=len(seeds),
+                           seed=seeds[0], out_dir=Path(out), workers=min(workers, len(seeds)), log=False)
+        summary = run_episodes(config, progress=False)
+    got = {str(e["seed"]): {"success": e["success"], "failure_kind": e["failure_kind"], "sim_s": e["sim_s"]}
+           for e in summary["episodes_list"]}
+    want = {str(s): golden["episodes"][str(s)] for s in seeds}
+    return want, got
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--first", type=int, default=None, help="only the first N seeds of each run")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--write", action="store_true", help="write the measured outcomes into the golden file")
+    args = ap.parse_args()
+    data = json.loads(GOLDEN.read_text())
+    bad = 0
+    for name in data["runs"]:
+        want, got = run_golden(name, args.first, args.workers)
+        diff = [s for s in want if want[s] != got.get(s)]
+        for s in diff:
+            print(f"{name} seed {s}: golden {want[s]}, now {got.get(s)}")
+        print(f"{name}: {len(want) - len(diff)}/{len(want)} seeds identical "
+              f"({sum(v['success'] for v in got.values())} successes)")
+        bad += len(diff)
+        if args.write:
+            data["runs"][name]["episodes"].update(got)
+    if args.write:
+        GOLDEN.write_text(json.dumps(data, indent=1))
+    return 1 if bad and not args.write else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

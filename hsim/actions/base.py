@@ -1,0 +1,120 @@
+"""What a sub-task's primitive is to the loop: its precondition, its effect, and how it runs.
+
+An :class:`Action` turns a sub-task's back-projected keypoints into calls of
+:class:`controllers.MotionPrimitives` and reports an :class:`ActionOutcome`.
+Each action declares, as data, what it needs (its object's
+:class:`~hsim.rules.base.ObjectState`, an empty hand or not) and what it leaves
+behind; :mod:`hsim.rules.order` reads only that to know which sub-task is
+ready. The loop never branches on a primitive's name.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar, Protocol
+
+import numpy as np
+
+from hsim.failures import Failure
+from hsim.rules.base import ObjectState
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from controllers import GraspRecord, MotionPrimitives, PrimitiveResult
+    from hsim.loop.targets import Targets3D
+    from hsim.task import ObjectSpec, SubtaskSpec, Task
+
+
+@dataclass
+class ActionContext:
+    """What the loop hands an action for one sub-task.
+
+    Attributes:
+        data: the live simulation state (stepped in place by the primitives).
+        primitives: the controllers' pick / place / move primitives.
+        hook: the loop's step hook (logging, checks, time limit).
+        task, subtask, obj: the task, the chosen sub-task and its object.
+        object_body_id: the object's MuJoCo body id (contact checks only, never a target).
+        targets: the sub-task's keypoints back-projected to world points.
+        grasp: the robot's record of how it holds ``obj`` (None: not held).
+        back_project: more keypoints of the same decision back-projected (e.g. a hint of where
+            the object will go).
+        run_primitive: runs one primitive call with the loop's logging and figures.
+        event: logs an ``/hsim/event``.
+    """
+
+    data: mujoco.MjData
+    primitives: MotionPrimitives
+    hook: Callable[[mujoco.MjData], bool]
+    task: Task
+    subtask: SubtaskSpec
+    obj: ObjectSpec
+    object_body_id: int
+    targets: Targets3D
+    grasp: GraspRecord | None
+    back_project: Callable[[tuple[str, ...]], Targets3D]
+    run_primitive: Callable[[str, Callable[[], PrimitiveResult], np.ndarray | None], PrimitiveResult]
+    event: Callable[..., None]
+
+
+@dataclass(frozen=True)
+class ActionOutcome:
+    """How an action ended.
+
+    Attributes:
+        result: the primitive's result (None if it never ran).
+        failure: None on success, else why.
+        retry: the failure may be retried with a fresh look (e.g. a missed grasp).
+        grasp: a pick's record of the new grasp.
+    """
+
+    result: PrimitiveResult | None
+    failure: Failure | None = None
+    retry: bool = False
+    grasp: GraspRecord | None = None
+
+    @property
+    def success(self) -> bool:
+        return self.failure is None
+
+
+class Action(Protocol):
+    """One kind of primitive, as the loop and the sub-task order see it."""
+
+    name: ClassVar[str]
+    requires: ClassVar[ObjectState]
+    needs_empty_hand: ClassVar[bool]
+    leaves: ClassVar[ObjectState]
+    park_after: ClassVar[bool]
+    keypoints: ClassVar[int]
+
+    def ready(self, state: ObjectState, holding: str | None) -> bool: ...
+
+    def not_ready_reason(self, obj: str, holding: str | None) -> str: ...
+
+    def run(self, ctx: ActionContext) -> ActionOutcome: ...
+
+
+class ActionBase:
+    """The precondition check every action shares (its data are the class attributes)."""
+
+    name: ClassVar[str]
+    requires: ClassVar[ObjectState]
+    needs_empty_hand: ClassVar[bool]
+    leaves: ClassVar[ObjectState]
+    park_after: ClassVar[bool]
+    keypoints: ClassVar[int]
+
+    def ready(self, state: ObjectState, holding: str | None) -> bool:
+        return state is self.requires and (holding is None or not self.needs_empty_hand)
+
+    def not_ready_reason(self, obj: str, holding: str | None) -> str:
+        if self.needs_empty_hand and holding is not None:
+            return f"{holding} is held"
+        return f"{obj} is not {self.requires.value}"
+
+    def __repr__(self) -> str:  # pragma: no cover - debugging aid
+        return f"<action {self.name}>"
+

@@ -1,0 +1,47 @@
+"""``hsim train``: SEA Net (or the Transporter baseline) from demonstrations (flags from
+:class:`hsim.demos.train.TrainRequest` and :class:`perception.task_training.TaskTrainConfig`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
+from hsim.demos.train import TrainRequest
+from perception.task_training import TaskTrainConfig
+
+HELP = "train SEA Net (or the Transporter baseline) on self-labelled demonstrations"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "train", help=HELP,
+        description="Label the demonstrations in --demos from their logs alone (keypoint pixels by projecting the "
+        "logged keypoint poses through the logged calibration; classes by segmenting the gripper command with the "
+        "thesis's Algorithms 1 and 2), hold out the last 20%% of demonstrations for validation, train SEA Net with "
+        "early stopping and write a checkpoint that records what it was made for. --model transporter trains "
+        "the data-efficiency study's baseline on the same frames instead: the Transporter pick net with role "
+        "channels and no class head.",
+    )
+    add_config_arguments(p, TrainRequest)
+    add_config_arguments(p, TaskTrainConfig)
+    add_json_flag(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hsim.demos.train import format_train_report, train_from_demos
+    from hsim.errors import InvalidConfig
+
+    request = config_from_args(TrainRequest, args)
+    try:
+        config = config_from_args(TaskTrainConfig, args, progress=not args.json)
+    except ValueError as exc:
+        raise InvalidConfig(str(exc)) from None
+    report = train_from_demos(request, config, progress=not args.json)
+    if args.json:
+        sys.stdout.write(json.dumps(report, indent=2, default=float) + "\n")
+    else:
+        print(format_train_report(report))
+    return 0

@@ -1,0 +1,63 @@
+"""``hsim collect``: oracle demonstrations, logged as MCAP, ready for self-labelling.
+
+A demonstration is an oracle episode (the same loop, primitives and log
+format as ``hsim run``) whose camera stream runs at ``frame_rate_hz`` through
+the whole episode, arm motion and occlusion included, with a ``/hsim/label``
+message beside every streamed frame. :mod:`hsim.demos.labelling` turns the files
+into a training set without hand work.
+
+Seeds: demonstrations use seeds below 10000 by default; evaluation
+(``hsim run``) starts at 10000, so the two never overlap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from hsim.errors import InvalidConfig
+from hsim.loop import RunConfig, run_episodes
+
+EVAL_SEED_START = 10000
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """A set of demonstrations to record.
+
+    Attributes:
+        scene: scene MJCF file, e.g. scenes/nut_assembly.xml.
+        episodes: number of demonstrations.
+        seed: first seed; seed + episodes must stay at or below 10000, where the evaluation seeds begin.
+        out_dir: output folder of the MCAP files and summary.json.
+        frame_rate_hz: camera frames per simulated second, each with its /hsim/label message.
+        workers: parallel worker processes.
+    """
+
+    scene: Path = field(metadata={"positional": True})
+    episodes: int = 50
+    seed: int = 0
+    out_dir: Path = field(default=Path("runs/demos"), metadata={"flag": "--out"})
+    frame_rate_hz: float = field(default=5.0, metadata={"flag": "--frame-rate"})
+    workers: int = 1
+
+    def __post_init__(self) -> None:
+        if self.seed < 0 or self.episodes < 1:
+            raise InvalidConfig(f"need seed >= 0 and episodes >= 1, got seed {self.seed}, episodes {self.episodes}")
+        if self.seed + self.episodes > EVAL_SEED_START:
+            raise InvalidConfig(
+                f"demonstration seeds {self.seed}..{self.seed + self.episodes - 1} reach the evaluation seeds "
+                f"(>= {EVAL_SEED_START}); pick a --seed so that seed + episodes <= {EVAL_SEED_START}"
+            )
+
+    def run_config(self) -> RunConfig:
+        """The oracle run that records these demonstrations."""
+        return RunConfig(scene=self.scene, perception="oracle", episodes=self.episodes, seed=self.seed,
+                         out_dir=self.out_dir, workers=self.workers, log=True, demo_frame_rate_hz=self.frame_rate_hz)
+
+
+def collect_demos(config: CollectConfig, progress: bool = True,
+                  on_episode: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Record the demonstrations; returns the run summary."""
+    return run_episodes(config.run_config(), progress=progress, on_episode=on_episode)

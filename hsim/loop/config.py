@@ -1,0 +1,94 @@
+"""The settings of a run of closed-loop episodes (what ``hsim run`` and ``hsim collect`` fill)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hsim.errors import InvalidConfig
+from hsim.policies.registry import POLICIES, policy_entry
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """A run of episodes.
+
+    Attributes:
+        scene: scene MJCF file, e.g. scenes/nut_assembly.xml.
+        perception: the perception policy (see hsim.policies: seanet, oracle or transporter).
+        episodes: number of episodes; episode i uses seed SEED+i.
+        seed: first seed (default 10000: evaluation seeds never overlap the training seeds below 10000).
+        out_dir: output folder for summary.json and the MCAP files.
+        workers: parallel worker processes (results identical to a serial run).
+        checkpoint: SEA Net or Transporter checkpoint (default: the SEA Net one shipped beside the scene).
+        calibration: camera calibration file from hsim calibrate (default: the scene's own camera).
+        log: write one MCAP file per episode.
+        max_grasp_failures: missed grasps (retryable failures) tolerated per episode before giving up.
+        max_looks: consecutive low-confidence (or invalid-depth) looks before giving up.
+        min_confidence: decisions below this confidence make the loop look again.
+        image_rate_hz: camera frames per simulated second in the log, besides every decision frame.
+        state_rate_hz: rate of /tf and /joint_states in the log.
+        demo_frame_rate_hz: when set (hsim collect), the camera stream runs at this rate through the
+            whole episode and every streamed frame also gets a /hsim/label message (keypoint world poses,
+            their visibility and the gripper command), from which training labels are made.
+        gate_by_grasp: combine the policy's class probabilities with what the robot knows of itself
+            (while it holds an object only that object's place is possible, while it holds nothing no
+            place is); the most probable possible class is taken.
+        follow_task_order: take the sub-task from the task's fixed order and the robot's own grasp
+            record instead of the policy's class head (an ablation; the transporter baseline always does
+            this).
+        log_process: where the log is written: by default (None) in a writer process that renders the
+            camera stream while the physics goes on, when workers is 1 and the machine has a second core;
+            --log-inline (False) writes it in the episode's own process.
+        stream_antialias: render the logged camera stream exactly like the perception frames (default:
+            without multisampling, about half the cost in software GL; decision frames are always exact).
+    """
+
+    scene: Path = field(metadata={"positional": True})
+    perception: str = field(default="seanet", metadata={"choices": tuple(POLICIES)})
+    episodes: int = 10
+    seed: int = 10000
+    out_dir: Path = field(default=Path("runs/latest"), metadata={"flag": "--out"})
+    workers: int = 1
+    checkpoint: Path | None = None
+    calibration: Path | None = None
+    log: bool = True
+    max_grasp_failures: int = 3
+    max_looks: int = 3
+    min_confidence: float = 0.5
+    image_rate_hz: float = field(default=2.0, metadata={"flag": "--image-rate"})
+    state_rate_hz: float = field(default=50.0, metadata={"flag": "--state-rate"})
+    demo_frame_rate_hz: float | None = field(default=None, metadata={"cli": False})
+    gate_by_grasp: bool = field(default=True, metadata={"flag": "--no-gate"})
+    follow_task_order: bool = field(default=False, metadata={"flag": "--task-order"})
+    log_process: bool | None = field(default=None, metadata={"flag": "--log-inline", "const": False})
+    stream_antialias: bool = field(default=False, metadata={"flag": "--exact-stream"})
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "scene", Path(self.scene))
+        object.__setattr__(self, "out_dir", Path(self.out_dir))
+        policy_entry(self.perception)  # an unknown name fails here, naming the choices
+        for name in ("episodes", "workers", "max_looks"):
+            if int(getattr(self, name)) < 1:
+                raise InvalidConfig(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        if self.max_grasp_failures < 0:
+            raise InvalidConfig(f"max_grasp_failures must be >= 0, got {self.max_grasp_failures!r}")
+        if self.seed < 0:
+            raise InvalidConfig(f"seed must be >= 0, got {self.seed}")
+        for name in ("image_rate_hz", "state_rate_hz"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise InvalidConfig(f"{name} must be a positive number, got {getattr(self, name)!r}")
+        if self.log_process and self.workers > 1:
+            raise InvalidConfig("log_process needs workers == 1 (pool workers log in-process)")
+        if not 0.0 <= self.min_confidence <= 1.0:
+            raise InvalidConfig(f"min_confidence must be in [0, 1], got {self.min_confidence}")
+        if self.demo_frame_rate_hz is not None:
+            if not (math.isfinite(self.demo_frame_rate_hz) and self.demo_frame_rate_hz > 0):
+                raise InvalidConfig(f"demo_frame_rate_hz must be positive, got {self.demo_frame_rate_hz}")
+            object.__setattr__(self, "image_rate_hz", float(self.demo_frame_rate_hz))
+
+    @property
+    def follows_task_order(self) -> bool:
+        """Whether the sub-task comes from the task's order (asked for, or the policy's own way)."""
+        return self.follow_task_order or policy_entry(self.perception).follows_task_order

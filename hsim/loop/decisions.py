@@ -1,0 +1,55 @@
+"""What the loop does to a policy's decision before acting on it, from the robot's own record.
+
+- :func:`gate_decision` (``RunConfig.gate_by_grasp``): among the sub-tasks
+  that can run given what the robot holds, the most probable one by the
+  policy's class probabilities.
+- :func:`order_decision` (``RunConfig.follow_task_order``): the sub-task from
+  the task's order, the policy's keypoint pixels kept.
+
+Both read :mod:`hsim.rules.order` on the robot's own record
+(:func:`~hsim.rules.order.record_states`), never the simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from hsim.rules.order import next_subtask, possible_classes, record_states
+from hsim.task import Task
+from perception.policy import DONE, Decision
+
+
+def gate_decision(decision: Decision, task: Task, held_object: str | None) -> Decision:
+    """The most probable sub-task the robot can do given what it holds.
+
+    Decisions without class probabilities (the oracle's) pass unchanged.
+    """
+    if decision.class_probs is None:
+        return decision
+    n = len(task.subtasks)
+    possible = possible_classes(task, record_states(task, held_object))
+    probs = np.where(possible, decision.class_probs, 0.0)
+    c = int(np.argmax(probs))
+    if c == (n if decision.subtask is None else decision.subtask):
+        return decision
+    confidence = float(probs[c] / max(probs.sum(), 1e-12))
+    if c == n:
+        return replace(decision, subtask=None, subtask_name=DONE, confidence=confidence)
+    return replace(decision, subtask=c, subtask_name=task.subtasks[c].name, confidence=confidence)
+
+
+def order_decision(decision: Decision, task: Task, held_object: str | None,
+                   placed_objects: tuple[str, ...]) -> Decision:
+    """The decision with its sub-task replaced by the task's order.
+
+    The keypoint pixels stay the policy's; the confidence becomes 1 (the
+    order is certain) and a heatmap of another channel is dropped.
+    """
+    c = next_subtask(task, record_states(task, held_object, placed_objects))
+    if c == decision.subtask:
+        return replace(decision, confidence=1.0)
+    if c is None:
+        return replace(decision, subtask=None, subtask_name=DONE, confidence=1.0, heatmap=None)
+    return replace(decision, subtask=c, subtask_name=task.subtasks[c].name, confidence=1.0, heatmap=None)

@@ -1,0 +1,411 @@
+"""One closed-loop episode: render, decide, back-project, act, repeat.
+
+::
+
+    reset(seed) -> open the gripper at the parking posture
+    loop until the policy says done or the time limit:
+        render the perception camera (rgb, depth)
+        decision = policy.decide(observation)          # sub-task + keypoint pixels
+        targets  = back_project(decision, depth)        # calibrated camera
+        run the sub-task's action (hsim.actions: pick / place) with the targets
+        park the arm out of the camera's way where the action asks, look again
+    success = the task's rule on the final state        # judges, never steers
+
+Perception never sees simulator state except through pixels (the oracle
+reads ground truth but speaks pixels, like SEA Net). The episode reads the
+simulator only to log it, to judge the result and to diagnose a failure.
+
+:class:`Resources` are what the episodes of one process share (the compiled
+scene, the renderer, the controllers, the loaded policy, the log writer);
+:func:`run_episode` runs one seeded episode and returns its summary.json
+entry.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from contextlib import ExitStack
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from controllers import Workspace, bind
+from controllers.primitives import GraspRecord, MotionPrimitives, PrimitiveResult
+from hsim.actions import ActionContext, action
+from hsim.camera import perception_camera
+from hsim.failures import Failure, FailureKind, Outcome
+from hsim.log.messages import DecisionMessage, EventKind, EventMessage, LabelMessage
+from hsim.log.writer import quat_wxyz_from_matrix
+from hsim.loop.config import RunConfig
+from hsim.loop.decisions import gate_decision, order_decision
+from hsim.loop.diagnosis import DecisionCheck, check_decision, diagnose, unmet_at_end
+from hsim.loop.stats import EpisodeStats
+from hsim.loop.targets import back_project_keypoints
+from hsim.policies.registry import LoadedPolicy, load_policy
+from hsim.render import CameraRenderer
+from hsim.rules.base import ObjectState
+from hsim.rules.order import record_states
+from hsim.scene import Scene, load
+from hsim.truth import keypoint_body_ids, keypoint_visibility, keypoints_world, task_success
+from perception.policy import Decision, Observation, PerceptionPolicy
+
+
+class EpisodeTimeout(Exception):
+    """The episode's simulated time limit passed (raised from the step hook)."""
+
+
+def uses_log_process(config: RunConfig) -> bool:
+    """Whether a run logs through a writer process (see ``RunConfig.log_process``)."""
+    if config.log_process is not None:
+        return config.log_process
+    return config.workers == 1 and (os.cpu_count() or 1) > 1
+
+
+class Resources:
+    """What the episodes of one run share in a process: the compiled scene, the renderer (an OpenGL
+    context is slow to create), the controllers, the loaded policy and the log writer.
+
+    Args:
+        config: the run.
+        scene: the scene, if already loaded.
+        policy: the loaded perception, if already loaded (else loaded here, once).
+    """
+
+    def __init__(self, config: RunConfig, scene: Scene | None = None, policy: LoadedPolicy | None = None) -> None:
+        self.scene = scene or load(config.scene)
+        t = self.scene.task
+        # one torch thread per worker process: several workers must not oversubscribe the cores
+        threads = max(1, (os.cpu_count() or 1) // config.workers)
+        self.policy = policy or load_policy(config.perception, config.checkpoint, t, num_threads=threads)
+        self.renderer = CameraRenderer(self.scene.model, t.camera.name, t.camera.width, t.camera.height)
+        data = mujoco.MjData(self.scene.model)
+        self.scene.reset(data, 0)
+        self.robot = bind(t.robot, self.scene.model)
+        self.primitives = MotionPrimitives(self.robot, Workspace.for_robot(self.robot, data, t.table_top_z_m))
+        self._config = config
+        self._log_writer = None
+        if config.log and uses_log_process(config):
+            # boot it now (imports, scene, GL context), not inside the first episode's wall time
+            self.log_writer().wait_ready()
+
+    def log_writer(self):  # noqa: ANN201
+        """The run's :class:`hsim.log.process.LogWriterProcess` (started on first use)."""
+        if self._log_writer is None:
+            from hsim.log.process import LogWriterProcess
+
+            cam = self.scene.task.camera
+            # Demonstrations' stream frames are training images: perception quality.
+            antialias = self._config.demo_frame_rate_hz is not None or self._config.stream_antialias
+            self._log_writer = LogWriterProcess(self._config.scene, cam.name, cam.width, cam.height, antialias)
+        return self._log_writer
+
+    def close(self) -> None:
+        if self._log_writer is not None:
+            self._log_writer.close()
+            self._log_writer = None
+        self.renderer.close()
+
+    def __enter__(self) -> Resources:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class Episode:
+    """One seeded episode of a scene under a perception policy."""
+
+    def __init__(self, config: RunConfig, resources: Resources, seed: int) -> None:
+        self.config = config
+        self.resources = resources
+        self.scene = scene = resources.scene
+        self.task = scene.task
+        self.seed = seed
+        self.model = scene.model
+        self.data = mujoco.MjData(scene.model)
+        scene.reset(self.data, seed)
+        self.camera = perception_camera(scene, self.data, config.calibration)
+        self.robot = resources.robot
+        self.primitives = resources.primitives
+        self.renderer = resources.renderer
+        self.stats = EpisodeStats()
+        self.logger: Any = None
+        self.target_world: np.ndarray | None = None
+        self.last_check: DecisionCheck | None = None
+        self._gripper_closed = False
+        self._last_gripper_change_t = 0.0
+        self._expert_phase = 0
+        task = self.task
+        self._pose_bodies = [(b, scene.body_id(b)) for b in [o.body for o in task.objects] + list(task.success.target_bodies)]
+        self._grip_site = scene.site_id(task.robot.grip_site)
+        self._joint_names = [*task.robot.arm_joints, *task.robot.gripper_joints]
+        self._joint_qadr = np.array([scene.joint_qpos_adr(j) for j in self._joint_names])
+        self._joint_vadr = np.array([scene.joint_dof_adr(j) for j in self._joint_names])
+
+    # -- logging -----------------------------------------------------------------
+    def _poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        d = self.data
+        poses = {"ee": (d.site_xpos[self._grip_site].copy(), quat_wxyz_from_matrix(d.site_xmat[self._grip_site]))}
+        for b, bid in self._pose_bodies:
+            poses[b] = (d.xpos[bid].copy(), d.xquat[bid].copy())
+        if self.target_world is not None:
+            poses["target"] = (self.target_world.copy(), np.array([1.0, 0.0, 0.0, 0.0]))
+        return poses
+
+    def log_state(self) -> None:
+        """``/tf`` and ``/joint_states`` of the current state."""
+        d, t = self.data, float(self.data.time)
+        self.logger.log_transforms(t, self._poses())
+        efforts = np.concatenate([d.actuator_force[self.robot.arm_actuator_ids],
+                                  np.zeros(len(self.task.robot.gripper_joints))])
+        self.logger.log_joint_states(t, self._joint_names, d.qpos[self._joint_qadr], d.qvel[self._joint_vadr], efforts)
+
+    def _hook(self, data: mujoco.MjData) -> bool:
+        """Called after every control step: checks, logging, time limit."""
+        q = data.qpos[self.robot.arm_qpos_adr]
+        if not np.all(np.isfinite(data.qpos)):
+            self.stats.nan = True
+        over = float(np.max(np.maximum(self.robot.arm_q_min_rad - q, q - self.robot.arm_q_max_rad)))
+        self.stats.joint_limit_violation_rad = max(self.stats.joint_limit_violation_rad, over)
+        t = float(data.time)
+        closed = bool(data.ctrl[self.robot.gripper_actuator_ids[0]] < 0.5 * self.robot.open_ctrl[0])
+        if closed != self._gripper_closed:
+            self._gripper_closed = closed
+            self._last_gripper_change_t = t
+        if self.logger is not None:
+            if self.logger.due_state(t):
+                self.log_state()
+            if self.logger.due_image(t):
+                self.logger.log_camera_frame(t, self.camera.name, data, self.renderer)
+                if self.config.demo_frame_rate_hz is not None:
+                    self._log_label(t)
+        if t > self.task.time_limit_s:
+            raise EpisodeTimeout(f"timeout: time limit {self.task.time_limit_s:.0f} s of simulated time reached")
+        return True
+
+    def observe(self, need_segmentation: bool, held_object: str | None = None,
+                placed_objects: tuple[str, ...] = ()) -> tuple[Observation, dict[str, float]]:
+        """Render the perception frame; the robot's own grasp record rides along (see Observation)."""
+        t0 = time.perf_counter()
+        rgb = self.renderer.rgb(self.data)
+        depth = self.renderer.depth_m(self.data)
+        t1 = time.perf_counter()
+        seg = self.renderer.segmentation_body(self.data) if need_segmentation else None
+        obs = Observation(rgb=rgb, depth_m=depth, time_s=float(self.data.time), segmentation_body=seg,
+                          held_object=held_object, placed_objects=placed_objects)
+        return obs, {"render": t1 - t0}
+
+    def _log_decision(self, obs: Observation, decision: Decision, targets: Any) -> None:
+        if self.logger is None:
+            return
+        from hsim.log.writer import draw_overlay
+
+        t = obs.time_s
+        names = list(self.task.keypoint_names)
+        self.logger.log_image(t, self.camera.name, obs.rgb)
+        self.logger.log_depth(t, self.camera.name, obs.depth_m)
+        chosen = [] if decision.subtask is None else list(self.task.subtasks[decision.subtask].keypoints)
+        idx = [names.index(k) for k in chosen]
+        self.logger.log_decision(t, DecisionMessage(
+            sub_task=decision.subtask_name,
+            sub_task_index=decision.subtask,
+            camera=self.camera.name,
+            labels=chosen,
+            pixels_uv=decision.keypoints_uv[idx].tolist() if idx else [],
+            all_pixels_uv={n: decision.keypoints_uv[i].tolist() for i, n in enumerate(names)},
+            confidence=float(decision.confidence),
+            class_probs=None if decision.class_probs is None else decision.class_probs.tolist(),
+            target_world_m={n: targets[n].tolist() for n in targets.names},
+        ))
+        overlay = draw_overlay(obs.rgb, decision.keypoints_uv[idx] if idx else np.zeros((0, 2)), chosen,
+                               heatmap=decision.heatmap)
+        self.logger.log_overlay(t, self.camera.name, overlay)
+
+    def _log_label(self, t: float) -> None:
+        """Ground truth for a demonstration frame (same timestamp as its image)."""
+        kp = keypoints_world(self.model, self.data, self.task)
+        uv, z = self.camera.project(kp)
+        seg = self.renderer.segmentation_body(self.data)
+        windows = np.array([k.visibility_window_px for k in self.task.keypoints])
+        visible = keypoint_visibility(uv, z, keypoint_body_ids(self.model, self.task), seg, windows)
+        self.logger.log_label(t, LabelMessage(
+            camera=self.camera.name, keypoint_names=list(self.task.keypoint_names),
+            keypoints_world_m=kp.tolist(), visible=visible.tolist(), gripper_closed=self._gripper_closed))
+
+    def event(self, kind: str | EventKind, t_s: float | None = None, **fields: Any) -> None:
+        """Log an ``/hsim/event`` (now, or at ``t_s``)."""
+        if self.logger is not None:
+            t = float(self.data.time) if t_s is None else t_s
+            self.logger.log_event(t, EventMessage(kind=EventKind(kind), **fields))
+
+    def _expert_boundary(self, t: float) -> None:
+        """The expert finished a sub-task at ``t`` (a grasp that held, a release on the peg)."""
+        self._expert_phase += 1
+        self.event(EventKind.EXPERT_PHASE, t, phase=self._expert_phase)
+
+    def run_primitive(self, name: str, call: Callable[[], PrimitiveResult], target: np.ndarray | None) -> PrimitiveResult:
+        """Run one primitive call, with its events and figures."""
+        self.target_world = None if target is None else np.asarray(target, dtype=float)
+        self.event(EventKind.PRIMITIVE_START, primitive=name,
+                   target_world_m=None if target is None else np.asarray(target).tolist())
+        res = call()
+        self.stats.add(res)
+        self.event(EventKind.PRIMITIVE_END, primitive=name, success=res.success, reason=res.failure,
+                   sim_s=res.sim_s, wall_s=res.wall_s)
+        return res
+
+    def park(self) -> PrimitiveResult:
+        """Back to the initial posture (the camera's view is clear of the arm there)."""
+        q = np.array(self.task.robot.init_qpos)
+        return self.run_primitive("park", lambda: self.primitives.move_to_joints(self.data, q, hook=self._hook), None)
+
+    # -- the loop ------------------------------------------------------------------
+    def run(self, policy: PerceptionPolicy) -> Failure | None:
+        """Run the loop to the end; returns why it failed, or None on success."""
+        task, config = self.task, self.config
+        grasps: dict[str, GraspRecord] = {}  # the robot's own record: what its last good grasp holds
+        placed: list[str] = []  # objects whose action left them placed
+        retries = 0
+        looks = 0
+        failure: Failure | None = None
+        open_res = self.run_primitive(
+            "open_gripper",
+            lambda: self.primitives.move_to_joints(self.data, np.array(task.robot.init_qpos), self.robot.open_ctrl,
+                                                   hook=self._hook), None)
+        if not open_res.success:
+            return Failure(FailureKind.CONTROL_FAILED, str(open_res.failure))
+        need_seg = bool(getattr(policy, "needs_segmentation", False))
+        while True:
+            holding = next(iter(grasps), None)
+            obs, latency = self.observe(need_seg, holding, tuple(placed))
+            t0 = time.perf_counter()
+            decision = policy.decide(obs)
+            if config.gate_by_grasp:
+                decision = gate_decision(decision, task, obs.held_object)
+            if config.follow_task_order:
+                decision = order_decision(decision, task, obs.held_object, obs.placed_objects)
+            latency["infer"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            targets = back_project_keypoints(decision, task, self.camera, obs.depth_m)
+            latency["back_project"] = time.perf_counter() - t0
+            self.stats.decisions += 1
+            self._log_decision(obs, decision, targets)
+            self.last_check = check_decision(self.model, self.data, task, self.camera, decision)
+            self.stats.decision_checks.append(self.last_check)
+            if decision.done:
+                break
+            if decision.confidence < config.min_confidence or not targets.all_valid:
+                looks += 1
+                why = ("low confidence" if decision.confidence < config.min_confidence
+                       else "no valid depth at " + ", ".join(n for n, v in zip(targets.names, targets.valid) if not v))
+                self.event(EventKind.LOOK_AGAIN, reason=why, confidence=float(decision.confidence))
+                if looks >= config.max_looks:
+                    failure = Failure(FailureKind.UNSURE_PERCEPTION,
+                                      f"perception: {why} for {looks} looks in a row ({decision.subtask_name})")
+                    break
+                self.park()
+                continue
+            looks = 0
+            st = task.subtasks[decision.subtask]
+            act = action(st.primitive)
+            state = record_states(task, holding)[st.object]
+            if not act.ready(state, holding):
+                failure = Failure(FailureKind.CLASS_WRONG, f"perception class wrong: {st.name} chosen while "
+                                                           f"{act.not_ready_reason(st.object, holding)}")
+                break
+            ctx = ActionContext(
+                data=self.data, primitives=self.primitives, hook=self._hook, task=task, subtask=st,
+                obj=task.object(st.object), object_body_id=self.scene.body_id(task.object(st.object).body),
+                targets=targets, grasp=grasps.get(st.object),
+                back_project=lambda names: back_project_keypoints(decision, task, self.camera, obs.depth_m, names),
+                run_primitive=self.run_primitive, event=self.event)
+            t_ik = time.perf_counter()
+            out = act.run(ctx)
+            res = out.result
+            latency["ik"] = res.ik[0].wall_s if res is not None and res.ik else time.perf_counter() - t_ik
+            self.stats.decision_latency_s.append(latency)
+            if act.requires is ObjectState.HELD:
+                grasps.pop(st.object, None)  # the action used the grasp up, whatever its result
+            if out.success:
+                if act.leaves is ObjectState.HELD:
+                    grasps[st.object] = out.grasp
+                elif act.leaves is ObjectState.PLACED:
+                    placed.append(st.object)
+                self._expert_boundary(self._last_gripper_change_t)
+                if act.park_after:
+                    park = self.park()
+                    if not park.success:
+                        failure = Failure(FailureKind.PARK_FAILED, f"park failed: {park.failure}")
+                        break
+                continue
+            if out.retry:
+                retries += 1
+                if retries > config.max_grasp_failures:
+                    failure = Failure(out.failure.kind, f"{out.failure.detail} ({retries} attempts)")
+                    break
+                self.park()
+                continue
+            failure = out.failure
+            break
+        if self.judge():
+            return None
+        if failure is None:
+            failure = unmet_at_end(self.model, self.data, task)
+        return diagnose(failure, self.last_check, task)
+
+    # -- judging -------------------------------------------------------------------
+    def judge(self) -> bool:
+        """The task's success rule on the current state."""
+        return task_success(self.model, self.data, self.task)
+
+
+def run_episode(config: RunConfig, seed: int, resources: Resources | None = None,
+                policy_for: Callable[[Episode], PerceptionPolicy] | None = None) -> dict[str, Any]:
+    """Run one episode; returns its summary.json entry.
+
+    Args:
+        resources: the process's shared resources (made and closed here if None).
+        policy_for: the policy for the episode (default: the resources' loaded policy).
+    """
+    with ExitStack() as stack:
+        if resources is None:
+            resources = stack.enter_context(Resources(config))
+        wall0 = time.perf_counter()
+        ep = Episode(config, resources, seed)
+        mcap_path = config.out_dir / f"episode_{seed}.mcap"
+        policy = policy_for(ep) if policy_for else resources.policy.for_episode(ep)
+        checkpoint = getattr(policy, "checkpoint_path", None)
+        if config.log:
+            from hsim.log.writer import EpisodeLogger, LogRates
+
+            open_logger = resources.log_writer().open if uses_log_process(config) else EpisodeLogger
+            ep.logger = stack.enter_context(open_logger(
+                config.out_dir, seed, scene=str(config.scene), perception=config.perception,
+                checkpoint=None if checkpoint is None else str(checkpoint),
+                rates=LogRates(image_rate_hz=config.image_rate_hz, state_rate_hz=config.state_rate_hz)))
+            ep.logger.log_calibration(0.0, ep.camera.name, ep.camera.K, ep.camera.width_px, ep.camera.height_px,
+                                      ep.camera.T_world_cam)
+        try:
+            failure = ep.run(policy)
+        except EpisodeTimeout as exc:
+            failure = None if ep.judge() else Failure(FailureKind.TIMEOUT, str(exc))
+        if ep.stats.nan:
+            failure = Failure(FailureKind.SIMULATION_NAN, "simulation produced NaN")
+        stats = ep.stats.as_dict()
+        entry = {
+            "seed": seed,
+            "success": failure is None,
+            "wall_s": round(time.perf_counter() - wall0, 3),
+            "sim_s": round(float(ep.data.time), 3),
+            "mcap": str(mcap_path) if config.log else None,
+            "failure": None if failure is None else failure.detail,
+            "failure_kind": None if failure is None else failure.kind.value,
+            "stats": stats,
+        }
+        if ep.logger is not None:
+            ep.log_state()  # the final state, unconditionally
+            ep.logger.close(Outcome(success=failure is None, failure=failure, stats=stats))
+    return entry

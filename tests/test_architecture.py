@@ -1,0 +1,231 @@
+"""The architecture's promises: outcomes as before, messages that match their schemas, names only in the
+task data, one table of verbs."""
+
+from __future__ import annotations
+
+import ast
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hsim.failures import FailureKind
+from hsim.loop import RunConfig, run_episodes
+
+from .conftest import NUT_SCENE, REPO
+
+GOLDEN = REPO / "tests" / "data" / "golden_outcomes.json"
+CODE_DIRS = ("hsim", "controllers", "perception")
+
+
+# -- a refactor changes no outcome ------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["oracle", "seanet"])
+def test_first_golden_seeds_reproduce_exactly(tmp_path, name) -> None:
+    """Per-seed success, failure kind and simulated time equal main's before the refactor
+    (`python benchmarks/golden_outcomes.py` checks all 200 seeds)."""
+    golden = json.loads(GOLDEN.read_text())["runs"][name]
+    seeds = sorted(int(s) for s in golden["episodes"])[:5]
+    config = RunConfig(scene=NUT_SCENE, perception=golden["perception"], episodes=len(seeds), seed=seeds[0],
+                       checkpoint=None if golden["checkpoint"] is None else REPO / golden["checkpoint"],
+                       out_dir=tmp_path, log=False, workers=2)
+    summary = run_episodes(config, progress=False)
+    got = {str(e["seed"]): {"success": e["success"], "failure_kind": e["failure_kind"], "sim_s": e["sim_s"]}
+           for e in summary["episodes_list"]}
+    assert got == {str(s): golden["episodes"][str(s)] for s in seeds}
+    assert summary["failures_by_kind"] == {k: v for k, v in _count(got).items()}
+
+
+def _count(episodes: dict) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for e in episodes.values():
+        if e["failure_kind"]:
+            out[e["failure_kind"]] = out.get(e["failure_kind"], 0) + 1
+    return out
+
+
+def test_golden_failure_kinds_are_known_identifiers() -> None:
+    kinds = {FailureKind(e["failure_kind"]) for run in json.loads(GOLDEN.read_text())["runs"].values()
+             for e in run["episodes"].values() if e["failure_kind"]}
+    assert kinds <= set(FailureKind)
+
+
+# -- every logged message validates against its generated schema --------------------------
+
+
+@pytest.fixture(scope="module")
+def demo_episode(tmp_path_factory) -> Path:
+    """A real demonstration episode (it logs every topic, /hsim/label included)."""
+    from hsim.demos.collect import CollectConfig, collect_demos
+
+    out = tmp_path_factory.mktemp("demo")
+    summary = collect_demos(CollectConfig(NUT_SCENE, episodes=1, seed=7, out_dir=out, frame_rate_hz=2.0),
+                            progress=False)
+    return Path(summary["episodes_list"][0]["mcap"])
+
+
+@pytest.mark.slow
+def test_every_message_of_a_real_episode_validates_against_its_schema(demo_episode) -> None:
+    from jsonschema import Draft202012Validator
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    from hsim.log.messages import MESSAGE_OF_TOPIC
+    from hsim.schema import json_schema
+
+    factory = DecoderFactory()
+    seen: dict[str, int] = {}
+    validators: dict[int, Draft202012Validator] = {}
+    with open(demo_episode, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            seen[channel.topic] = seen.get(channel.topic, 0) + 1
+            if channel.message_encoding == "protobuf":
+                assert schema.name.startswith("foxglove."), schema.name
+                factory.decoder_for("protobuf", schema)(message.data)  # decodes with Foxglove's schema
+                continue
+            assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+            logged = json.loads(schema.data)
+            assert logged == json_schema(MESSAGE_OF_TOPIC[channel.topic])  # the schema is the dataclass's
+            v = validators.setdefault(schema.id, Draft202012Validator(logged))
+            errors = list(v.iter_errors(json.loads(message.data)))
+            assert not errors, (channel.topic, errors[0].message)
+    assert set(MESSAGE_OF_TOPIC) <= set(seen), sorted(seen)
+    assert {"/tf", "/joint_states"} <= set(seen) and any(t.endswith("/calibration") for t in seen)
+
+
+@pytest.mark.slow
+def test_reader_returns_the_message_dataclasses(demo_episode) -> None:
+    from hsim.log.messages import DecisionMessage, EpisodeMessage, EventMessage, LabelMessage
+    from hsim.log.reader import read_episode
+
+    log = read_episode(demo_episode, decode_images=False)
+    assert log.decisions and all(isinstance(r.message, DecisionMessage) for r in log.decisions)
+    assert log.events and all(isinstance(r.message, EventMessage) for r in log.events)
+    assert log.labels and all(isinstance(r.message, LabelMessage) for r in log.labels)
+    assert isinstance(log.outcome, EpisodeMessage) and log.outcome.success and log.outcome.failure_kind is None
+
+
+def test_schema_rejects_a_message_that_drifted() -> None:
+    """The generated schema is strict about types: a decision whose target is a bare triple (the old drift) fails."""
+    from jsonschema import Draft202012Validator
+
+    from hsim.log.messages import DecisionMessage
+    from hsim.schema import json_schema, to_jsonable
+
+    good = DecisionMessage(sub_task="pick", sub_task_index=0, camera="c", labels=["a"], pixels_uv=[[1.0, None]],
+                           all_pixels_uv={"a": [1.0, None]}, confidence=1.0, class_probs=None,
+                           target_world_m={"a": [0.1, 0.2, 0.3]})
+    v = Draft202012Validator(json_schema(DecisionMessage))
+    assert not list(v.iter_errors(to_jsonable(good)))
+    bad = dict(to_jsonable(good), target_world_m=[0.1, 0.2, 0.3])
+    assert list(v.iter_errors(bad))
+    assert list(v.iter_errors({k: x for k, x in to_jsonable(good).items() if k != "sub_task"}))
+
+
+# -- robosuite's names and the success constants live in the task data ------------------------
+
+
+def _task_names() -> set[str]:
+    """Every MJCF name the nut assembly task data holds (robosuite's: with a capital, digit or underscore)."""
+    raw = json.loads((REPO / "scenes" / "nut_assembly.task.json").read_text())
+    names: set[str] = set()
+
+    def walk(x: object) -> None:
+        if isinstance(x, dict):
+            for v in x.values():
+                walk(v)
+        elif isinstance(x, list):
+            for v in x:
+                walk(v)
+        elif isinstance(x, str) and " " not in x and re.search(r"[A-Z0-9_]", x):
+            names.add(x)
+
+    walk({k: v for k, v in raw.items() if k not in ("name", "description")})
+    names.discard(raw["success"]["rule"])  # the rule's name is its module's, not robosuite's
+    return names
+
+
+def _code_strings(path: Path) -> list[tuple[int, str]]:
+    """(line, text) of every string constant in a module that is not a docstring."""
+    tree = ast.parse(path.read_text())
+    docstrings = {id(n.body[0].value) for n in ast.walk(tree)
+                  if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+                  and n.body and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
+    return [(n.lineno, n.value) for n in ast.walk(tree)
+            if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docstrings]
+
+
+def _modules() -> list[Path]:
+    return sorted(p for d in CODE_DIRS for p in (REPO / d).rglob("*.py"))
+
+
+def test_robosuite_names_appear_only_in_the_task_data() -> None:
+    names = _task_names()
+    assert {"SquareNut_main", "peg1", "robot0_joint1", "gripper0_right_grip_site", "hsim_perception"} <= names
+    pattern = re.compile(r"(?<![A-Za-z0-9_])(" + "|".join(map(re.escape, sorted(names, key=len, reverse=True)))
+                         + r")(?![A-Za-z0-9_])")
+    found = [f"{p.relative_to(REPO)}:{line}: {m.group(1)}" for p in _modules() for line, text in _code_strings(p)
+             for m in [pattern.search(text)] if m]
+    assert not found, found
+
+
+def test_success_constants_are_read_only_by_their_rule() -> None:
+    from hsim.rules.objects_on_targets import ObjectsOnTargets
+
+    constants = {"xy_tolerance_m", "max_height_above_table_m", "reach_scale_per_m", "max_reach_reward"}
+    assert constants <= set(ObjectsOnTargets.__dataclass_fields__)
+    rule_module = REPO / "hsim" / "rules" / "objects_on_targets.py"
+    found = [f"{p.relative_to(REPO)}:{n.lineno}: {n.attr}" for p in _modules() if p != rule_module
+             for n in ast.walk(ast.parse(p.read_text())) if isinstance(n, ast.Attribute) and n.attr in constants]
+    assert not found, found
+    values = {float(v) for k, v in json.loads((REPO / "scenes" / "nut_assembly.task.json").read_text())["success"].items()
+              if k in constants}
+    loop_like = [p for d in ("loop", "log", "policies", "cli", "actions") for p in (REPO / "hsim" / d).rglob("*.py")]
+    literals = [f"{p.relative_to(REPO)}:{n.lineno}: {n.value}" for p in loop_like for n in ast.walk(ast.parse(p.read_text()))
+                if isinstance(n, ast.Constant) and isinstance(n.value, float) and n.value in values - {10.0}]
+    assert not literals, literals
+
+
+# -- one static table of verbs ------------------------------------------------------------------
+
+
+def test_help_lists_every_verb_of_the_table() -> None:
+    from hsim.cli import VERBS
+
+    proc = subprocess.run([sys.executable, "-m", "hsim", "--help"], capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 0
+    for verb, module in VERBS.items():
+        assert re.search(rf"^\s+{verb}\b", proc.stdout, re.M), verb
+        assert module.HELP.split()[0] in proc.stdout
+    assert set(VERBS) == {p.stem for p in (REPO / "hsim" / "cli").glob("*.py")} - {"__init__", "args"}
+
+
+def test_a_verb_that_fails_to_import_is_an_error() -> None:
+    """A broken verb module stops the CLI with its ImportError: it is never silently left out."""
+    script = "import sys; sys.modules['hsim.cli.train'] = None\nfrom hsim.cli import main\n"
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode != 0 and "hsim.cli.train" in proc.stderr
+
+
+def test_flags_are_derived_from_the_config() -> None:
+    """Every RunConfig field a user may set is a flag of `hsim run`, with the config's default and docs."""
+    import argparse
+    import dataclasses
+
+    from hsim.cli import run as run_verb
+    from hsim.cli.args import config_from_args
+
+    parser = argparse.ArgumentParser()
+    run_verb.add_parser(parser.add_subparsers())
+    args = parser.parse_args(["run", str(NUT_SCENE)])
+    assert config_from_args(RunConfig, args) == RunConfig(scene=NUT_SCENE)
+    args = parser.parse_args(["run", str(NUT_SCENE), "--episodes", "3", "--no-gate", "--log-inline", "--out", "x"])
+    c = config_from_args(RunConfig, args)
+    assert (c.episodes, c.gate_by_grasp, c.log_process, c.out_dir) == (3, False, False, Path("x"))
+    cli_fields = {f.name for f in dataclasses.fields(RunConfig) if f.metadata.get("cli", True)}
+    assert cli_fields == {k.removeprefix("cfg_") for k in vars(args) if k.startswith("cfg_")}
