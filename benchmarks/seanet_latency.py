@@ -38,7 +38,7 @@ def main() -> int:
     from hsim.errors import HsimError
     from hsim.render import CameraRenderer
     from hsim.loop import Resources, RunConfig
-    from hsim.loop.targets import back_project_keypoints
+    from hsim.targets import back_project_keypoints
     from hsim.policies import load_policy
     from perception.policy import Observation
 

@@ -30,7 +30,7 @@ import numpy as np
 from hsim.errors import HsimError, McapReadError, OutputError
 from hsim.log.messages import EventKind
 from hsim.log.reader import EpisodeLog, ImageRecord, read_episode, truncation_message
-from hsim.rules.base import WorldPoints
+from hsim.success.base import WorldPoints
 from hsim.schema import to_jsonable
 
 @dataclass(frozen=True)

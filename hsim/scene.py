@@ -19,6 +19,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from hsim.actions import check_task
 from hsim.errors import CameraNotFound, InvalidTask, MalformedScene, SceneNotFound
 from hsim.task import Task, load_task, task_path_for
 from perception.camera import CameraModel, T_world_cam_from_mujoco, intrinsics_from_fovy
@@ -217,5 +218,6 @@ def load(path: str | Path, task_path: str | Path | None = None) -> Scene:
         raise SceneNotFound(f"scene file {path} does not exist (try scenes/nut_assembly.xml)")
     model = _compile(path)
     task = load_task(task_path if task_path is not None else task_path_for(path))
+    check_task(task)
     _check_names(model, task, path)
     return Scene(path=path, model=model, task=task)

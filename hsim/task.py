@@ -5,7 +5,7 @@ actuators, the perception camera, the objects and their randomised placement
 (robosuite's ranges), the keypoints perception predicts, the ordered sub-tasks
 and the success rule. Nothing in the loop is specific to one task: a second
 scene only needs a second task file (plus, where it needs a new motion or a new
-success rule, one module in :mod:`hsim.actions` or :mod:`hsim.rules`).
+success rule, one module in :mod:`hsim.actions` or :mod:`hsim.success`).
 
 The robot block is :class:`controllers.RobotConfig`'s fields: the one
 description of the robot, which the controllers bind to the model.
@@ -19,9 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from hsim.actions import ACTIONS
 from hsim.errors import InvalidTask, SceneNotFound
-from hsim.rules import SuccessRule, success_rule_from_dict
+from hsim.success import SuccessRule, success_rule_from_dict
 
 if TYPE_CHECKING:
     from controllers import RobotConfig
@@ -105,12 +104,8 @@ class SubtaskSpec:
     keypoints: tuple[str, ...]
 
     def __post_init__(self) -> None:
-        if self.primitive not in ACTIONS:
-            raise InvalidTask(f"sub-task {self.name!r}: primitive {self.primitive!r} is not one of {sorted(ACTIONS)}")
-        need = ACTIONS[self.primitive].keypoints
-        if len(self.keypoints) != need:
-            raise InvalidTask(f"sub-task {self.name!r}: primitive {self.primitive!r} takes {need} keypoints, "
-                              f"got {len(self.keypoints)}")
+        if not self.keypoints:
+            raise InvalidTask(f"sub-task {self.name!r}: names no keypoints")
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from hsim.rules.base import ObjectState, WorldPoints
+from hsim.actions.base import ObjectState
+from hsim.success.base import WorldPoints
 from hsim.task import KeypointSpec, Task
 
 HELD_MIN_LIFT_M = 0.02  # an object this far above its resting height, next to the gripper, is held

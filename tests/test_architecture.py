@@ -175,11 +175,11 @@ def test_robosuite_names_appear_only_in_the_task_data() -> None:
 
 
 def test_success_constants_are_read_only_by_their_rule() -> None:
-    from hsim.rules.objects_on_targets import ObjectsOnTargets
+    from hsim.success.objects_on_targets import ObjectsOnTargets
 
     constants = {"xy_tolerance_m", "max_height_above_table_m", "reach_scale_per_m", "max_reach_reward"}
     assert constants <= set(ObjectsOnTargets.__dataclass_fields__)
-    rule_module = REPO / "hsim" / "rules" / "objects_on_targets.py"
+    rule_module = REPO / "hsim" / "success" / "objects_on_targets.py"
     found = [f"{p.relative_to(REPO)}:{n.lineno}: {n.attr}" for p in _modules() if p != rule_module
              for n in ast.walk(ast.parse(p.read_text())) if isinstance(n, ast.Attribute) and n.attr in constants]
     assert not found, found

@@ -15,7 +15,7 @@ from hsim.errors import CameraNotFound, InvalidTask, MalformedScene, SceneNotFou
 from hsim.truth import keypoint_body_ids, keypoint_visibility, keypoints_world
 from hsim.render import CameraRenderer
 from hsim.scene import load
-from hsim.rules import WorldPoints
+from hsim.success import WorldPoints
 from perception.camera import sample_depth
 
 from .conftest import NUT_SCENE

@@ -14,7 +14,7 @@ from hsim.failures import FailureKind
 from hsim.loop import Resources, RunConfig, run_episode
 from hsim.policies import load_policy
 from hsim.policies.checkpoints import task_meta
-from hsim.rules.order import next_subtask, record_states
+from hsim.order import next_subtask, record_states
 from hsim.scene import load
 from perception.keypoint_data import KeypointDataset
 from perception.task_training import TaskTrainConfig, build_task_model, role_metrics, role_targets, train_on_task

@@ -6,16 +6,34 @@ data names an entry. A new motion is one new module here and one row.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from hsim.actions.base import Action, ActionContext, ActionOutcome
 from hsim.actions.pick import Pick
 from hsim.actions.place import Place
+from hsim.errors import InvalidTask
+
+if TYPE_CHECKING:
+    from hsim.task import Task
 
 ACTIONS: dict[str, Action] = {a.name: a for a in (Pick(), Place())}
 
 
 def action(name: str) -> Action:
-    """The action a sub-task's ``primitive`` names (KeyError for an unknown one; the task check refuses those)."""
+    """The action a sub-task's ``primitive`` names (KeyError for an unknown one; :func:`check_task` refuses those)."""
     return ACTIONS[name]
 
 
-__all__ = ["ACTIONS", "Action", "ActionContext", "ActionOutcome", "action"]
+def check_task(task: Task) -> None:
+    """Every sub-task names a known primitive with as many keypoints as it takes (InvalidTask otherwise)."""
+    for st in task.subtasks:
+        if st.primitive not in ACTIONS:
+            raise InvalidTask(f"{task.source}: sub-task {st.name!r}: primitive {st.primitive!r} is not one of "
+                              f"{sorted(ACTIONS)}")
+        need = ACTIONS[st.primitive].keypoints
+        if len(st.keypoints) != need:
+            raise InvalidTask(f"{task.source}: sub-task {st.name!r}: primitive {st.primitive!r} takes {need} "
+                              f"keypoints, got {len(st.keypoints)}")
+
+
+__all__ = ["ACTIONS", "Action", "ActionContext", "ActionOutcome", "action", "check_task"]

@@ -3,8 +3,8 @@
 An :class:`Action` turns a sub-task's back-projected keypoints into calls of
 :class:`controllers.MotionPrimitives` and reports an :class:`ActionOutcome`.
 Each action declares, as data, what it needs (its object's
-:class:`~hsim.rules.base.ObjectState`, an empty hand or not) and what it leaves
-behind; :mod:`hsim.rules.order` reads only that to know which sub-task is
+:class:`ObjectState`, an empty hand or not) and what it leaves
+behind; :mod:`hsim.order` reads only that to know which sub-task is
 ready. The loop never branches on a primitive's name.
 """
 
@@ -12,19 +12,27 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from enum import Enum
 from typing import TYPE_CHECKING, ClassVar, Protocol
 
 import numpy as np
 
 from hsim.failures import Failure
-from hsim.rules.base import ObjectState
 
 if TYPE_CHECKING:
     import mujoco
 
     from controllers import GraspRecord, MotionPrimitives, PrimitiveResult
-    from hsim.loop.targets import Targets3D
+    from hsim.targets import Targets3D
     from hsim.task import ObjectSpec, SubtaskSpec, Task
+
+
+class ObjectState(str, Enum):
+    """Where a task object stands in the task: the state its sub-tasks' primitives require and leave."""
+
+    FREE = "free"
+    HELD = "held"
+    PLACED = "placed"
 
 
 @dataclass

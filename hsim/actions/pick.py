@@ -11,7 +11,7 @@ from typing import ClassVar
 
 from hsim.actions.base import ActionBase, ActionContext, ActionOutcome
 from hsim.failures import Failure, FailureKind
-from hsim.rules.base import ObjectState
+from hsim.actions.base import ObjectState
 
 GRASP_FAILED = "GraspFailed"  # controllers' exception class name for a missed grasp
 

@@ -9,7 +9,7 @@ from typing import ClassVar
 
 from hsim.actions.base import ActionBase, ActionContext, ActionOutcome
 from hsim.failures import Failure, FailureKind
-from hsim.rules.base import ObjectState
+from hsim.actions.base import ObjectState
 
 
 class Place(ActionBase):

@@ -6,8 +6,8 @@
 - :func:`order_decision` (``RunConfig.follow_task_order``): the sub-task from
   the task's order, the policy's keypoint pixels kept.
 
-Both read :mod:`hsim.rules.order` on the robot's own record
-(:func:`~hsim.rules.order.record_states`), never the simulator.
+Both read :mod:`hsim.order` on the robot's own record
+(:func:`~hsim.order.record_states`), never the simulator.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from hsim.rules.order import next_subtask, possible_classes, record_states
+from hsim.order import next_subtask, possible_classes, record_states
 from hsim.task import Task
 from perception.policy import DONE, Decision
 

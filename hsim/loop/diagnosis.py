@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from hsim.failures import Failure, FailureKind
-from hsim.rules.order import next_subtask
+from hsim.order import next_subtask
 from hsim.task import Task
 from hsim.truth import keypoints_world, object_states, world_points
 from perception.camera import CameraModel

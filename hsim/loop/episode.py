@@ -43,11 +43,11 @@ from hsim.loop.config import RunConfig
 from hsim.loop.decisions import gate_decision, order_decision
 from hsim.loop.diagnosis import DecisionCheck, check_decision, diagnose, unmet_at_end
 from hsim.loop.stats import EpisodeStats
-from hsim.loop.targets import back_project_keypoints
+from hsim.targets import back_project_keypoints
 from hsim.policies.registry import LoadedPolicy, load_policy
 from hsim.render import CameraRenderer
-from hsim.rules.base import ObjectState
-from hsim.rules.order import record_states
+from hsim.actions.base import ObjectState
+from hsim.order import record_states
 from hsim.scene import Scene, load
 from hsim.truth import keypoint_body_ids, keypoint_visibility, keypoints_world, task_success
 from perception.policy import Decision, Observation, PerceptionPolicy

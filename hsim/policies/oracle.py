@@ -2,7 +2,7 @@
 
 It projects the simulator's keypoints through the *calibrated* camera model,
 keeps only those the rendered segmentation shows, and picks the sub-task
-with the task's order rule (:mod:`hsim.rules.order`) on the simulator's
+with the task's order rule (:mod:`hsim.order`) on the simulator's
 object states. Its decisions are pixels, which the loop back-projects with
 the rendered depth exactly as it does SEA Net's, so the oracle separates
 perception errors from control errors without bypassing the camera.
@@ -15,7 +15,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from hsim.rules.order import next_subtask
+from hsim.order import next_subtask
 from hsim.scene import Scene
 from hsim.truth import keypoint_body_ids, keypoint_visibility, keypoints_world, object_states
 from perception.camera import CameraModel

@@ -76,7 +76,7 @@ def _seanet(model: Any, _meta: dict[str, Any], path: Path, task: Task, threads: 
 
 
 def _transporter(model: Any, _meta: dict[str, Any], path: Path, task: Task, threads: int) -> PerceptionPolicy:
-    from hsim.rules.order import next_subtask, record_states
+    from hsim.order import next_subtask, record_states
     from perception.baselines import transporter_roles
     from perception.sea_net_policy import PolicyConfig
     from perception.transporter_policy import SubtaskStep, TransporterPolicy

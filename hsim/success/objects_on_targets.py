@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from hsim.rules.base import WorldPoints, finite, require
+from hsim.success.base import WorldPoints, finite, require
 
 NAME = "robosuite_objects_on_pegs"
 

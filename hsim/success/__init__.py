@@ -1,4 +1,4 @@
-"""A task's rules, found by name: its success rule and the order of its sub-tasks.
+"""Success rules, found by name: the one table of them.
 
 ``SUCCESS_RULES`` is the one table of success rules: the ``rule`` field of a
 task's ``success`` block names an entry, and the entry parses the rest of the
@@ -11,8 +11,8 @@ from collections.abc import Mapping
 from typing import Any, Callable
 
 from hsim.errors import InvalidTask
-from hsim.rules.base import SuccessRule, WorldPoints
-from hsim.rules.objects_on_targets import ObjectsOnTargets
+from hsim.success.base import SuccessRule, WorldPoints
+from hsim.success.objects_on_targets import ObjectsOnTargets
 
 SUCCESS_RULES: dict[str, Callable[[Mapping[str, Any], str], SuccessRule]] = {
     ObjectsOnTargets.name: ObjectsOnTargets.from_dict,

@@ -5,20 +5,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from enum import Enum
 from typing import Any, Protocol
 
 import numpy as np
 
 from hsim.errors import InvalidTask
-
-
-class ObjectState(str, Enum):
-    """Where a task object stands in the task: the state its sub-tasks' primitives require and leave."""
-
-    FREE = "free"
-    HELD = "held"
-    PLACED = "placed"
 
 
 @dataclass(frozen=True)
@@ -37,7 +28,7 @@ class WorldPoints:
 
 
 class SuccessRule(Protocol):
-    """A task's success rule (one module per rule, found by name in :mod:`hsim.rules`)."""
+    """A task's success rule (one module per rule, found by name in :mod:`hsim.success`)."""
 
     name: str
 
