@@ -57,7 +57,7 @@ class TruncatedMcap(McapReadError):
 
     Attributes:
         recovered_messages: how many messages could be read up to the cut.
-        recovered: what was read (an :class:`hsim.mcap_read.EpisodeLog`), or None.
+        recovered: what was read (an :class:`hsim.log.reader.EpisodeLog`), or None.
     """
 
     def __init__(self, message: str, recovered_messages: int = 0, recovered: object | None = None) -> None:
