@@ -13,8 +13,9 @@ import importlib.util
 import math
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
@@ -23,6 +24,9 @@ from hsim.actions import check_task
 from hsim.errors import CameraNotFound, InvalidTask, MalformedScene, SceneNotFound
 from hsim.task import Task, load_task, task_path_for
 from perception.camera import CameraModel, T_world_cam_from_mujoco, intrinsics_from_fovy
+
+if TYPE_CHECKING:
+    from hsim.randomize import AppearanceSample, RandomizationSpec
 
 SETTLE_S = 0.3  # physics time the objects get to come to rest after placement
 
@@ -47,10 +51,16 @@ def load_spec(path: Path) -> mujoco.MjSpec:
     return spec
 
 
-def _compile(path: Path) -> mujoco.MjModel:
+def _compile(path: Path, randomization: RandomizationSpec | None = None) -> tuple[mujoco.MjModel, Any]:
+    """The compiled model, and the randomisation's handles when one is given (its spare elements added)."""
     spec = load_spec(path)
+    handles = None
+    if randomization is not None:
+        from hsim.randomize import prepare_spec
+
+        handles = prepare_spec(spec, randomization)
     try:
-        return spec.compile()
+        return spec.compile(), handles
     except ValueError as exc:
         raise MalformedScene(f"{path}: cannot compile: {_first_line(str(exc))}") from None
 
@@ -107,11 +117,15 @@ class Scene:
         path: the MJCF file.
         model: the compiled MuJoCo model.
         task: the task data.
+        randomization: the scene changes drawn at every episode's reset (:mod:`hsim.randomize`), or None.
+        handles: what the randomisation added to the model (spare lights, materials, clutter).
     """
 
     path: Path
     model: mujoco.MjModel
     task: Task
+    randomization: RandomizationSpec | None = None
+    handles: Any = None
 
     # -- ids -----------------------------------------------------------------
     def body_id(self, name: str) -> int:
@@ -183,6 +197,16 @@ class Scene:
                 raise InvalidTask(f"{self.task.source}: cannot place {obj.name!r} without overlap in 5000 tries")
         return placed
 
+    def reset_episode(self, data: mujoco.MjData, seed: int) -> AppearanceSample | None:
+        """An episode's reset: :meth:`reset`, with the scene's randomisation drawn from ``seed`` and applied
+        when it has one (returned, so that the log can record it)."""
+        if self.randomization is None:
+            self.reset(data, seed)
+            return None
+        from hsim.randomize import reset_randomized
+
+        return reset_randomized(replace(self, randomization=None), data, self.handles, self.randomization, seed)
+
     def reset(self, data: mujoco.MjData, seed: int) -> None:
         """Robot to its initial posture, objects to a fresh placement, settled on the table."""
         mujoco.mj_resetData(self.model, data)
@@ -205,8 +229,12 @@ class Scene:
         mujoco.mj_forward(self.model, data)
 
 
-def load(path: str | Path, task_path: str | Path | None = None) -> Scene:
+def load(path: str | Path, task_path: str | Path | None = None,
+         randomization: RandomizationSpec | None = None) -> Scene:
     """Compile a scene and read its task; check that they agree.
+
+    With ``randomization``, the model also holds what the randomisation needs at reset
+    (:func:`hsim.randomize.prepare_spec`) and :meth:`Scene.reset_episode` draws it.
 
     Raises:
         SceneNotFound: the MJCF or task file does not exist.
@@ -216,8 +244,8 @@ def load(path: str | Path, task_path: str | Path | None = None) -> Scene:
     path = Path(path)
     if not path.is_file():
         raise SceneNotFound(f"scene file {path} does not exist (try scenes/nut_assembly.xml)")
-    model = _compile(path)
+    model, handles = _compile(path, randomization)
     task = load_task(task_path if task_path is not None else task_path_for(path))
     check_task(task)
     _check_names(model, task, path)
-    return Scene(path=path, model=model, task=task)
+    return Scene(path=path, model=model, task=task, randomization=randomization, handles=handles)

@@ -19,7 +19,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from hsim.errors import InvalidTask, SceneNotFound
+from perception.heightmap import HeightmapError, HeightmapSpec
 from hsim.success import SuccessRule, success_rule_from_dict
 
 if TYPE_CHECKING:
@@ -41,11 +44,18 @@ def _range(values: Any, where: str) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class CameraSpec:
-    """Which MJCF camera perception uses, and at what resolution (pixels)."""
+    """Which MJCF camera perception uses, and at what resolution (pixels).
+
+    Attributes:
+        name: the MJCF camera.
+        width / height: its frames, pixels (multiples of 8).
+        heightmap: the world grid of a heightmap view of this camera (perception.views), or None.
+    """
 
     name: str
     width: int
     height: int
+    heightmap: HeightmapSpec | None = None
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0 or self.width % 8 or self.height % 8:
@@ -158,6 +168,11 @@ class Task:
     def keypoint_index(self, name: str) -> int:
         return self.keypoint_names.index(name)
 
+    @property
+    def keypoint_plane_z_m(self) -> np.ndarray:
+        """(K,) the plane z of each keypoint that has one (a hole's centre), NaN for the others."""
+        return np.array([np.nan if k.plane_z_m is None else k.plane_z_m for k in self.keypoints])
+
     def body_names(self) -> list[str]:
         """Every MJCF body the task refers to (checked against the scene at load)."""
         names = [self.table_body, *([self.robot.base_body] if self.robot.base_body else []), *self.robot.finger_bodies]
@@ -172,7 +187,8 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
     try:
         robot = _robot(_require(raw, "robot", where), where)
         c = _require(raw, "camera", where)
-        camera = CameraSpec(name=str(c["name"]), width=int(c["width"]), height=int(c["height"]))
+        camera = CameraSpec(name=str(c["name"]), width=int(c["width"]), height=int(c["height"]),
+                            heightmap=_heightmap(c.get("heightmap"), f"{where}: camera.heightmap"))
         objects = []
         for o in _require(raw, "objects", where):
             p = o["placement"]
@@ -223,6 +239,17 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
         raise
     except (KeyError, TypeError, ValueError) as exc:
         raise InvalidTask(f"{where}: malformed task data ({type(exc).__name__}: {exc})") from None
+
+
+def _heightmap(raw: Any, where: str) -> HeightmapSpec | None:
+    if raw is None:
+        return None
+    try:
+        return HeightmapSpec(x_range_m=tuple(raw["x_range_m"]), y_range_m=tuple(raw["y_range_m"]),
+                             cell_m=raw["cell_m"], floor_z_m=raw["floor_z_m"],
+                             max_height_m=raw.get("max_height_m", 0.3))
+    except HeightmapError as exc:
+        raise InvalidTask(f"{where}: {exc}") from None
 
 
 def _robot(raw: Any, where: str) -> RobotConfig:

@@ -65,6 +65,7 @@ class TransporterConfig:
             grasp yaw, and the place point (see
             :mod:`perception.transporter_policy`). A role is not an object, so
             the network still has to find the right object.
+        in_channels: input image channels (3: RGB; see perception.views for the others).
     """
 
     num_keypoints: int = 2
@@ -73,6 +74,7 @@ class TransporterConfig:
     target_sigma_px: float | None = None
     subpixel_radius: int | None = None
     channels: int = 1
+    in_channels: int = 3
 
     def __post_init__(self) -> None:
         if self.num_keypoints < 1:
@@ -90,7 +92,8 @@ class TransporterPickNet(nn.Module):
     def __init__(self, config: TransporterConfig = TransporterConfig()) -> None:
         super().__init__()
         self.config = config
-        self.hourglass = ResNet43Hourglass(BackboneConfig(config.channels, config.width, config.batchnorm))
+        self.hourglass = ResNet43Hourglass(BackboneConfig(config.channels, config.width, config.batchnorm),
+                                           in_channels=config.in_channels)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         return self.hourglass(images)

@@ -126,15 +126,6 @@ class HeightmapSpec:
         return int(round((x1 - x0) / self.cell_m)), int(round((y1 - y0) / self.cell_m))
 
 
-# The nut assembly task's workspace: both nuts anywhere in robosuite's placement
-# range widened by 5 cm (centres x in [-0.165, -0.06], |y| in [0.06, 0.275]) with
-# their handles (~8 cm from the centre): x >= -0.245, |y| <= 0.355; both pegs
-# (x = 0.23, y = +-0.1, ~2 cm wide, tops ~0.13 m above the table). 5 mm cells,
-# 112 x 144, both divisible by the hourglass's stride of 8.
-NUT_ASSEMBLY_SPEC = HeightmapSpec(x_range_m=(-0.26, 0.30), y_range_m=(-0.36, 0.36), cell_m=0.005,
-                                  floor_z_m=0.82, max_height_m=0.3)
-
-
 @dataclass(frozen=True)
 class Heightmap:
     """One top-down view (layout in the module docstring).

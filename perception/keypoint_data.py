@@ -1,9 +1,10 @@
 """The keypoint dataset interface every pick model in ``perception`` trains on.
 
-A sample is one RGB image, k keypoints in pixels, one class label (which
-keypoint matters now) and a per-keypoint visibility mask. Synthetic datasets
-(:mod:`perception.synthetic`) and robot demonstrations both produce it.
-No torch here: this module imports fast.
+A sample is one image (RGB, or the channels of a perception view,
+:mod:`perception.views`), k keypoints in pixels of that image, one class label
+(which keypoint matters now) and a per-keypoint visibility mask. Synthetic
+datasets (:mod:`perception.synthetic`) and robot demonstrations both produce
+it. No torch here: this module imports fast.
 """
 
 from __future__ import annotations
@@ -44,12 +45,16 @@ class KeypointDataset:
     """An in-memory keypoint dataset (arrays stacked on axis 0).
 
     Attributes:
-        images_rgb: (N, H, W, 3) uint8.
-        keypoints_uv: (N, k, 2) float32 pixels.
+        images_rgb: (N, H, W, C) uint8: RGB (C = 3), or a perception view's channels.
+        keypoints_uv: (N, k, 2) float32 pixels of those images.
         labels: (N,) int64.
         visible: (N, k) bool.
         groups: (N,) int64, e.g. the demonstration each frame comes from (-1: none).
         keypoint_names: k names, channel order.
+        keypoints_world_m: (N, k, 3) world positions of the keypoints, metres, or None (synthetic data).
+        camera_K: (N, 3, 3) intrinsics of the camera each frame was seen with, or None.
+        T_world_cam: (N, 4, 4) that camera's pose, or None; with the two above, predictions in a view's
+            pixels can be scored in the camera's pixels (perception.task_training.camera_pixel_frames).
     """
 
     images_rgb: np.ndarray
@@ -58,11 +63,14 @@ class KeypointDataset:
     visible: np.ndarray
     groups: np.ndarray
     keypoint_names: tuple[str, ...]
+    keypoints_world_m: np.ndarray | None = None
+    camera_K: np.ndarray | None = None
+    T_world_cam: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.images_rgb)
-        if self.images_rgb.ndim != 4 or self.images_rgb.shape[-1] != 3 or self.images_rgb.dtype != np.uint8:
-            raise ValueError(f"images_rgb must be (N, H, W, 3) uint8, got {self.images_rgb.shape} {self.images_rgb.dtype}")
+        if self.images_rgb.ndim != 4 or self.images_rgb.dtype != np.uint8:
+            raise ValueError(f"images_rgb must be (N, H, W, C) uint8, got {self.images_rgb.shape} {self.images_rgb.dtype}")
         k = len(self.keypoint_names)
         if self.keypoints_uv.shape != (n, k, 2):
             raise ValueError(f"keypoints_uv must be {(n, k, 2)}, got {self.keypoints_uv.shape}")
@@ -89,8 +97,23 @@ class KeypointDataset:
 
     def subset(self, indices: Sequence[int] | np.ndarray) -> "KeypointDataset":
         idx = np.asarray(indices, dtype=np.int64)
+
+        def pick(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[idx]
+
         return KeypointDataset(self.images_rgb[idx], self.keypoints_uv[idx], self.labels[idx],
-                               self.visible[idx], self.groups[idx], self.keypoint_names)
+                               self.visible[idx], self.groups[idx], self.keypoint_names,
+                               pick(self.keypoints_world_m), pick(self.camera_K), pick(self.T_world_cam))
+
+    @staticmethod
+    def concatenate(parts: Sequence["KeypointDataset"]) -> "KeypointDataset":
+        """One dataset of several with the same keypoints (optional arrays kept where every part has them)."""
+        def cat(name: str) -> np.ndarray | None:
+            arrays = [getattr(p, name) for p in parts]
+            return None if any(a is None for a in arrays) else np.concatenate(arrays)
+
+        return KeypointDataset(*(cat(n) for n in ("images_rgb", "keypoints_uv", "labels", "visible", "groups")),
+                               parts[0].keypoint_names, cat("keypoints_world_m"), cat("camera_K"), cat("T_world_cam"))
 
     @property
     def target_uv(self) -> np.ndarray:

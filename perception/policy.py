@@ -15,6 +15,8 @@ from typing import Protocol
 
 import numpy as np
 
+from perception.camera import CameraModel
+
 DONE = "done"
 
 
@@ -34,6 +36,8 @@ class Observation:
             place primitives that ended well. Neither is the simulator's object
             state; only the headless Transporter baseline reads them, to follow
             the task's order (:mod:`perception.transporter_policy`).
+        camera: the calibrated camera model of the frame (a heightmap view reprojects
+            the depth through it), or None.
     """
 
     rgb: np.ndarray
@@ -42,6 +46,7 @@ class Observation:
     segmentation_body: np.ndarray | None = None
     held_object: str | None = None
     placed_objects: tuple[str, ...] = ()
+    camera: CameraModel | None = None
 
 
 @dataclass(frozen=True)

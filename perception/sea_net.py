@@ -159,6 +159,8 @@ class SeaNetConfig:
             around a handle from a closed one (a few pixels of finger); the
             features where the keypoints are can (a linear probe on a trained
             checkpoint: 94.7% -> 95.8%).
+        in_channels: input image channels (3: RGB, the thesis; a heightmap view may give 1 or 4,
+            see perception.views).
     """
 
     num_keypoints: int = 2
@@ -172,8 +174,11 @@ class SeaNetConfig:
     head_lr_scale: float = 1.0
     head_norm: bool = False
     head_attend: bool = False
+    in_channels: int = 3
 
     def __post_init__(self) -> None:
+        if self.in_channels < 1:
+            raise ValueError(f"in_channels must be >= 1, got {self.in_channels}")
         if not self.head_lr_scale > 0:
             raise ValueError(f"head_lr_scale must be > 0, got {self.head_lr_scale}")
         if self.num_keypoints < 1:
@@ -190,14 +195,15 @@ class SeaNetConfig:
 
 
 class SeaNet(nn.Module):
-    """SEA Net. forward(images (N,3,H,W) float [0,1]) -> (logits (N,k,H,W), class_logits (N,k))."""
+    """SEA Net. forward(images (N,C,H,W) float [0,1]) -> (logits (N,k,H,W), class_logits (N,k))."""
 
     kind = "sea_net"
 
     def __init__(self, config: SeaNetConfig = SeaNetConfig()) -> None:
         super().__init__()
         self.config = config
-        self.hourglass = ResNet43Hourglass(BackboneConfig(config.num_keypoints, config.width, config.batchnorm))
+        self.hourglass = ResNet43Hourglass(BackboneConfig(config.num_keypoints, config.width, config.batchnorm),
+                                           in_channels=config.in_channels)
         c = self.hourglass.bottleneck_channels
         if config.head_attend:
             c += config.num_keypoints * self.hourglass.quarter_channels

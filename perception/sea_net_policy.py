@@ -4,7 +4,13 @@ The classification head picks the next sub-task (or done); every keypoint
 channel's image-wide softmax gives that keypoint's pixel (soft-argmax around
 the peak). The decision's confidence is the class probability; a keypoint
 channel whose peak window holds little probability mass marks its keypoint
-as unknown (NaN), so the runner looks again instead of acting on it.
+as unknown (NaN), so the loop looks again instead of acting on it.
+
+The network sees its :class:`~perception.views.ViewSpec` (the camera image, as
+in the thesis, or a calibrated heightmap); a heightmap pixel is turned into the
+camera pixel of the same world point (:func:`~perception.views.view_to_camera_uv`),
+so the decision always speaks camera pixels and the loop back-projects it with
+depth like any other.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import torch.nn.functional as F
 from perception.policy import DONE, Decision, Observation
 from perception.sea_net import SeaNet, argmax_uv
 from perception.training import _to_tensor
+from perception.views import ViewSpec, render_view, view_to_camera_uv
 
 
 @dataclass(frozen=True)
@@ -43,7 +50,10 @@ class SeaNetPolicy:
         model: the network (eval mode).
         subtask_names: the task's sub-tasks, class order (class S is done).
         subtask_keypoints: keypoint indices each sub-task uses.
-        image_hw: (H, W) the network expects (the camera's resolution).
+        image_hw: (H, W) of the camera's frames.
+        view: what the network looks at (default: the camera's RGB image).
+        keypoint_plane_z_m: (K,) world z of the plane a keypoint lies on where it has no surface
+            of its own (NaN elsewhere); a heightmap view places such keypoints on it.
     """
 
     name = "seanet"
@@ -51,7 +61,8 @@ class SeaNetPolicy:
 
     def __init__(self, model: SeaNet, subtask_names: list[str], subtask_keypoints: list[list[int]],
                  image_hw: tuple[int, int], config: PolicyConfig = PolicyConfig(),
-                 checkpoint_path: str | None = None) -> None:
+                 checkpoint_path: str | None = None, view: ViewSpec | None = None,
+                 keypoint_plane_z_m: np.ndarray | None = None) -> None:
         # channels-last lets oneDNN run the convolutions about 1.5x faster on this CPU (benchmarks/seanet_latency.py)
         self.model = model.eval().to(memory_format=torch.channels_last)
         self.subtask_names = list(subtask_names)
@@ -59,6 +70,10 @@ class SeaNetPolicy:
         self.image_hw = tuple(image_hw)
         self.config = config
         self.checkpoint_path = checkpoint_path
+        self.view = view or ViewSpec()
+        k = model.config.num_keypoints
+        self.keypoint_plane_z_m = (np.full(k, np.nan) if keypoint_plane_z_m is None
+                                   else np.asarray(keypoint_plane_z_m, dtype=np.float64))
         torch.set_num_threads(config.num_threads)
 
     @torch.no_grad()
@@ -66,7 +81,12 @@ class SeaNetPolicy:
         rgb = observation.rgb
         if rgb.shape[:2] != self.image_hw:
             raise ValueError(f"frame is {rgb.shape[:2]} but the network was trained on {self.image_hw} images")
-        logits, class_logits = self.model(_to_tensor(rgb[None], True))
+        if self.view.is_camera_rgb:
+            view = None
+            logits, class_logits = self.model(_to_tensor(rgb[None], True))
+        else:
+            view = render_view(self.view, rgb, observation.depth_m, observation.camera)
+            logits, class_logits = self.model(_to_tensor(view.image[None], True))
         n_cls = len(self.subtask_names) + 1
         probs = F.softmax(class_logits[0, :n_cls].float(), -1).numpy()
         uv, mass = argmax_uv(logits, self.model.config.subpixel_radius)
@@ -74,10 +94,14 @@ class SeaNetPolicy:
         c = int(probs.argmax())
         known = mass >= self.config.min_keypoint_mass
         uv = np.where(known[:, None], uv, np.nan)
+        if view is not None:
+            uv = view_to_camera_uv(self.view, uv, view, observation.camera, self.keypoint_plane_z_m)
         if c == len(self.subtask_names):
             return Decision(subtask=None, subtask_name=DONE, keypoints_uv=uv, keypoint_confidence=mass,
                             confidence=float(probs[c]), class_probs=probs)
         channel = self.subtask_keypoints[c][0]
-        heatmap = F.softmax(logits[0, channel].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
+        heatmap = None  # an overlay on the camera image: only a camera view's heatmap lies on it
+        if self.view.kind == "camera":
+            heatmap = F.softmax(logits[0, channel].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
         return Decision(subtask=c, subtask_name=self.subtask_names[c], keypoints_uv=uv, keypoint_confidence=mass,
                         confidence=float(probs[c]), class_probs=probs, heatmap=heatmap)

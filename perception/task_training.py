@@ -32,6 +32,7 @@ from perception.keypoint_data import KeypointDataset
 from perception.metrics import SIGMA_LENIENT_PX, SIGMA_STRICT_PX, keypoint_similarity
 from perception.sea_net import Batch, SeaNet, SeaNetConfig, argmax_uv
 from perception.training import _to_tensor
+from perception.views import ViewSpec
 
 GAMMA = 0.5
 TASK_MODELS = ("sea_net", "transporter")
@@ -42,10 +43,16 @@ class TaskTrainConfig:
     """Hyper-parameters of SEA Net training on demonstrations.
 
     Attributes:
+        view: what the network looks at: "heightmap" (a calibrated top-down reprojection of the depth,
+            perception.views) or "camera" (the camera image, as in the thesis).
+        channels: the view's input channels: "height" and/or "rgb" (heightmap), "rgb" and/or "depth" (camera).
         width: hourglass width multiplier (0.25: 16..128 filters, sized for two CPU cores).
-        epochs: most passes over the training frames.
-        patience: stop after this many epochs without a better validation score.
-        batch_size / lr: Adam settings.
+        steps: optimiser steps (a schedule in steps, whatever the number of demonstrations).
+        eval_every: validate every this many steps; the best validated weights are kept.
+        batch_size / lr: Adam settings (cosine decay over the steps).
+        augment: geometric augmentation consistent with the camera (a heightmap: any rotation about the
+            vertical and shifts, both exact; a camera image: small shifts) and photometric (rgb channels).
+        max_shift_px: largest augmentation shift, pixels of the view.
         target_sigma_px: Gaussian pixel targets (None: the thesis's one-hot).
         subpixel_radius: soft-argmax read-out window (None: integer argmax, the thesis's).
         class_weight: lambda of eq. 5.3 (1 in the thesis). Six keypoint
@@ -59,15 +66,19 @@ class TaskTrainConfig:
         model: "sea_net", or "transporter" for the closed-loop baseline (role
             channels, no class head; the class settings are then unused).
         num_threads: torch threads.
-        seed: initialisation and batch order.
+        seed: initialisation, batch order and augmentation.
         progress: tqdm bars.
     """
 
+    view: str = field(default="heightmap", metadata={"choices": ("heightmap", "camera")})
+    channels: tuple[str, ...] = ("height",)
     width: float = 0.25
-    epochs: int = 6
-    patience: int = 3
+    steps: int = 1600
+    eval_every: int = 200
     batch_size: int = 16
     lr: float = 1e-3
+    augment: bool = True
+    max_shift_px: int = 12
     target_sigma_px: float | None = 1.0
     subpixel_radius: int | None = 2
     head_norm: bool = True
@@ -80,14 +91,24 @@ class TaskTrainConfig:
     progress: bool = field(default=True, metadata={"cli": False})
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "channels", tuple(self.channels))
         if not self.width > 0:
             raise ValueError(f"width must be > 0, got {self.width}")
-        if self.epochs < 1 or self.patience < 1 or self.batch_size < 1:
-            raise ValueError(f"epochs, patience and batch_size must be >= 1, got {self.epochs}, {self.patience}, {self.batch_size}")
+        if self.steps < 1 or self.eval_every < 1 or self.batch_size < 1:
+            raise ValueError(f"steps, eval_every and batch_size must be >= 1, got {self.steps}, {self.eval_every}, "
+                             f"{self.batch_size}")
         if not self.lr > 0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.max_shift_px < 0:
+            raise ValueError(f"max_shift_px must be >= 0, got {self.max_shift_px}")
         if self.model not in TASK_MODELS:
             raise ValueError(f"model must be one of {TASK_MODELS}, got {self.model!r}")
+        if self.view not in ("heightmap", "camera"):
+            raise ValueError(f"view must be 'heightmap' or 'camera', got {self.view!r}")
+
+    @property
+    def in_channels(self) -> int:
+        return sum(3 if c == "rgb" else 1 for c in self.channels)
 
 
 @dataclass
@@ -123,11 +144,13 @@ def build_task_model(num_keypoints: int, config: TaskTrainConfig) -> torch.nn.Mo
 
         return TransporterPickNet(TransporterConfig(num_keypoints=num_keypoints, channels=TRANSPORTER_NUM_ROLES,
                                                     width=config.width, target_sigma_px=config.target_sigma_px,
-                                                    subpixel_radius=config.subpixel_radius))
+                                                    subpixel_radius=config.subpixel_radius,
+                                                    in_channels=config.in_channels))
     return SeaNet(SeaNetConfig(num_keypoints=num_keypoints, width=config.width,
                                target_sigma_px=config.target_sigma_px, subpixel_radius=config.subpixel_radius,
                                head_norm=config.head_norm, head_lr_scale=config.head_lr_scale,
-                               lam=config.class_weight, head_attend=config.head_attend))
+                               lam=config.class_weight, head_attend=config.head_attend,
+                               in_channels=config.in_channels))
 
 
 @torch.no_grad()
@@ -262,24 +285,132 @@ def task_metrics(class_probs: np.ndarray, channel_uv: np.ndarray, data: Keypoint
                        median_error_px=med, frames=int(sum(counted)))
 
 
+def camera_pixels(uv_view: np.ndarray, z_world_m: np.ndarray, data: KeypointDataset, view: ViewSpec) -> np.ndarray:
+    """View pixels (N, J, 2) -> the camera pixels of the same points (N, J, 2), frame by frame.
+
+    A heightmap pixel is the world point (x, y) of its cell at height ``z_world_m`` (N, J) (the
+    label's, so that only where the pixel points on the table is scored), projected with the camera
+    each frame was seen with. Camera views are returned as they are.
+    """
+    if view.kind == "camera":
+        return uv_view
+    if data.camera_K is None or data.T_world_cam is None:
+        raise ValueError("scoring a heightmap view in camera pixels needs the frames' cameras")
+    from perception.camera import project
+    from perception.heightmap import heightmap_uv_to_world_xy
+
+    n, j = uv_view.shape[:2]
+    xy = heightmap_uv_to_world_xy(uv_view.reshape(-1, 2), view.heightmap).reshape(n, j, 2)
+    out = np.empty((n, j, 2))
+    for i in range(n):
+        world = np.concatenate([xy[i], np.asarray(z_world_m[i], np.float64)[:, None]], 1)
+        out[i] = project(world, data.camera_K[i], data.T_world_cam[i])[0]
+    return out
+
+
+def in_camera_pixels(data: KeypointDataset, view: ViewSpec) -> KeypointDataset:
+    """The dataset with its keypoint labels in the camera's pixels (the thesis's metric frame)."""
+    if view.kind == "camera":
+        return data
+    from perception.camera import project
+
+    uv = np.stack([project(data.keypoints_world_m[i], data.camera_K[i], data.T_world_cam[i])[0]
+                   for i in range(len(data))]).astype(np.float32)
+    return KeypointDataset(data.images_rgb, uv, data.labels, data.visible, data.groups, data.keypoint_names,
+                           data.keypoints_world_m, data.camera_K, data.T_world_cam)
+
+
+def augment_batch(images: np.ndarray, kps: np.ndarray, visible: np.ndarray, rng: np.random.Generator,
+                  view: ViewSpec, max_shift_px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Augmented copies of a batch whose labels move with the pixels.
+
+    Geometric, consistent with the camera: in a heightmap any rotation about the vertical
+    (about the image centre) plus a shift, both exact; in a camera image a small integer
+    shift. Keypoints carried out of the image become invisible. Photometric, on rgb channels
+    only: brightness, contrast and per-channel gain.
+    """
+    from perception.heightmap import rigid_transform_2d, transform_uv, warp_image
+
+    images = images.copy()
+    kps = kps.astype(np.float64).copy()
+    visible = visible.copy()
+    n, h, w, _ = images.shape
+    for i in range(n):
+        shift = rng.integers(-max_shift_px, max_shift_px + 1, size=2)
+        angle = rng.uniform(0.0, 2.0 * math.pi) if view.kind == "heightmap" else 0.0
+        A = rigid_transform_2d(angle, shift, ((w - 1) / 2.0, (h - 1) / 2.0))
+        images[i] = warp_image(images[i], A, "nearest", 0.0).reshape(h, w, -1)
+        kps[i] = transform_uv(kps[i], A)
+    inside = (kps[..., 0] > -0.5) & (kps[..., 0] < w - 0.5) & (kps[..., 1] > -0.5) & (kps[..., 1] < h - 0.5)
+    visible &= inside
+    c0 = 0
+    for c in view.channels:
+        if c == "rgb":
+            x = images[..., c0:c0 + 3].astype(np.float32)
+            mean = x.mean(axis=(1, 2, 3), keepdims=True)
+            contrast = rng.uniform(0.6, 1.4, (n, 1, 1, 1))
+            gain = rng.uniform(0.5, 1.5, (n, 1, 1, 1)) * rng.uniform(0.8, 1.2, (n, 1, 1, 3))
+            images[..., c0:c0 + 3] = np.clip(((x - mean) * contrast + mean) * gain, 0, 255).astype(np.uint8)
+            c0 += 3
+        else:
+            c0 += 1
+    return images, np.where(visible[..., None], kps, 0.0).astype(np.float32), visible
+
+
 @dataclass
 class TaskTrainResult:
+    """A trained model and how it got there.
+
+    Attributes:
+        model: the kept weights (the best validated), eval mode.
+        history: one entry per validation: step, training loss, score and each set's metrics.
+        best_step: the step of the kept weights.
+        best: the kept weights' metrics on the first validation set; best_by_set: on each.
+        wall_s: training wall time, seconds.
+    """
+
     model: torch.nn.Module
     history: list[dict] = field(default_factory=list)
-    best_epoch: int = 0
+    best_step: int = 0
     best: TaskMetrics | None = None
+    best_by_set: dict[str, TaskMetrics] = field(default_factory=dict)
     wall_s: float = 0.0
-    stopped_early: bool = False
 
 
-def train_on_task(train: KeypointDataset, val: KeypointDataset, subtask_keypoints: list[list[int]],
-                  config: TaskTrainConfig = TaskTrainConfig(),
-                  subtask_roles: list[list[int]] | None = None) -> TaskTrainResult:
-    """Train with per-epoch validation and early stopping on the strict overall accuracy.
+def _evaluate(model: torch.nn.Module, data: KeypointDataset, subtask_keypoints: list[list[int]],
+              subtask_roles: list[list[int]] | None, view: ViewSpec) -> TaskMetrics:
+    """The thesis's metrics on one validation set, in the camera's pixels."""
+    cam = in_camera_pixels(data, view)
+    if subtask_roles is not None:  # headless: roles stand for the active sub-task's keypoints
+        role_uv = predict_roles(model, data.images_rgb)[0]
+        if view.kind == "heightmap":
+            kp = role_keypoints(data.labels, subtask_keypoints, subtask_roles, role_uv.shape[1])
+            z = np.take_along_axis(data.keypoints_world_m[..., 2], np.where(kp >= 0, kp, 0), 1)
+            role_uv = camera_pixels(role_uv, z, data, view)
+        return role_metrics(role_uv, cam, subtask_keypoints, subtask_roles)
+    probs, uv, _mass = predict_frames(model, data.images_rgb, len(subtask_keypoints) + 1)
+    if view.kind == "heightmap":
+        uv = camera_pixels(uv, data.keypoints_world_m[..., 2], data, view)
+    return task_metrics(probs, uv, cam, subtask_keypoints)
+
+
+def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, KeypointDataset] | None,
+                  subtask_keypoints: list[list[int]], config: TaskTrainConfig = TaskTrainConfig(),
+                  subtask_roles: list[list[int]] | None = None, view: ViewSpec | None = None) -> TaskTrainResult:
+    """Train for ``config.steps`` optimiser steps, validating every ``eval_every``; keep the best weights.
+
+    Args:
+        train: training samples in the view's pixels.
+        val: one validation set, or several by name (e.g. the scene's own appearance and drawn
+            ones); the kept weights maximise the mean strict overall accuracy over them.
+        view: the perception view the images are in (default: the camera's RGB); metrics are
+            computed in the camera's pixels either way.
 
     SEA Net trains on every frame; the Transporter baseline on the frames
     that have a role (:func:`role_targets`; ``subtask_roles`` is then required).
     """
+    view = view or ViewSpec()
+    vals = val if isinstance(val, dict) else ({} if val is None else {"val": val})
     num_classes = len(subtask_keypoints) + 1
     k = train.keypoints_uv.shape[1]
     headless = config.model == "transporter"
@@ -287,6 +418,9 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset, subtask_keypoint
         raise ValueError(f"{num_classes} classes need at least as many keypoint channels, got {k}")
     if headless and subtask_roles is None:
         raise ValueError("the Transporter baseline needs subtask_roles (the role channel of each keypoint)")
+    if train.images_rgb.shape[-1] != config.in_channels:
+        raise ValueError(f"the images have {train.images_rgb.shape[-1]} channels, the config's view "
+                         f"{config.channels} has {config.in_channels}")
     if config.num_threads is not None:
         torch.set_num_threads(config.num_threads)
     torch.manual_seed(config.seed)
@@ -294,62 +428,71 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset, subtask_keypoint
     model = build_task_model(k, config)
     if headless:
         opt = torch.optim.Adam(model.parameters(), lr=config.lr)
-        role_uv, role_vis = role_targets(train.labels, train.keypoints_uv, train.visible, subtask_keypoints,
-                                         subtask_roles, model.config.channels)
-        frames = np.flatnonzero(role_vis.any(1))
+        frames = np.flatnonzero(role_targets(train.labels, train.keypoints_uv, train.visible, subtask_keypoints,
+                                             subtask_roles, model.config.channels)[1].any(1))
     else:
         opt = torch.optim.Adam(model.optimizer_groups(config.lr))
         frames = np.arange(len(train))
-    per_epoch = math.ceil(len(frames) / config.batch_size)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, per_epoch * config.epochs)
+    if len(frames) == 0:
+        raise ValueError("no training frame has a target")
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, config.steps)
     result = TaskTrainResult(model=model)
-    best_score, best_state, since_best = -1.0, None, 0
+    best_score, best_state = -1.0, None
     t0 = time.perf_counter()
     bar = None
     if config.progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=per_epoch * config.epochs, desc="train " + ("Transporter" if headless else "SEA Net"),
-                   unit="step", dynamic_ncols=True)
-    kps_all = train.keypoints_uv.astype(np.float32)
-    for epoch in range(config.epochs):
+        bar = tqdm(total=config.steps, desc="train " + ("Transporter" if headless else "SEA Net"), unit="step",
+                   dynamic_ncols=True)
+    order: np.ndarray = np.empty(0, np.int64)
+    total, seen = 0.0, 0
+    for step in range(1, config.steps + 1):
+        if len(order) < config.batch_size:
+            order = np.concatenate([order, frames[rng.permutation(len(frames))]])
+        idx, order = np.sort(order[:config.batch_size]), order[config.batch_size:]
+        images, kps, vis = train.images_rgb[idx], train.keypoints_uv[idx], train.visible[idx]
+        if config.augment:
+            images, kps, vis = augment_batch(images, kps, vis, rng, view, config.max_shift_px)
         model.train()
-        order = frames[rng.permutation(len(frames))]
-        total = 0.0
-        for b in range(per_epoch):
-            idx = np.sort(order[b * config.batch_size:(b + 1) * config.batch_size])
-            images = _to_tensor(train.images_rgb[idx], False)
-            if headless:
-                loss = model.role_loss(images, torch.from_numpy(role_uv[idx]), torch.from_numpy(role_vis[idx]))
-            else:
-                batch = Batch(images, torch.from_numpy(kps_all[idx]), torch.from_numpy(train.labels[idx]),
-                              torch.from_numpy(train.visible[idx]))
-                loss, _parts = model.loss(batch)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            sched.step()
-            total += float(loss.detach()) * len(idx)
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(epoch=epoch + 1, loss=f"{float(loss.detach()):.3f}")
+        x = _to_tensor(images, False)
         if headless:
-            m = role_metrics(predict_roles(model, val.images_rgb)[0], val, subtask_keypoints, subtask_roles)
+            role_uv, role_vis = role_targets(train.labels[idx], kps, vis, subtask_keypoints, subtask_roles,
+                                             model.config.channels)
+            loss = model.role_loss(x, torch.from_numpy(role_uv), torch.from_numpy(role_vis))
         else:
-            probs, uv, _mass = predict_frames(model, val.images_rgb, num_classes)
-            m = task_metrics(probs, uv, val, subtask_keypoints)
-        result.history.append({"epoch": epoch + 1, "train_loss": total / len(frames), **m.as_dict()})
+            batch = Batch(x, torch.from_numpy(kps.astype(np.float32)), torch.from_numpy(train.labels[idx]),
+                          torch.from_numpy(vis))
+            loss, _parts = model.loss(batch)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        total += float(loss.detach()) * len(idx)
+        seen += len(idx)
         if bar is not None:
-            bar.write(f"epoch {epoch + 1}: loss {total / len(frames):.3f}  val overall@2px {100 * m.overall_strict:.1f}%"
-                      + ("" if headless else f"  class {100 * m.classification:.1f}%"))
-        if m.overall_strict > best_score:
-            best_score, best_state, since_best = m.overall_strict, copy.deepcopy(model.state_dict()), 0
-            result.best_epoch, result.best = epoch + 1, m
-        else:
-            since_best += 1
-            if since_best >= config.patience:
-                result.stopped_early = True
-                break
+            bar.update(1)
+            bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
+        if step % config.eval_every and step != config.steps:
+            continue
+        metrics = {name: _evaluate(model, v, subtask_keypoints, subtask_roles if headless else None, view)
+                   for name, v in vals.items()}
+        score = float(np.mean([m.overall_strict for m in metrics.values()])) if metrics else float("nan")
+        entry: dict = {"step": step, "train_loss": total / max(seen, 1), "score": score}
+        for name, m in metrics.items():
+            entry.update({f"{name}_{key}" if len(vals) > 1 else key: v for key, v in m.as_dict().items()})
+        result.history.append(entry)
+        total, seen = 0.0, 0
+        if bar is not None:
+            bar.write(f"step {step}: loss {entry['train_loss']:.3f}  " + "  ".join(
+                f"{name} overall@2px {100 * m.overall_strict:.1f}%"
+                + ("" if headless else f" class {100 * m.classification:.1f}%") for name, m in metrics.items()))
+        if not metrics:  # nothing held out: the weights after the last step are kept
+            result.best_step = step
+        elif score > best_score:
+            best_score, best_state = score, copy.deepcopy(model.state_dict())
+            result.best_step, result.best = step, metrics[next(iter(vals))]
+            result.best_by_set = metrics
     if bar is not None:
         bar.close()
     if best_state is not None:

@@ -60,7 +60,7 @@ def _tiny_checkpoint(path, meta):
     from perception.task_training import TaskTrainConfig, build_task_model
     from perception.training import save_checkpoint
 
-    model = build_task_model(6, TaskTrainConfig(width=0.125))
+    model = build_task_model(6, TaskTrainConfig(view="camera", channels=("rgb",), width=0.125))
     return save_checkpoint(path, model, meta)
 
 

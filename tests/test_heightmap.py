@@ -10,7 +10,6 @@ import pytest
 
 from perception.camera import back_project, intrinsics_from_fovy
 from perception.heightmap import (
-    NUT_ASSEMBLY_SPEC,
     Heightmap,
     HeightmapError,
     HeightmapSpec,
@@ -145,8 +144,17 @@ def test_bad_spec_rejected_with_the_value(kwargs, needle):
     assert needle in str(err.value)
 
 
+def _nut_assembly_spec() -> HeightmapSpec:
+    from hsim.task import load_task
+
+    from tests.conftest import REPO
+
+    return load_task(REPO / "scenes" / "nut_assembly.task.json").camera.heightmap
+
+
 def test_nut_assembly_spec_covers_the_task():
     """Both nuts anywhere in the widened placement range with their handles, and both pegs, lie inside."""
+    NUT_ASSEMBLY_SPEC = _nut_assembly_spec()
     h, w = NUT_ASSEMBLY_SPEC.shape_hw
     assert (h % 8, w % 8) == (0, 0) and NUT_ASSEMBLY_SPEC.cell_m == 0.005
     assert NUT_ASSEMBLY_SPEC.floor_z_m == FLOOR_Z_M and NUT_ASSEMBLY_SPEC.max_height_m > 0.13  # peg tops
@@ -381,7 +389,7 @@ def test_moved_recalibrated_camera_gives_the_same_heightmap(own_nut_scene):
     model, task = scene.model, scene.task
     data = mujoco.MjData(model)
     scene.reset(data, 0)
-    spec = NUT_ASSEMBLY_SPEC
+    spec = _nut_assembly_spec()
     name, size = task.camera.name, task.camera.width
     cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
 

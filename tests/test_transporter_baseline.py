@@ -98,8 +98,8 @@ def _dot_frames(n: int, seed: int) -> KeypointDataset:
 
 def test_transporter_trains_on_role_frames_and_learns() -> None:
     train = _dot_frames(24, 1)
-    config = TaskTrainConfig(model="transporter", width=0.125, epochs=8, patience=8, batch_size=8, lr=3e-3,
-                             num_threads=2, progress=False)
+    config = TaskTrainConfig(model="transporter", view="camera", channels=("rgb",), width=0.125, steps=24,
+                             eval_every=3, batch_size=8, lr=3e-3, augment=False, num_threads=2, progress=False)
     with pytest.raises(ValueError, match="subtask_roles"):
         train_on_task(train, train, SUBTASK_KEYPOINTS, config)
     result = train_on_task(train, _dot_frames(8, 2), SUBTASK_KEYPOINTS, config, SUBTASK_ROLES)
@@ -117,7 +117,8 @@ def test_train_config_refuses_an_unknown_model() -> None:
 def _transporter_checkpoint(path, meta):
     from perception.training import save_checkpoint
 
-    return save_checkpoint(path, build_task_model(6, TaskTrainConfig(model="transporter", width=0.125)), meta)
+    config = TaskTrainConfig(model="transporter", view="camera", channels=("rgb",), width=0.125)
+    return save_checkpoint(path, build_task_model(6, config), meta)
 
 
 def test_checkpoint_kinds_are_not_interchangeable(tmp_path) -> None:
@@ -143,10 +144,10 @@ def test_cli_transporter_without_checkpoint_is_one_line(tmp_path) -> None:
 
 def test_cli_train_bad_option_is_one_line(tmp_path) -> None:
     proc = subprocess.run([sys.executable, "-m", "hsim", "train", str(NUT_SCENE), "--model", "transporter",
-                           "--epochs", "0", "--demos", str(tmp_path)], capture_output=True, text=True, cwd=REPO)
+                           "--steps", "0", "--demos", str(tmp_path)], capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "epochs" in lines[0] and "Traceback" not in proc.stderr
+    assert len(lines) == 1 and "steps" in lines[0] and "Traceback" not in proc.stderr
 
 
 class _Recorder:

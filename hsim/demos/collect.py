@@ -32,7 +32,9 @@ class CollectConfig:
         seed: first seed; seed + episodes must stay at or below 10000, where the evaluation seeds begin.
         out_dir: output folder of the MCAP files and summary.json.
         frame_rate_hz: camera frames per simulated second, each with its /hsim/label message.
-        workers: parallel worker processes.
+        workers: parallel worker processes (default: one per CPU, at most one per demonstration).
+        randomize: draw the task's scene randomisation at every reset (the wider layout and the appearance;
+            hsim train draws more appearances when it re-renders the frames).
     """
 
     scene: Path = field(metadata={"positional": True})
@@ -40,7 +42,8 @@ class CollectConfig:
     seed: int = 0
     out_dir: Path = field(default=Path("runs/demos"), metadata={"flag": "--out"})
     frame_rate_hz: float = field(default=5.0, metadata={"flag": "--frame-rate"})
-    workers: int = 1
+    workers: int | None = None
+    randomize: bool = True
 
     def __post_init__(self) -> None:
         if self.seed < 0 or self.episodes < 1:
@@ -53,8 +56,12 @@ class CollectConfig:
 
     def run_config(self) -> RunConfig:
         """The oracle run that records these demonstrations."""
+        import os
+
+        workers = self.workers or max(1, min(os.cpu_count() or 1, self.episodes))
         return RunConfig(scene=self.scene, perception="oracle", episodes=self.episodes, seed=self.seed,
-                         out_dir=self.out_dir, workers=self.workers, log=True, demo_frame_rate_hz=self.frame_rate_hz)
+                         out_dir=self.out_dir, workers=workers, log=True, demo_frame_rate_hz=self.frame_rate_hz,
+                         randomize=self.randomize)
 
 
 def collect_demos(config: CollectConfig, progress: bool = True,

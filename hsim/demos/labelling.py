@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hsim.demos.rerender import KinematicState, kinematic_states, state_at
 from hsim.errors import HsimError
 from hsim.log.messages import EventKind
 from hsim.log.reader import read_episode
@@ -51,6 +52,8 @@ class LabelledDemo:
         expert_phase: (T,) int64 the expert's own phase (for the agreement figure only).
         t_s: (T,) simulation time of each frame.
         success: whether the demonstration succeeded.
+        keypoints_world_m: (T, K, 3) the logged keypoint world positions, metres.
+        states: T logged kinematic states, one per frame (what :mod:`hsim.demos.rerender` renders).
     """
 
     seed: int
@@ -61,6 +64,8 @@ class LabelledDemo:
     expert_phase: np.ndarray
     t_s: np.ndarray
     success: bool
+    keypoints_world_m: np.ndarray
+    states: tuple[KinematicState, ...]
 
 
 def label_demo(path: str | Path, task: Task, window_s: float = DEFAULT_WINDOW_S) -> LabelledDemo:
@@ -74,10 +79,12 @@ def label_demo(path: str | Path, task: Task, window_s: float = DEFAULT_WINDOW_S)
     camera = CameraModel(K=cal.K, T_world_cam=cal.T_world_cam, width_px=cal.width, height_px=cal.height, name=cal.camera)
     names = list(task.keypoint_names)
     images = {round(r.t_s, 6): r for r in log.images if r.camera == cal.camera}
-    frames, kp_uv, vis, closed, times = [], [], [], [], []
+    kinematics = kinematic_states(log, task)
+    frames, kp_uv, vis, closed, times, kp_world, states = [], [], [], [], [], [], []
     for lab in log.labels:
         img = images.get(round(lab.t_s, 6))
-        if img is None:
+        state = state_at(kinematics, lab.t_s)
+        if img is None or state is None:
             continue
         label = lab.message
         if list(label.keypoint_names) != names:
@@ -88,6 +95,8 @@ def label_demo(path: str | Path, task: Task, window_s: float = DEFAULT_WINDOW_S)
         vis.append(np.asarray(label.visible, dtype=bool) & camera.in_image(uv) & (z > 0))
         closed.append(bool(label.gripper_closed))
         times.append(lab.t_s)
+        kp_world.append(np.asarray(label.keypoints_world_m, dtype=np.float64))
+        states.append(state)
     if not frames:
         raise NoDemonstrations(f"{path}: no image matches a /hsim/label timestamp")
     t = np.asarray(times)
@@ -102,7 +111,8 @@ def label_demo(path: str | Path, task: Task, window_s: float = DEFAULT_WINDOW_S)
     kp[~visible] = 0.0  # invisible keypoints carry no label
     return LabelledDemo(seed=log.outcome.seed if log.outcome else -1, images_rgb=np.stack(frames),
                         keypoints_uv=kp, visible=visible, labels=labels, expert_phase=expert.astype(np.int64),
-                        t_s=t, success=bool(log.outcome and log.outcome.success))
+                        t_s=t, success=bool(log.outcome and log.outcome.success),
+                        keypoints_world_m=np.stack(kp_world), states=tuple(states))
 
 
 def demo_files(demos_dir: str | Path) -> list[Path]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +12,7 @@ import numpy as np
 
 from hsim import __version__
 from hsim.errors import HsimError
-from hsim.demos.labelling import DEFAULT_WINDOW_S, demo_files, label_demo, label_report, to_dataset
+from hsim.demos.labelling import DEFAULT_WINDOW_S, demo_files, label_demo, label_report
 from hsim.scene import load
 from hsim.policies.checkpoints import task_meta
 
@@ -21,7 +21,7 @@ VAL_FRACTION = 0.2
 
 @dataclass(frozen=True)
 class TrainRequest:
-    """What to train on and where the checkpoint goes.
+    """What to train on, how the demonstrations become training images, and where the checkpoint goes.
 
     Attributes:
         scene: scene MJCF file, e.g. scenes/nut_assembly.xml.
@@ -29,6 +29,12 @@ class TrainRequest:
         out: checkpoint to write (default runs/seanet.pt, or runs/transporter.pt with --model transporter).
         max_demos: use only the first N successful demonstrations.
         frame_stride: train on every n-th frame of each demonstration (validation uses all).
+        appearances: training images per frame: the frame re-rendered from its logged state with the
+            scene's own appearance, then under appearances - 1 scene randomisations drawn from the task's
+            "randomization" block (light, surfaces, a moved camera, clutter); 1 = the scene as it was.
+        val_fraction: demonstrations held out for validation, from 20 demonstrations on (fewer all train,
+            and the weights after the last step are kept).
+        workers: render processes (default: one per CPU).
         window_s: gripper actuations shorter than this are noise when segmenting (Algorithm 2's window).
     """
 
@@ -37,59 +43,152 @@ class TrainRequest:
     out: Path | None = None
     max_demos: int | None = None
     frame_stride: int = 2
+    appearances: int = 4
+    val_fraction: float = 0.2
+    workers: int | None = None
     window_s: float = field(default=DEFAULT_WINDOW_S, metadata={"cli": False})
 
     def __post_init__(self) -> None:
         if self.frame_stride < 1:
             raise HsimError(f"frame stride must be >= 1, got {self.frame_stride}")
-        if self.max_demos is not None and self.max_demos < 2:
-            raise HsimError(f"max demos must be >= 2 (one to train, one to validate), got {self.max_demos}")
+        if self.max_demos is not None and self.max_demos < 1:
+            raise HsimError(f"max demos must be >= 1, got {self.max_demos}")
+        if self.appearances < 1:
+            raise HsimError(f"appearances must be >= 1, got {self.appearances}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise HsimError(f"val fraction must be in [0, 1), got {self.val_fraction}")
+        if self.workers is not None and self.workers < 1:
+            raise HsimError(f"workers must be >= 1, got {self.workers}")
 
     def out_path(self, model: str) -> Path:
         return self.out if self.out is not None else Path(f"runs/{model.replace('_', '')}.pt")
 
 
+MIN_DEMOS_FOR_VALIDATION = 20
+
+
+def view_for(task: Any, config: Any) -> Any:
+    """The perception view a training config asks for, with the task's heightmap grid."""
+    from perception.views import ViewError, ViewSpec
+
+    try:
+        return ViewSpec(kind=config.view, channels=tuple(config.channels), heightmap=task.camera.heightmap)
+    except ViewError as exc:
+        raise HsimError(f"{task.source}: {exc}") from None
+
+
+# -- rendering the demonstrations' frames (one process per CPU) ---------------------------
+
+_RENDER: dict[str, Any] = {}
+
+
+def _render_init(scene_path: str, want_rgb: bool) -> None:
+    import os
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from hsim.demos.rerender import FrameRenderer
+    from hsim.randomize import load_task_randomization
+    from hsim.task import task_path_for
+
+    randomization = load_task_randomization(task_path_for(Path(scene_path)))
+    scene = load(Path(scene_path), randomization=randomization)
+    _RENDER["renderer"] = FrameRenderer(scene, rgb=want_rgb)
+
+
+def _render_job(job: tuple[str, float, Any, str, int, int, bool]) -> tuple[str, Any, Any]:
+    """(role, labelled demo's report, dataset) for one demonstration file."""
+    from hsim.demos.rerender import demo_views
+
+    path, window_s, view, role, stride, appearances, original = job
+    renderer = _RENDER["renderer"]
+    demo = label_demo(path, renderer.scene.task, window_s)
+    frames = np.arange(0, len(demo.labels), stride)
+    data = demo_views(demo, renderer, view, frames, appearances, original) if demo.success else None
+    slim = replace(demo, images_rgb=demo.images_rgb[:0], states=())
+    return role, slim, data
+
+
+def render_training_sets(scene_path: Path, files: list[Path], n_val: int, request: TrainRequest, view: Any,
+                         progress: bool) -> tuple[list[Any], Any, dict[str, Any]]:
+    """Label and re-render the demonstrations: (labelled demos, training set, validation sets by name).
+
+    Training: every ``frame_stride``-th frame under ``appearances`` appearances (the first the scene's
+    own). Validation (the last ``n_val`` demonstrations, every frame): "default" (the scene's own
+    appearance) and "randomized" (one drawn appearance per frame), reported apart.
+    """
+    import multiprocessing as mp
+    import os
+
+    from perception.keypoint_data import KeypointDataset
+
+    train_files, val_files = files[:len(files) - n_val], files[len(files) - n_val:]
+    jobs = [(str(f), request.window_s, view, "train", request.frame_stride, request.appearances, True)
+            for f in train_files]
+    for f in val_files:
+        jobs += [(str(f), request.window_s, view, "default", 1, 1, True),
+                 (str(f), request.window_s, view, "randomized", 1, 1, False)]
+    workers = max(1, min(request.workers or os.cpu_count() or 1, len(jobs)))
+    want_rgb = "rgb" in view.channels
+    results: list[tuple[str, Any, Any]] = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), desc="label and re-render demonstrations", unit="demo", leave=False)
+    if workers == 1:
+        _render_init(str(scene_path), want_rgb)
+        try:
+            for job in jobs:
+                results.append(_render_job(job))
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            _RENDER.pop("renderer").close()
+    else:
+        with mp.get_context("spawn").Pool(workers, initializer=_render_init, initargs=(str(scene_path), want_rgb)) as pool:
+            for r in pool.imap(_render_job, jobs):
+                results.append(r)
+                if bar is not None:
+                    bar.update(1)
+    if bar is not None:
+        bar.close()
+    demos = [d for role, d, _ in results if role in ("train", "default")]
+    by_role: dict[str, list[Any]] = {}
+    for role, _d, data in results:
+        if data is not None:
+            by_role.setdefault(role, []).append(data)
+    if "train" not in by_role:
+        raise HsimError(f"{request.demos}: no successful demonstration to train on")
+    train = KeypointDataset.concatenate(by_role.pop("train"))
+    vals = {name: KeypointDataset.concatenate(parts) for name, parts in by_role.items()}
+    return demos, train, vals
+
+
 def train_from_demos(request: TrainRequest, config: Any = None, progress: bool = True) -> dict[str, Any]:
-    """Label the demonstrations, hold out the last 20% of them, train, write the checkpoint.
+    """Label and re-render the demonstrations, hold some out (from 20 on), train, write the checkpoint.
 
     Returns a report: label agreement, frame counts, validation metrics per
-    epoch and of the kept model, wall times.
+    evaluation and of the kept model (the scene's own appearance and drawn ones apart), wall times.
     """
     from perception.task_training import TaskTrainConfig, train_on_task
     from perception.training import save_checkpoint
 
     config = config or TaskTrainConfig(progress=progress)
-    scene_path, demos_dir, max_demos = request.scene, request.demos, request.max_demos
-    window_s, frame_stride = request.window_s, request.frame_stride
     out_path = request.out_path(config.model)
+    _check_writable(out_path)
     t0 = time.perf_counter()
-    scene = load(scene_path)
+    scene = load(request.scene)
     task = scene.task
-    files = demo_files(demos_dir)
-    demos = []
-    iterator = files
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(files, desc="label demonstrations", unit="demo", leave=False)
-    for f in iterator:
-        d = label_demo(f, task, window_s)
-        if d.success:
-            demos.append(d)
-    if max_demos is not None:
-        demos = demos[:max_demos]
-    if len(demos) < 2:
-        raise HsimError(f"{demos_dir}: need at least 2 successful demonstrations to train and validate, found {len(demos)}")
-    n_val = max(1, int(round(VAL_FRACTION * len(demos))))
-    train_demos, val_demos = demos[:-n_val], demos[-n_val:]
+    view = view_for(task, config)
+    files = demo_files(request.demos)
+    ok = [f for f in files if _succeeded(f)]
+    if request.max_demos is not None:
+        ok = ok[:request.max_demos]
+    if not ok:
+        raise HsimError(f"{request.demos}: no successful demonstration to train on (record some with `hsim collect`)")
+    n_val = int(round(request.val_fraction * len(ok))) if len(ok) >= MIN_DEMOS_FOR_VALIDATION else 0
+    demos, train_set, val_sets = render_training_sets(request.scene, ok, n_val, request, view, progress)
     labelling_s = time.perf_counter() - t0
-    train_set, val_set = to_dataset(train_demos, task), to_dataset(val_demos, task)
-    if frame_stride > 1:  # neighbouring frames are near duplicates; validation keeps every frame
-        from perception.keypoint_data import KeypointDataset
-
-        keep = np.arange(0, len(train_set), frame_stride)
-        train_set = KeypointDataset(train_set.images_rgb[keep], train_set.keypoints_uv[keep], train_set.labels[keep],
-                                    train_set.visible[keep], train_set.groups[keep], train_set.keypoint_names)
     subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
     subtask_roles = None
     if config.model == "transporter":
@@ -99,33 +198,39 @@ def train_from_demos(request: TrainRequest, config: Any = None, progress: bool =
             subtask_roles = [list(transporter_roles(st.primitive, len(st.keypoints))) for st in task.subtasks]
         except ValueError as exc:
             raise HsimError(str(exc)) from None
-    result = train_on_task(train_set, val_set, subtask_keypoints, config, subtask_roles)
+    result = train_on_task(train_set, val_sets, subtask_keypoints, config, subtask_roles, view=view)
+    train_seeds = sorted({int(g) for g in train_set.groups})
     meta = {
         **task_meta(task),
-        "scene": str(scene_path),
+        "scene": str(request.scene),
         "hsim_version": __version__,
-        "train_seeds": [d.seed for d in train_demos],
-        "val_seeds": [d.seed for d in val_demos],
+        "view": view.as_dict(),
+        "train_seeds": train_seeds,
+        "val_seeds": sorted({int(g) for v in val_sets.values() for g in v.groups}),
         "train_frames": len(train_set),
-        "frame_stride": frame_stride,
-        "val_frames": len(val_set),
+        "frame_stride": request.frame_stride,
+        "appearances": request.appearances,
+        "val_frames": {name: len(v) for name, v in val_sets.items()},
         "train_config": asdict(config),
         "val_metrics": result.best.as_dict() if result.best else None,
-        "best_epoch": result.best_epoch,
+        "val_metrics_by_set": {name: m.as_dict() for name, m in result.best_by_set.items()},
+        "best_step": result.best_step,
         "labelling": label_report(demos),
     }
     save_checkpoint(out_path, result.model, meta)
     report = {
         "checkpoint": str(out_path),
         "checkpoint_mb": round(out_path.stat().st_size / 1e6, 2),
-        "demonstrations": len(demos),
-        "train_demos": len(train_demos),
-        "val_demos": len(val_demos),
+        "view": view.as_dict(),
+        "demonstrations": len(ok),
+        "train_demos": len(train_seeds),
+        "val_demos": n_val,
+        "train_frames": len(train_set),
         "labelling": meta["labelling"],
         "history": result.history,
-        "best_epoch": result.best_epoch,
-        "stopped_early": result.stopped_early,
+        "best_step": result.best_step,
         "val_metrics": meta["val_metrics"],
+        "val_metrics_by_set": meta["val_metrics_by_set"],
         "labelling_s": round(labelling_s, 1),
         "training_s": round(result.wall_s, 1),
         "total_s": round(time.perf_counter() - t0, 1),
@@ -133,6 +238,27 @@ def train_from_demos(request: TrainRequest, config: Any = None, progress: bool =
     report_path = out_path.with_suffix(".report.json")
     report_path.write_text(json.dumps(report, indent=2, default=float))
     return report
+
+
+def _succeeded(path: Path) -> bool:
+    """Whether a demonstration file's outcome says it succeeded (read without decoding its images)."""
+    from hsim.log.messages import TOPIC_EPISODE
+    from hsim.log.reader import read_episode
+
+    log = read_episode(path, topics=[TOPIC_EPISODE], decode_images=False)
+    return bool(log.outcome and log.outcome.success)
+
+
+def _check_writable(out_path: Path) -> None:
+    """Fail before any work when the checkpoint cannot be written where asked."""
+    parent = out_path.parent
+    for p in [parent, *parent.parents]:
+        if p.exists():
+            if not p.is_dir():
+                raise HsimError(f"cannot write {out_path}: {p} is a file, not a folder")
+            break
+    if out_path.is_dir():
+        raise HsimError(f"cannot write {out_path}: it is a folder")
 
 
 def format_train_report(report: dict[str, Any]) -> str:
@@ -143,10 +269,14 @@ def format_train_report(report: dict[str, Any]) -> str:
     cls_text = "no class head (the task's order picks the sub-task)" if cls is None or np.isnan(cls) \
         else f"classification {100 * cls:.1f}%"
     return "\n".join([
-        f"wrote {report['checkpoint']} ({report['checkpoint_mb']} MB), best epoch {report['best_epoch']}",
+        f"wrote {report['checkpoint']} ({report['checkpoint_mb']} MB), weights of step {report['best_step']}",
         f"demonstrations: {report['train_demos']} train, {report['val_demos']} validation; "
-        f"{lab['frames']} frames; segmentation agrees with the expert on {100 * lab['segmentation_agreement']:.2f}% of frames",
-        f"validation: overall {100 * m.get('overall_strict', np.nan):.1f}% at 2 px, {100 * m.get('overall_lenient', np.nan):.1f}% at 20 px, "
-        f"{cls_text}; per head at 2 px: {heads}",
-        f"time: labelling {report['labelling_s']} s, training {report['training_s']} s",
+        f"{lab['frames']} frames, {report['train_frames']} training images; segmentation agrees with the expert "
+        f"on {100 * lab['segmentation_agreement']:.2f}% of frames",
+        *(f"validation ({name}): overall {100 * v['overall_strict']:.1f}% at 2 px, "
+          f"{100 * v['overall_lenient']:.1f}% at 20 px, classification {100 * v['classification']:.1f}%"
+          for name, v in report["val_metrics_by_set"].items()),
+        *([f"per head at 2 px ({next(iter(report['val_metrics_by_set']), '')}): {heads}; {cls_text}"] if m else
+          ["no held-out validation (fewer than 20 demonstrations): the weights after the last step are kept"]),
+        f"time: labelling and re-rendering {report['labelling_s']} s, training {report['training_s']} s",
     ])

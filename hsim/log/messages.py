@@ -145,6 +145,8 @@ class EpisodeMessage:
         message_counts: messages per topic.
         schema_version: version of this message's layout.
         stats: the episode's figures (decisions, IK and tracking, latency), as in summary.json.
+        appearance: the scene randomisation drawn for the episode (light, surfaces, camera, clutter,
+            layout), or null when the scene was not randomised.
     """
 
     SCHEMA_NAME: ClassVar[str] = "hsim.Episode"
@@ -163,6 +165,7 @@ class EpisodeMessage:
     message_counts: dict[str, int]
     schema_version: int = EPISODE_SCHEMA_VERSION
     stats: dict[str, Any] | None = None
+    appearance: dict[str, Any] | None = None
 
 
 #: topic -> the message dataclass logged on it (the writer's channels and the reader's decoders)

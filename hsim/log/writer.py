@@ -288,7 +288,8 @@ class EpisodeLogger:
     Args:
         out_dir: folder of the run (created if missing).
         seed: the episode's seed; names the file.
-        scene / perception / checkpoint: written into ``/hsim/episode``.
+        scene / perception / checkpoint / appearance: written into ``/hsim/episode`` (appearance: the
+            episode's drawn scene randomisation, :meth:`hsim.randomize.AppearanceSample.as_dict`).
         rates: :class:`LogRates` (default 4 Hz images, 50 Hz state, 1 s flushes).
         image_format: ``"png"`` (lossless, the default: the log is also a dataset) or ``"jpeg"``.
         jpeg_quality: 1..100, for ``"jpeg"``.
@@ -303,6 +304,7 @@ class EpisodeLogger:
         scene: str | Path = "",
         perception: str = "",
         checkpoint: str | Path | None = None,
+        appearance: dict[str, Any] | None = None,
         rates: LogRates | None = None,
         image_format: str = "png",
         jpeg_quality: int = 90,
@@ -317,6 +319,7 @@ class EpisodeLogger:
         self.scene = str(scene)
         self.perception = str(perception)
         self.checkpoint = None if checkpoint is None else str(checkpoint)
+        self.appearance = appearance
         self.image_format = image_format
         self.jpeg_quality = jpeg_quality
         self.path = episode_path(out_dir, self.seed)
@@ -599,6 +602,7 @@ class EpisodeLogger:
             seed=self.seed, scene=self.scene, perception=self.perception, checkpoint=self.checkpoint,
             sim_s=self.last_t_s, wall_s=time.perf_counter() - self._wall_start, versions=package_versions(),
             message_counts=dict(self.counts), schema_version=EPISODE_SCHEMA_VERSION, stats=outcome.stats,
+            appearance=self.appearance,
         )
         try:
             # Last message: at the last logged time, so it sorts last in log-time order too.

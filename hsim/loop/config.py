@@ -5,9 +5,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hsim.errors import InvalidConfig
 from hsim.policies.registry import POLICIES, policy_entry
+
+if TYPE_CHECKING:
+    from hsim.randomize import RandomizationSpec
+    from hsim.scene import Scene
 
 
 @dataclass(frozen=True)
@@ -43,6 +48,10 @@ class RunConfig:
             --log-inline (False) writes it in the episode's own process.
         stream_antialias: render the logged camera stream exactly like the perception frames (default:
             without multisampling, about half the cost in software GL; decision frames are always exact).
+        randomize: draw the task's scene randomisation (the "randomization" block of its task file: light,
+            surfaces, camera, clutter, layout) from each episode's seed at reset.
+        variant: apply this named scene change (from --variants) at every reset instead.
+        variants: file of named scene changes (default: scenes/<task>.variants.json beside the scene).
     """
 
     scene: Path = field(metadata={"positional": True})
@@ -64,6 +73,9 @@ class RunConfig:
     follow_task_order: bool = field(default=False, metadata={"flag": "--task-order"})
     log_process: bool | None = field(default=None, metadata={"flag": "--log-inline", "const": False})
     stream_antialias: bool = field(default=False, metadata={"flag": "--exact-stream"})
+    randomize: bool = False
+    variant: str | None = None
+    variants: Path | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scene", Path(self.scene))
@@ -81,12 +93,39 @@ class RunConfig:
                 raise InvalidConfig(f"{name} must be a positive number, got {getattr(self, name)!r}")
         if self.log_process and self.workers > 1:
             raise InvalidConfig("log_process needs workers == 1 (pool workers log in-process)")
+        if self.log_process and (self.randomize or self.variant):
+            raise InvalidConfig("log_process needs an unrandomised scene (randomised episodes log in-process)")
+        if self.variants is not None:
+            object.__setattr__(self, "variants", Path(self.variants))
         if not 0.0 <= self.min_confidence <= 1.0:
             raise InvalidConfig(f"min_confidence must be in [0, 1], got {self.min_confidence}")
         if self.demo_frame_rate_hz is not None:
             if not (math.isfinite(self.demo_frame_rate_hz) and self.demo_frame_rate_hz > 0):
                 raise InvalidConfig(f"demo_frame_rate_hz must be positive, got {self.demo_frame_rate_hz}")
             object.__setattr__(self, "image_rate_hz", float(self.demo_frame_rate_hz))
+
+    def randomization(self) -> RandomizationSpec | None:
+        """The scene changes drawn at every reset: the variant's, the task's (``randomize``) or none."""
+        from hsim.randomize import load_task_randomization, load_variants, variant
+        from hsim.task import task_path_for
+
+        if self.variant is not None:
+            path = self.variants or self.scene.with_suffix(".variants.json")
+            if not path.is_file():
+                raise InvalidConfig(f"variants file {path} does not exist (pass --variants FILE)")
+            return variant(load_variants(path), self.variant)
+        if self.randomize:
+            spec = load_task_randomization(task_path_for(self.scene))
+            if spec is None:
+                raise InvalidConfig(f"{task_path_for(self.scene)} has no 'randomization' block to draw from")
+            return spec
+        return None
+
+    def load_scene(self) -> Scene:
+        """The run's scene, compiled with its randomisation (if any)."""
+        from hsim.scene import load
+
+        return load(self.scene, randomization=self.randomization())
 
     @property
     def follows_task_order(self) -> bool:

@@ -48,7 +48,7 @@ from hsim.policies.registry import LoadedPolicy, load_policy
 from hsim.render import CameraRenderer
 from hsim.actions.base import ObjectState
 from hsim.order import record_states
-from hsim.scene import Scene, load
+from hsim.scene import Scene
 from hsim.truth import keypoint_body_ids, keypoint_visibility, keypoints_world, task_success
 from perception.policy import Decision, Observation, PerceptionPolicy
 
@@ -61,7 +61,9 @@ def uses_log_process(config: RunConfig) -> bool:
     """Whether a run logs through a writer process (see ``RunConfig.log_process``)."""
     if config.log_process is not None:
         return config.log_process
-    return config.workers == 1 and (os.cpu_count() or 1) > 1
+    # the writer renders the stream from its own copy of the scene, which knows no randomisation
+    randomized = config.randomize or config.variant is not None
+    return config.workers == 1 and (os.cpu_count() or 1) > 1 and not randomized
 
 
 class Resources:
@@ -75,7 +77,7 @@ class Resources:
     """
 
     def __init__(self, config: RunConfig, scene: Scene | None = None, policy: LoadedPolicy | None = None) -> None:
-        self.scene = scene or load(config.scene)
+        self.scene = scene or config.load_scene()
         t = self.scene.task
         # one torch thread per worker process: several workers must not oversubscribe the cores
         threads = max(1, (os.cpu_count() or 1) // config.workers)
@@ -126,7 +128,7 @@ class Episode:
         self.seed = seed
         self.model = scene.model
         self.data = mujoco.MjData(scene.model)
-        scene.reset(self.data, seed)
+        self.appearance = scene.reset_episode(self.data, seed)
         self.camera = perception_camera(scene, self.data, config.calibration)
         self.robot = resources.robot
         self.primitives = resources.primitives
@@ -195,7 +197,7 @@ class Episode:
         t1 = time.perf_counter()
         seg = self.renderer.segmentation_body(self.data) if need_segmentation else None
         obs = Observation(rgb=rgb, depth_m=depth, time_s=float(self.data.time), segmentation_body=seg,
-                          held_object=held_object, placed_objects=placed_objects)
+                          held_object=held_object, placed_objects=placed_objects, camera=self.camera)
         return obs, {"render": t1 - t0}
 
     def _log_decision(self, obs: Observation, decision: Decision, targets: Any) -> None:
@@ -385,6 +387,7 @@ def run_episode(config: RunConfig, seed: int, resources: Resources | None = None
             ep.logger = stack.enter_context(open_logger(
                 config.out_dir, seed, scene=str(config.scene), perception=config.perception,
                 checkpoint=None if checkpoint is None else str(checkpoint),
+                appearance=None if ep.appearance is None else ep.appearance.as_dict(),
                 rates=LogRates(image_rate_hz=config.image_rate_hz, state_rate_hz=config.state_rate_hz)))
             ep.logger.log_calibration(0.0, ep.camera.name, ep.camera.K, ep.camera.width_px, ep.camera.height_px,
                                       ep.camera.T_world_cam)

@@ -21,7 +21,6 @@ from hsim.failures import count_by_kind
 from hsim.loop.config import RunConfig
 from hsim.loop.episode import Resources, run_episode
 from hsim.policies.registry import load_policy
-from hsim.scene import load
 
 
 def _sigterm_to_interrupt(_signum: int, _frame: Any) -> None:
@@ -104,7 +103,7 @@ def run_episodes(config: RunConfig, progress: bool = True,
     from tqdm import tqdm
 
     config.out_dir.mkdir(parents=True, exist_ok=True)
-    scene = load(config.scene)  # fail fast on a bad scene or checkpoint, before any worker starts
+    scene = config.load_scene()  # fail fast on a bad scene, variant or checkpoint, before any worker starts
     policy = load_policy(config.perception, config.checkpoint, scene.task,
                          num_threads=max(1, (os.cpu_count() or 1) // config.workers))
     seeds = [config.seed + i for i in range(config.episodes)]

@@ -67,12 +67,21 @@ class PolicyEntry:
     build_for_episode: Callable[[EpisodeView], PerceptionPolicy] | None = None
 
 
-def _seanet(model: Any, _meta: dict[str, Any], path: Path, task: Task, threads: int) -> PerceptionPolicy:
+def _seanet(model: Any, meta: dict[str, Any], path: Path, task: Task, threads: int) -> PerceptionPolicy:
     from perception.sea_net_policy import PolicyConfig, SeaNetPolicy
+    from perception.views import ViewError, ViewSpec
 
     subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
+    try:
+        view = ViewSpec.from_dict(meta.get("view"))
+    except (ViewError, KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path}: its view is unreadable ({exc})") from None
+    if view.num_channels != model.config.in_channels:
+        raise CheckpointError(f"{path}: its view has {view.num_channels} channels but the network takes "
+                              f"{model.config.in_channels}")
     return SeaNetPolicy(model, list(task.subtask_names), subtask_keypoints, (task.camera.height, task.camera.width),
-                        PolicyConfig(num_threads=threads), checkpoint_path=str(path))
+                        PolicyConfig(num_threads=threads), checkpoint_path=str(path), view=view,
+                        keypoint_plane_z_m=task.keypoint_plane_z_m)
 
 
 def _transporter(model: Any, _meta: dict[str, Any], path: Path, task: Task, threads: int) -> PerceptionPolicy:

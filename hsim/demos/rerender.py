@@ -1,0 +1,190 @@
+"""Re-rendering logged demonstrations: their kinematic state, under other scene appearances.
+
+A demonstration's log holds its whole kinematic state at every camera frame
+(``/joint_states``: the arm and finger joints; ``/tf``: the free bodies' world
+poses), so each frame can be rendered again under any appearance that
+:mod:`hsim.randomize` draws (light, surfaces, a moved camera, clutter): variety
+that costs no demonstrations. With the scene's own appearance the re-rendered
+frame is the logged one (``tests/test_rerender.py`` checks it within 2/255).
+
+:func:`demo_views` turns one labelled demonstration into training samples in a
+perception view (:mod:`perception.views`): for every frame, the original
+appearance and ``appearances - 1`` drawn ones, each with its keypoints
+projected through the camera it was rendered with and its visibility from the
+rendered segmentation.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from hsim.log.reader import EpisodeLog
+from hsim.render import CameraRenderer
+from hsim.scene import Scene
+from hsim.task import Task
+from hsim.truth import keypoint_body_ids, keypoint_visibility
+from perception.camera import CameraModel
+from perception.keypoint_data import KeypointDataset
+from perception.views import ViewSpec, render_view, world_to_view_uv
+
+
+@dataclass(frozen=True)
+class KinematicState:
+    """What a frame's rendering depends on, as logged.
+
+    Attributes:
+        t_s: simulation time, seconds.
+        joint_qpos: joint name -> position (rad or m): the arm and finger joints of ``/joint_states``.
+        body_poses: free body name -> (pos (3,) world m, quat (4,) wxyz) from ``/tf``.
+    """
+
+    t_s: float
+    joint_qpos: dict[str, float]
+    body_poses: dict[str, tuple[np.ndarray, np.ndarray]]
+
+
+def _key(t_s: float) -> int:
+    return int(round(t_s * 1e6))
+
+
+def kinematic_states(log: EpisodeLog, task: Task) -> dict[int, KinematicState]:
+    """Every logged state with both ``/joint_states`` and the objects' ``/tf``, keyed by time in microseconds."""
+    bodies = [o.body for o in task.objects]
+    tf = {_key(r.t_s): r.poses for r in log.transforms if all(b in r.poses for b in bodies)}
+    out: dict[int, KinematicState] = {}
+    for js in log.joint_states:
+        k = _key(js.t_s)
+        if k in tf:
+            out[k] = KinematicState(js.t_s, dict(zip(js.names, js.position.tolist())),
+                                    {b: (tf[k][b].pos_m, tf[k][b].quat_wxyz) for b in bodies})
+    return out
+
+
+def state_at(states: dict[int, KinematicState], t_s: float) -> KinematicState | None:
+    return states.get(_key(t_s))
+
+
+def set_state(scene: Scene, data: mujoco.MjData, state: KinematicState) -> None:
+    """Write a logged state into ``data`` (joints by name, free bodies through their free joints) and forward."""
+    for name, q in state.joint_qpos.items():
+        data.qpos[scene.joint_qpos_adr(name)] = q
+    for obj in scene.task.objects:
+        pos, quat = state.body_poses[obj.body]
+        adr = scene.joint_qpos_adr(obj.joint)
+        data.qpos[adr:adr + 3] = pos
+        data.qpos[adr + 3:adr + 7] = quat
+    data.qvel[:] = 0.0
+    mujoco.mj_forward(scene.model, data)
+
+
+@dataclass(frozen=True)
+class RenderedFrame:
+    """One re-rendered frame.
+
+    Attributes:
+        rgb: (H, W, 3) uint8, or None when not asked for.
+        depth_m: (H, W) float32 camera-frame depth, metres.
+        segmentation_body: (H, W) int32 body id per pixel.
+        camera: the camera it was rendered with (moved, if the appearance moved it), analytic.
+    """
+
+    rgb: np.ndarray | None
+    depth_m: np.ndarray
+    segmentation_body: np.ndarray
+    camera: CameraModel
+
+
+class FrameRenderer:
+    """Renders a scene's perception camera at logged states, under its own or a drawn appearance.
+
+    Args:
+        scene: the scene; to draw appearances it must be loaded with a randomisation
+            (``hsim.scene.load(path, randomization=...)``).
+        rgb: render colour too (a view without an rgb channel does not need it).
+    """
+
+    def __init__(self, scene: Scene, rgb: bool = True) -> None:
+        self.scene = scene
+        cam = scene.task.camera
+        self.data = mujoco.MjData(scene.model)
+        scene.reset(self.data, 0)
+        self.renderer = CameraRenderer(scene.model, cam.name, cam.width, cam.height)
+        self.want_rgb = rgb
+
+    def render(self, state: KinematicState, appearance_seed: int | None = None) -> RenderedFrame:
+        """The frame of ``state``: the scene's own appearance (None) or the one drawn from ``appearance_seed``."""
+        from hsim import randomize
+
+        scene, data = self.scene, self.data
+        set_state(scene, data, state)
+        if scene.handles is not None:
+            if appearance_seed is None:
+                randomize.restore(scene.model, data, scene.handles)
+            else:
+                spec = scene.randomization
+                xy = None
+                if spec.clutter is not None:
+                    xy = {n: data.xpos[scene.body_id(n)][:2].copy() for n in spec.clutter.keep_clear_of}
+                randomize.apply(scene.model, data, scene.handles, randomize.sample(spec, appearance_seed, xy))
+        elif appearance_seed is not None:
+            raise ValueError("the scene has no randomisation to draw an appearance from")
+        r = self.renderer
+        return RenderedFrame(rgb=r.rgb(data) if self.want_rgb else None, depth_m=r.depth_m(data),
+                             segmentation_body=r.segmentation_body(data), camera=scene.camera_model(data))
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def __enter__(self) -> FrameRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def appearance_seed(demo_seed: int, frame: int, draw: int) -> int:
+    """A seed of its own for every (demonstration, frame, draw), never an episode's seed stream."""
+    return zlib.crc32(f"rerender:{demo_seed}:{frame}:{draw}".encode()) & 0x7FFFFFFF
+
+
+def demo_views(demo, renderer: FrameRenderer, view: ViewSpec, frames: np.ndarray,  # noqa: ANN001
+               appearances: int, original: bool = True) -> KeypointDataset:
+    """Training samples of one labelled demonstration (:class:`hsim.demos.labelling.LabelledDemo`).
+
+    Args:
+        frames: indices of the demonstration's frames to use.
+        appearances: samples per frame.
+        original: the first sample of each frame has the scene's own appearance; the others
+            (all, when False) are drawn (:func:`appearance_seed`).
+    """
+    task = renderer.scene.task
+    body_ids = keypoint_body_ids(renderer.scene.model, task)
+    windows = np.array([k.visibility_window_px for k in task.keypoints])
+    images, kp_uv, vis, labels, kp_w, Ks, Ts = [], [], [], [], [], [], []
+    for i in frames:
+        state = demo.states[i]
+        for a in range(appearances):
+            seed = None if (original and a == 0) else appearance_seed(demo.seed, int(i), a)
+            f = renderer.render(state, seed)
+            world = demo.keypoints_world_m[i]
+            uv_cam, z = f.camera.project(world)
+            visible = keypoint_visibility(uv_cam, z, body_ids, f.segmentation_body, windows)
+            visible &= f.camera.in_image(uv_cam) & (z > 0)
+            uv = world_to_view_uv(view, world, f.camera)
+            h, w = view.input_hw((task.camera.height, task.camera.width))
+            visible &= (uv[:, 0] > -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < h - 0.5)
+            images.append(render_view(view, f.rgb, f.depth_m, f.camera).image)
+            kp_uv.append(np.where(visible[:, None], uv, 0.0).astype(np.float32))
+            vis.append(visible)
+            labels.append(demo.labels[i])
+            kp_w.append(world)
+            Ks.append(f.camera.K)
+            Ts.append(f.camera.T_world_cam)
+    n = len(images)
+    return KeypointDataset(np.stack(images), np.stack(kp_uv), np.asarray(labels, np.int64), np.stack(vis),
+                           np.full(n, demo.seed, np.int64), task.keypoint_names, np.stack(kp_w).astype(np.float64),
+                           np.stack(Ks), np.stack(Ts))
