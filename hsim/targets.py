@@ -41,6 +41,11 @@ def back_project_keypoints(decision: Decision, task: Task, camera: CameraModel, 
     that plane along their viewing ray; the others use the rendered depth, and
     those with ``below_surface_m`` then meet the plane that far below the
     surface depth found.
+
+    A decision whose view already placed its keypoints in the world
+    (``Decision.keypoints_world_m``, a heightmap: each a surface point, or a hole
+    keypoint on its plane) is taken as it is, with the same conventions: a
+    ``plane_z_m`` keypoint on its plane, one ``below_surface_m`` under its surface.
     """
     if names is None:
         if decision.subtask is None:
@@ -49,6 +54,14 @@ def back_project_keypoints(decision: Decision, task: Task, camera: CameraModel, 
     pts = np.full((len(names), 3), np.nan)
     for i, name in enumerate(names):
         kp = task.keypoints[task.keypoint_index(name)]
+        if decision.keypoints_world_m is not None:
+            p = np.array(decision.keypoints_world_m[task.keypoint_index(name)], dtype=np.float64)
+            if kp.plane_z_m is not None:
+                p[2] = kp.plane_z_m
+            else:
+                p[2] -= kp.below_surface_m
+            pts[i] = p
+            continue
         uv = decision.keypoints_uv[task.keypoint_index(name)][None]
         if not np.all(np.isfinite(uv)):
             continue

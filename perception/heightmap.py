@@ -89,6 +89,9 @@ class HeightmapSpec:
         floor_z_m: world z of the floor (table top), metres; heights are stored
             relative to it.
         max_height_m: heights are clipped to [0, max_height_m].
+        ceiling_m: points higher than this above the floor are left out, or None to keep every
+            point: seen from above, an arm parked over the workspace would hide what the camera
+            sees under it (a nut's handle beneath the gripper, seen from the side).
     """
 
     x_range_m: tuple[float, float]
@@ -96,6 +99,7 @@ class HeightmapSpec:
     cell_m: float
     floor_z_m: float
     max_height_m: float = 0.3
+    ceiling_m: float | None = None
 
     def __post_init__(self) -> None:
         x = _finite_pair("x_range_m", self.x_range_m)
@@ -112,6 +116,11 @@ class HeightmapSpec:
             raise InvalidHeightmapSpec(f"cell_m must be positive, got {self.cell_m!r}")
         if self.max_height_m <= 0.0:
             raise InvalidHeightmapSpec(f"max_height_m must be positive, got {self.max_height_m!r}")
+        if self.ceiling_m is not None:
+            c = self.ceiling_m
+            if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(float(c)) or c <= 0:
+                raise InvalidHeightmapSpec(f"ceiling_m must be a positive number of metres or None, got {c!r}")
+            object.__setattr__(self, "ceiling_m", float(c))
         for name, (lo, hi) in (("x_range_m", x), ("y_range_m", y)):
             n = (hi - lo) / self.cell_m
             if abs(n - round(n)) > 1e-6 * max(1.0, n):
@@ -302,6 +311,8 @@ def heightmap_from_rgbd(depth_m: np.ndarray, K: np.ndarray, T_world_cam: np.ndar
     row = np.floor((spec.x_range_m[1] - px) / spec.cell_m).astype(np.int64)
     col = np.floor((spec.y_range_m[1] - py) / spec.cell_m).astype(np.int64)
     keep = (row >= 0) & (row < hh) & (col >= 0) & (col < ww)
+    if spec.ceiling_m is not None:
+        keep &= pz - spec.floor_z_m <= spec.ceiling_m
     cell = (row * ww + col)[keep]
     height = np.clip(pz[keep] - spec.floor_z_m, 0.0, spec.max_height_m)
 

@@ -62,6 +62,10 @@ class Decision:
         confidence: confidence in the decision as a whole, [0, 1].
         class_probs: (S + 1,) probabilities over sub-tasks and done, or None.
         heatmap: (H, W) float heatmap of the chosen channel for overlays, or None.
+        keypoints_world_m: (K, 3) world points of the keypoints where the policy's own view is
+            already calibrated 3D (a heightmap: the cell's x, y and its surface height, or a hole
+            keypoint's plane); the loop then takes them instead of back-projecting the camera pixels
+            (``keypoints_uv`` are their projections). None: the loop back-projects.
     """
 
     subtask: int | None
@@ -71,6 +75,7 @@ class Decision:
     confidence: float
     class_probs: np.ndarray | None = None
     heatmap: np.ndarray | None = field(default=None, repr=False)
+    keypoints_world_m: np.ndarray | None = None
 
     @property
     def done(self) -> bool:

@@ -7,10 +7,11 @@ channel whose peak window holds little probability mass marks its keypoint
 as unknown (NaN), so the loop looks again instead of acting on it.
 
 The network sees its :class:`~perception.views.ViewSpec` (the camera image, as
-in the thesis, or a calibrated heightmap); a heightmap pixel is turned into the
-camera pixel of the same world point (:func:`~perception.views.view_to_camera_uv`),
-so the decision always speaks camera pixels and the loop back-projects it with
-depth like any other.
+in the thesis, or a calibrated heightmap). A heightmap pixel already is a
+calibrated world point (the heightmap was built by back-projecting every depth
+pixel): the decision carries those points (``keypoints_world_m``) beside their
+camera pixels, and the loop uses them instead of back-projecting the pixels
+again, which would lose a thin peg's top to the table behind it.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import torch.nn.functional as F
 from perception.policy import DONE, Decision, Observation
 from perception.sea_net import SeaNet, argmax_uv
 from perception.training import _to_tensor
-from perception.views import ViewSpec, render_view, view_to_camera_uv
+from perception.views import ViewSpec, render_view, view_to_world
 
 
 @dataclass(frozen=True)
@@ -94,14 +95,16 @@ class SeaNetPolicy:
         c = int(probs.argmax())
         known = mass >= self.config.min_keypoint_mass
         uv = np.where(known[:, None], uv, np.nan)
-        if view is not None:
-            uv = view_to_camera_uv(self.view, uv, view, observation.camera, self.keypoint_plane_z_m)
+        world = None
+        if view is not None:  # heightmap pixels are calibrated world points already; report their camera pixels too
+            world = view_to_world(self.view, uv, view, observation.camera, self.keypoint_plane_z_m)
+            uv = observation.camera.project(world)[0]
         if c == len(self.subtask_names):
             return Decision(subtask=None, subtask_name=DONE, keypoints_uv=uv, keypoint_confidence=mass,
-                            confidence=float(probs[c]), class_probs=probs)
+                            confidence=float(probs[c]), class_probs=probs, keypoints_world_m=world)
         channel = self.subtask_keypoints[c][0]
         heatmap = None  # an overlay on the camera image: only a camera view's heatmap lies on it
         if self.view.kind == "camera":
             heatmap = F.softmax(logits[0, channel].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
         return Decision(subtask=c, subtask_name=self.subtask_names[c], keypoints_uv=uv, keypoint_confidence=mass,
-                        confidence=float(probs[c]), class_probs=probs, heatmap=heatmap)
+                        confidence=float(probs[c]), class_probs=probs, heatmap=heatmap, keypoints_world_m=world)

@@ -97,7 +97,7 @@ class ViewSpec:
         return {"kind": self.kind, "channels": list(self.channels), "depth_range_m": list(self.depth_range_m),
                 "heightmap": None if hm is None else {"x_range_m": list(hm.x_range_m), "y_range_m": list(hm.y_range_m),
                                                        "cell_m": hm.cell_m, "floor_z_m": hm.floor_z_m,
-                                                       "max_height_m": hm.max_height_m}}
+                                                       "max_height_m": hm.max_height_m, "ceiling_m": hm.ceiling_m}}
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any] | None) -> ViewSpec:
@@ -108,7 +108,8 @@ class ViewSpec:
         return cls(kind=str(raw["kind"]), channels=tuple(raw["channels"]),
                    heightmap=None if hm is None else HeightmapSpec(
                        x_range_m=tuple(hm["x_range_m"]), y_range_m=tuple(hm["y_range_m"]), cell_m=hm["cell_m"],
-                       floor_z_m=hm["floor_z_m"], max_height_m=hm.get("max_height_m", 0.3)),
+                       floor_z_m=hm["floor_z_m"], max_height_m=hm.get("max_height_m", 0.3),
+                       ceiling_m=hm.get("ceiling_m")),
                    depth_range_m=tuple(raw.get("depth_range_m", (0.4, 1.4))))
 
 
@@ -169,12 +170,20 @@ def world_to_view_uv(spec: ViewSpec, points_world: np.ndarray, camera: CameraMod
 
 
 def view_to_world(spec: ViewSpec, uv_view: np.ndarray, view: View, camera: CameraModel,
-                  plane_z_m: np.ndarray) -> np.ndarray:
-    """(K, 2) heightmap pixels -> (K, 3) world points: x, y from the cell, z from its height, or
-    ``plane_z_m`` (K,) where that is finite (a keypoint with no surface of its own, e.g. a nut's hole)."""
+                  plane_z_m: np.ndarray, window_px: int = 1) -> np.ndarray:
+    """(K, 2) heightmap pixels -> (K, 3) world points: x, y from the pixel, z the highest surface within
+    ``window_px`` cells of it (so a pixel a cell off a peg's top still gets the top), or ``plane_z_m`` (K,)
+    where that is finite (a keypoint with no surface of its own, e.g. a nut's hole)."""
     if spec.kind != "heightmap" or view.heightmap is None:
         raise ViewError("only a heightmap view maps its pixels to world points by itself")
-    p = heightmap_point_world(np.asarray(uv_view, np.float64).reshape(-1, 2), view.heightmap)
+    uv = np.asarray(uv_view, np.float64).reshape(-1, 2)
+    p = heightmap_point_world(uv, view.heightmap)
+    hm = view.heightmap
+    h, w = hm.spec.shape_hw
+    for i in np.flatnonzero(np.isfinite(p[:, 2])):
+        c, r = np.floor(uv[i] + 0.5).astype(int)
+        patch = hm.height_m[max(r - window_px, 0):r + window_px + 1, max(c - window_px, 0):c + window_px + 1]
+        p[i, 2] = hm.spec.floor_z_m + float(patch.max())
     z = np.asarray(plane_z_m, dtype=np.float64).reshape(-1)
     p[:, 2] = np.where(np.isfinite(z) & np.isfinite(p[:, 2]), z, p[:, 2])
     return p

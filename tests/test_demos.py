@@ -22,8 +22,8 @@ from .conftest import NUT_SCENE, REPO
 @pytest.fixture(scope="module")
 def demo_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("demos")
-    summary = collect_demos(CollectConfig(NUT_SCENE, episodes=1, seed=3, out_dir=out, frame_rate_hz=4.0),
-                            progress=False)
+    summary = collect_demos(CollectConfig(NUT_SCENE, episodes=1, seed=3, out_dir=out, frame_rate_hz=4.0,
+                                          randomize=False), progress=False)
     assert summary["successes"] == 1
     return out
 

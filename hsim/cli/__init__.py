@@ -15,7 +15,7 @@ import argparse
 import sys
 from types import ModuleType
 
-from hsim.cli import calibrate, collect, inspect, run, scene, study, train
+from hsim.cli import calibrate, collect, inspect, robustness, run, scene, study, train
 from hsim.errors import HsimError
 
 VERBS: dict[str, ModuleType] = {
@@ -25,6 +25,7 @@ VERBS: dict[str, ModuleType] = {
     "inspect": inspect,
     "collect": collect,
     "train": train,
+    "robustness": robustness,
     "study": study,
 }
 

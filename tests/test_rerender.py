@@ -1,0 +1,105 @@
+"""Re-rendered demonstrations: the logged frame again, labels that follow the camera, randomised episodes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hsim.demos.collect import CollectConfig, collect_demos
+from hsim.demos.labelling import label_demo
+from hsim.demos.rerender import FrameRenderer, appearance_seed, demo_views
+from hsim.randomize import load_task_randomization
+from hsim.scene import load
+from hsim.task import task_path_for
+from perception.views import ViewSpec
+
+from .conftest import NUT_SCENE, REPO
+
+
+@pytest.fixture(scope="module")
+def plain_demo(tmp_path_factory):
+    """One demonstration of the scene as it is (no randomisation), labelled."""
+    out = tmp_path_factory.mktemp("plain")
+    summary = collect_demos(CollectConfig(NUT_SCENE, episodes=1, seed=5, out_dir=out, frame_rate_hz=2.0,
+                                          randomize=False), progress=False)
+    assert summary["successes"] == 1
+    return label_demo(out / "episode_5.mcap", load(NUT_SCENE).task)
+
+
+@pytest.mark.slow
+def test_a_rerendered_frame_reproduces_the_logged_one(plain_demo) -> None:
+    with FrameRenderer(load(NUT_SCENE)) as r:
+        worst = 0
+        for i in range(0, len(plain_demo.labels), 5):
+            got = r.render(plain_demo.states[i]).rgb.astype(int)
+            worst = max(worst, int(np.abs(got - plain_demo.images_rgb[i].astype(int)).max()))
+    assert worst <= 2, worst
+
+
+@pytest.mark.slow
+def test_drawn_appearances_keep_their_labels(plain_demo) -> None:
+    """Under drawn appearances (moved camera, clutter, light), each visible keypoint's label lies on its body."""
+    randomization = load_task_randomization(task_path_for(NUT_SCENE))
+    scene = load(NUT_SCENE, randomization=randomization)
+    body = {k.name: scene.body_id(k.body) for k in scene.task.keypoints}
+    handles = [k.name for k in scene.task.keypoints if k.name.endswith("_handle")]
+    with FrameRenderer(scene) as r:
+        data = demo_views(plain_demo, r, ViewSpec(), np.arange(0, len(plain_demo.labels), 6), appearances=3)
+        hits = trials = 0
+        for n in range(len(data)):
+            frame, draw = divmod(n, 3)
+            seed = None if draw == 0 else appearance_seed(plain_demo.seed, 6 * frame, draw)
+            seg = r.render(plain_demo.states[6 * frame], seed).segmentation_body
+            for name in handles:
+                k = scene.task.keypoint_index(name)
+                if data.visible[n, k]:
+                    c, row = np.rint(data.keypoints_uv[n, k]).astype(int)
+                    trials += 1
+                    hits += int(seg[row, c] == body[name])
+    assert trials >= 10 and hits / trials >= 0.95, (hits, trials)
+    moved = [not np.allclose(data.T_world_cam[i], data.T_world_cam[0]) for i in range(1, 3)]
+    assert any(moved)  # a drawn appearance moved the camera, and the labels followed it
+
+
+def test_appearance_seeds_are_their_own_stream() -> None:
+    seeds = {appearance_seed(s, f, d) for s in range(3) for f in range(20) for d in range(4)}
+    assert len(seeds) == 240 and all(0 <= s < 2**31 for s in seeds)
+
+
+@pytest.mark.slow
+def test_randomized_episodes_are_deterministic_and_record_their_appearance(tmp_path) -> None:
+    from hsim.log.reader import read_episode
+    from hsim.loop import RunConfig, run_episodes
+
+    runs = []
+    for name in ("a", "b"):
+        config = RunConfig(scene=NUT_SCENE, perception="oracle", episodes=1, seed=10003, out_dir=tmp_path / name,
+                           randomize=True)
+        summary = run_episodes(config, progress=False)
+        log = read_episode(tmp_path / name / "episode_10003.mcap", decode_images=False)
+        runs.append((summary["episodes_list"][0], log.outcome.appearance))
+    (e1, a1), (e2, a2) = runs
+    assert a1 == a2 and a1["seed"] == 10003 and a1["layout"] is not None
+    assert (e1["success"], e1["sim_s"], e1["failure_kind"]) == (e2["success"], e2["sim_s"], e2["failure_kind"])
+    assert e1["success"], e1["failure"]
+
+
+def test_robustness_refuses_bad_input_in_one_line(tmp_path) -> None:
+    bad = tmp_path / "v.json"
+    bad.write_text(json.dumps({"variants": {"x": {"light": {"lights": [0], "intensity_scale": [2, 1]}}}}))
+    cases = [
+        ["--variants", str(tmp_path / "missing.json")],
+        ["--variants", str(bad)],
+        ["--names", "no_such_variant"],
+        ["--episodes", "0"],
+        ["--checkpoint", str(tmp_path / "none.pt")],
+    ]
+    for extra in cases:
+        proc = subprocess.run([sys.executable, "-m", "hsim", "robustness", str(NUT_SCENE), "--out",
+                               str(tmp_path / "out"), *extra], capture_output=True, text=True, cwd=REPO, timeout=300)
+        lines = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr, (extra, proc.stderr)
