@@ -1,12 +1,14 @@
 """Per-decision latency of the SEA Net loop: render, inference, back-projection, IK.
 
-    python benchmarks/seanet_latency.py [--frames 50] [--threads 2] [--compare OTHER.seanet.pt]
+    python benchmarks/seanet_latency.py [--frames 200] [--threads 2] [--compare OTHER.seanet.pt]
 
 Renders the perception camera on seeded resets, runs the default checkpoint on
-each frame, back-projects the chosen keypoints and solves the IK of the first
-waypoint, and prints the mean and p95 of each stage in milliseconds. With
---compare, another checkpoint runs on the same frames right after the default
-(``infer_compare``), so the two inference times share the machine's state.
+each frame (``infer``: everything ``SeaNetPolicy.decide`` does, the view's
+preprocessing, e.g. the heightmap, included), back-projects the chosen keypoints
+and solves the IK of the first waypoint, and prints the median, mean and p95 of
+each stage in milliseconds. With --compare, another checkpoint (e.g. the
+previous default, ``tests/data/golden_seanet.pt``) runs on the same frames right
+after the default (``infer_compare``), so the two share the machine's state.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--frames", type=int, default=50)
+    parser.add_argument("--frames", type=int, default=200)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--compare", type=Path, default=None, help="a second checkpoint to time on the same frames")
     parser.add_argument("--json", action="store_true")
@@ -60,7 +62,7 @@ def main() -> int:
         res.scene.reset(data, 20000 + i)
         cam = res.scene.camera_model(data)
         t0 = time.perf_counter()
-        obs = Observation(rgb=renderer.rgb(data), depth_m=renderer.depth_m(data), time_s=0.0)
+        obs = Observation(rgb=renderer.rgb(data), depth_m=renderer.depth_m(data), time_s=0.0, camera=cam)
         t1 = time.perf_counter()
         decision = policy.decide(obs)
         t2 = time.perf_counter()
@@ -79,8 +81,8 @@ def main() -> int:
         times["infer"].append(t2 - t1)
         times["back_project"].append(t3 - t2)
     res.close()
-    out = {k: {"mean_ms": round(1000 * float(np.mean(v)), 2), "p95_ms": round(1000 * float(np.percentile(v, 95)), 2)}
-           for k, v in times.items() if v}
+    out = {k: {"median_ms": round(1000 * float(np.median(v)), 2), "mean_ms": round(1000 * float(np.mean(v)), 2),
+               "p95_ms": round(1000 * float(np.percentile(v, 95)), 2)} for k, v in times.items() if v}
     out["threads"] = args.threads
     if args.json:
         print(json.dumps(out, indent=2))

@@ -3,7 +3,10 @@
 One :class:`CameraRenderer` per camera and resolution; it owns a MuJoCo
 ``Renderer`` (an OpenGL context) and must be closed, which ``with`` does.
 Collision geoms (group 0) are hidden, as robosuite hides them, so frames show
-the visual meshes only.
+the visual meshes only. Sites are hidden too: they are markers, not surfaces.
+robosuite's transparent ones (its grip-site cylinder reaches 10 m down from the
+hand) left no colour in the RGB but wrote the depth buffer, a phantom line
+under the gripper in every depth image.
 
 Geoms whose bounding sphere lies wholly outside the camera's view frustum are
 left out of each frame (:func:`geoms_in_view`). The scene casts no shadows and
@@ -102,6 +105,7 @@ class CameraRenderer:
         for g in HIDDEN_GEOM_GROUPS:
             self._option.geomgroup[g] = 0
         self._option.geomgroup[_CULLED_GROUP] = 0
+        self._option.sitegroup[:] = 0  # markers (module docstring)
         self._geom_body = np.asarray(model.geom_bodyid, dtype=np.int32)
         shown = np.ones(model.ngeom, dtype=bool)
         for g in (*HIDDEN_GEOM_GROUPS, _CULLED_GROUP):

@@ -247,7 +247,8 @@ def _heightmap(raw: Any, where: str) -> HeightmapSpec | None:
     try:
         return HeightmapSpec(x_range_m=tuple(raw["x_range_m"]), y_range_m=tuple(raw["y_range_m"]),
                              cell_m=raw["cell_m"], floor_z_m=raw["floor_z_m"],
-                             max_height_m=raw.get("max_height_m", 0.3), ceiling_m=raw.get("ceiling_m"))
+                             max_height_m=raw.get("max_height_m", 0.3), ceiling_m=raw.get("ceiling_m"),
+                             max_depth_step_m=raw.get("max_depth_step_m"))
     except HeightmapError as exc:
         raise InvalidTask(f"{where}: {exc}") from None
 

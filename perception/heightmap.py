@@ -92,6 +92,11 @@ class HeightmapSpec:
         ceiling_m: points higher than this above the floor are left out, or None to keep every
             point: seen from above, an arm parked over the workspace would hide what the camera
             sees under it (a nut's handle beneath the gripper, seen from the side).
+        max_depth_step_m: depth pixels further than this from the median of their 3x3
+            neighbourhood are left out, or None to keep them: at an object's edge a pixel may
+            mix foreground and background depth (a "flying pixel", as depth cameras and
+            multisampled renders give), a phantom point between the two that would stand in
+            the heightmap as a small object.
     """
 
     x_range_m: tuple[float, float]
@@ -100,6 +105,7 @@ class HeightmapSpec:
     floor_z_m: float
     max_height_m: float = 0.3
     ceiling_m: float | None = None
+    max_depth_step_m: float | None = None
 
     def __post_init__(self) -> None:
         x = _finite_pair("x_range_m", self.x_range_m)
@@ -116,11 +122,13 @@ class HeightmapSpec:
             raise InvalidHeightmapSpec(f"cell_m must be positive, got {self.cell_m!r}")
         if self.max_height_m <= 0.0:
             raise InvalidHeightmapSpec(f"max_height_m must be positive, got {self.max_height_m!r}")
-        if self.ceiling_m is not None:
-            c = self.ceiling_m
+        for name in ("ceiling_m", "max_depth_step_m"):
+            c = getattr(self, name)
+            if c is None:
+                continue
             if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(float(c)) or c <= 0:
-                raise InvalidHeightmapSpec(f"ceiling_m must be a positive number of metres or None, got {c!r}")
-            object.__setattr__(self, "ceiling_m", float(c))
+                raise InvalidHeightmapSpec(f"{name} must be a positive number of metres or None, got {c!r}")
+            object.__setattr__(self, name, float(c))
         for name, (lo, hi) in (("x_range_m", x), ("y_range_m", y)):
             n = (hi - lo) / self.cell_m
             if abs(n - round(n)) > 1e-6 * max(1.0, n):
@@ -302,6 +310,9 @@ def heightmap_from_rgbd(depth_m: np.ndarray, K: np.ndarray, T_world_cam: np.ndar
 
     # World point = R (z * [x, y, 1]) + t per pixel, one coordinate at a time, on the whole image.
     z = depth.astype(np.float64)
+    if spec.max_depth_step_m is not None:  # flying pixels at depth edges: not a surface
+        finite = np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float32)
+        z = np.where(np.abs(finite - cv2.medianBlur(finite, 3)) > spec.max_depth_step_m, np.nan, z)
     x_ray, y_ray = _pixel_rays_cam(K, ih, iw)
     R, t = T[:3, :3], T[:3, 3]
     with np.errstate(invalid="ignore", over="ignore"):  # NaN / inf depths, dropped by ``valid``

@@ -97,7 +97,8 @@ class ViewSpec:
         return {"kind": self.kind, "channels": list(self.channels), "depth_range_m": list(self.depth_range_m),
                 "heightmap": None if hm is None else {"x_range_m": list(hm.x_range_m), "y_range_m": list(hm.y_range_m),
                                                        "cell_m": hm.cell_m, "floor_z_m": hm.floor_z_m,
-                                                       "max_height_m": hm.max_height_m, "ceiling_m": hm.ceiling_m}}
+                                                       "max_height_m": hm.max_height_m, "ceiling_m": hm.ceiling_m,
+                                                       "max_depth_step_m": hm.max_depth_step_m}}
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any] | None) -> ViewSpec:
@@ -109,7 +110,7 @@ class ViewSpec:
                    heightmap=None if hm is None else HeightmapSpec(
                        x_range_m=tuple(hm["x_range_m"]), y_range_m=tuple(hm["y_range_m"]), cell_m=hm["cell_m"],
                        floor_z_m=hm["floor_z_m"], max_height_m=hm.get("max_height_m", 0.3),
-                       ceiling_m=hm.get("ceiling_m")),
+                       ceiling_m=hm.get("ceiling_m"), max_depth_step_m=hm.get("max_depth_step_m")),
                    depth_range_m=tuple(raw.get("depth_range_m", (0.4, 1.4))))
 
 
