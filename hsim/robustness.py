@@ -17,6 +17,7 @@ changes are drawn per episode as usual.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import xml.etree.ElementTree as ET
 import zlib
@@ -26,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import mujoco
+import numpy as np
 
 from hsim.errors import InvalidConfig
 from hsim.evaluation import format_rate, summary_rate
@@ -82,11 +84,15 @@ def _raw_variants(path: Path) -> dict[str, Any]:
     return json.loads(path.read_text())["variants"]
 
 
-def moved_camera_scene(scene_path: Path, camera_spec: dict[str, Any], variant: str, out_dir: Path) -> Path:
+def moved_camera_scene(scene_path: Path, camera_spec: dict[str, Any], variant: str,
+                       out_dir: Path) -> tuple[Path, float, float]:
     """A copy of the scene (and its task file) with the perception camera moved as the variant draws it.
 
     The pose is drawn once, from the variant's name, and written into the MJCF as a fixed camera
     (``pos`` / ``quat`` in its parent body's frame), as a user moving the camera would edit it.
+
+    Returns:
+        (the moved scene's path, how far the camera moved in metres, how far it turned in degrees).
     """
     from hsim import randomize
     from hsim.scene import load
@@ -97,7 +103,11 @@ def moved_camera_scene(scene_path: Path, camera_spec: dict[str, Any], variant: s
     data = mujoco.MjData(scene.model)
     scene.reset(data, 0)
     drawn = randomize.sample(spec, zlib.crc32(variant.encode()) & 0x7FFFFFFF)
+    before = scene.camera_model(data).T_world_cam
     randomize.apply(scene.model, data, scene.handles, drawn)
+    after = scene.camera_model(data).T_world_cam
+    moved_m = float(np.linalg.norm(after[:3, 3] - before[:3, 3]))
+    turned_deg = math.degrees(math.acos(np.clip((np.trace(before[:3, :3].T @ after[:3, :3]) - 1) / 2, -1.0, 1.0)))
     cam = spec.camera.name
     cid = mujoco.mj_name2id(scene.model, mujoco.mjtObj.mjOBJ_CAMERA, cam)
     pos, quat = scene.model.cam_pos[cid].copy(), scene.model.cam_quat[cid].copy()  # in the parent body's frame
@@ -113,7 +123,7 @@ def moved_camera_scene(scene_path: Path, camera_spec: dict[str, Any], variant: s
     moved = out_dir / scene_path.name
     tree.write(moved)
     shutil.copyfile(task_path_for(scene_path), task_path_for(moved))
-    return moved
+    return moved, moved_m, turned_deg
 
 
 def run_robustness(req: RobustnessRequest, progress: bool = True,
@@ -140,17 +150,23 @@ def run_robustness(req: RobustnessRequest, progress: bool = True,
         if "camera" in spec:
             from hsim.calibrate import calibrate_scene
 
-            run_scene = moved_camera_scene(scene_path, spec.pop("camera"), name, out / name)
+            run_scene, moved_m, turned_deg = moved_camera_scene(scene_path, spec.pop("camera"), name, out / name)
             calibration = out / name / "calibration.yaml"
             report = calibrate_scene(run_scene, out_path=calibration, progress=progress)
+            camera_change = {"moved_mm": 1000 * moved_m, "turned_deg": turned_deg,
+                             "calibration_error_mm": report["position_err_mm"],
+                             "calibration_error_deg": report["rotation_err_deg"], "rms_px": report["rms_px"]}
             if on_line:
-                on_line(f"{name}: camera moved {report['position_err_mm']:.1f} mm / {report['rotation_err_deg']:.2f} "
-                        f"deg from the scene's own (as calibrated), recalibrated: RMS {report['rms_px']:.3f} px")
+                on_line(f"{name}: camera moved {1000 * moved_m:.1f} mm and turned {turned_deg:.2f} deg; recalibrated "
+                        f"with hsim calibrate (RMS {report['rms_px']:.3f} px, {report['position_err_mm']:.2f} mm / "
+                        f"{report['rotation_err_deg']:.3f} deg from the moved camera)")
         if spec:
             variants_file = out / name / "variant.json"
             variants_file.parent.mkdir(parents=True, exist_ok=True)
             variants_file.write_text(json.dumps({"variants": {name: spec}}, indent=2))
         row: dict[str, Any] = {"variant": name}
+        if "camera" in (raw.get(name) or {}):
+            row["camera"] = camera_change
         for perception in [req.perception] + (["oracle"] if req.oracle else []):
             config = RunConfig(scene=run_scene, perception=perception,
                                checkpoint=checkpoint if perception != "oracle" else None, episodes=req.episodes,

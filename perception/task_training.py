@@ -50,9 +50,12 @@ class TaskTrainConfig:
         steps: optimiser steps (a schedule in steps, whatever the number of demonstrations).
         eval_every: validate every this many steps; the best validated weights are kept.
         batch_size / lr: Adam settings (cosine decay over the steps).
-        augment: geometric augmentation consistent with the camera (a heightmap: any rotation about the
+        augment: geometric augmentation consistent with the camera (a heightmap: rotations about the
             vertical and shifts, both exact; a camera image: small shifts) and photometric (rgb channels).
         max_shift_px: largest augmentation shift, pixels of the view.
+        max_rotation_deg: largest heightmap rotation. Not the full circle: the task's layout has a
+            direction (the robot on one side, peg1 left of peg2 as seen from it) that tells two pegs
+            of nearly one size apart; a few tens of degrees cover a moved camera and wider layouts.
         target_sigma_px: Gaussian pixel targets (None: the thesis's one-hot).
         subpixel_radius: soft-argmax read-out window (None: integer argmax, the thesis's).
         class_weight: lambda of eq. 5.3 (1 in the thesis). Six keypoint
@@ -79,6 +82,7 @@ class TaskTrainConfig:
     lr: float = 1e-3
     augment: bool = True
     max_shift_px: int = 12
+    max_rotation_deg: float = 20.0
     target_sigma_px: float | None = 1.0
     subpixel_radius: int | None = 2
     head_norm: bool = True
@@ -101,6 +105,8 @@ class TaskTrainConfig:
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if self.max_shift_px < 0:
             raise ValueError(f"max_shift_px must be >= 0, got {self.max_shift_px}")
+        if not 0.0 <= self.max_rotation_deg <= 180.0:
+            raise ValueError(f"max_rotation_deg must be in [0, 180], got {self.max_rotation_deg}")
         if self.model not in TASK_MODELS:
             raise ValueError(f"model must be one of {TASK_MODELS}, got {self.model!r}")
         if self.view not in ("heightmap", "camera"):
@@ -321,13 +327,14 @@ def in_camera_pixels(data: KeypointDataset, view: ViewSpec) -> KeypointDataset:
 
 
 def augment_batch(images: np.ndarray, kps: np.ndarray, visible: np.ndarray, rng: np.random.Generator,
-                  view: ViewSpec, max_shift_px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  view: ViewSpec, max_shift_px: int, max_rotation_deg: float = 180.0
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Augmented copies of a batch whose labels move with the pixels.
 
-    Geometric, consistent with the camera: in a heightmap any rotation about the vertical
-    (about the image centre) plus a shift, both exact; in a camera image a small integer
-    shift. Keypoints carried out of the image become invisible. Photometric, on rgb channels
-    only: brightness, contrast and per-channel gain.
+    Geometric, consistent with the camera: in a heightmap a rotation about the vertical
+    (about the image centre, up to ``max_rotation_deg`` either way) plus a shift, both exact;
+    in a camera image a small integer shift. Keypoints carried out of the image become
+    invisible. Photometric, on rgb channels only: brightness, contrast and per-channel gain.
     """
     from perception.heightmap import rigid_transform_2d, transform_uv, warp_image
 
@@ -337,7 +344,7 @@ def augment_batch(images: np.ndarray, kps: np.ndarray, visible: np.ndarray, rng:
     n, h, w, _ = images.shape
     for i in range(n):
         shift = rng.integers(-max_shift_px, max_shift_px + 1, size=2)
-        angle = rng.uniform(0.0, 2.0 * math.pi) if view.kind == "heightmap" else 0.0
+        angle = math.radians(rng.uniform(-max_rotation_deg, max_rotation_deg)) if view.kind == "heightmap" else 0.0
         A = rigid_transform_2d(angle, shift, ((w - 1) / 2.0, (h - 1) / 2.0))
         images[i] = warp_image(images[i], A, "nearest", 0.0).reshape(h, w, -1)
         kps[i] = transform_uv(kps[i], A)
@@ -453,7 +460,7 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
         idx, order = np.sort(order[:config.batch_size]), order[config.batch_size:]
         images, kps, vis = train.images_rgb[idx], train.keypoints_uv[idx], train.visible[idx]
         if config.augment:
-            images, kps, vis = augment_batch(images, kps, vis, rng, view, config.max_shift_px)
+            images, kps, vis = augment_batch(images, kps, vis, rng, view, config.max_shift_px, config.max_rotation_deg)
         model.train()
         x = _to_tensor(images, False)
         if headless:

@@ -42,27 +42,31 @@ def test_a_rerendered_frame_reproduces_the_logged_one(plain_demo) -> None:
 
 @pytest.mark.slow
 def test_drawn_appearances_keep_their_labels(plain_demo) -> None:
-    """Under drawn appearances (moved camera, clutter, light), each visible keypoint's label lies on its body."""
+    """Under drawn appearances (moved camera, clutter, light) each visible handle's label lies on its nut.
+
+    The first frame only: the arm is still up, so no finger lies over a handle (a label inside the
+    visibility window may sit under a finger's edge once the hand is at the nut).
+    """
     randomization = load_task_randomization(task_path_for(NUT_SCENE))
     scene = load(NUT_SCENE, randomization=randomization)
     body = {k.name: scene.body_id(k.body) for k in scene.task.keypoints}
     handles = [k.name for k in scene.task.keypoints if k.name.endswith("_handle")]
+    draws = 12
     with FrameRenderer(scene) as r:
-        data = demo_views(plain_demo, r, ViewSpec(), np.arange(0, len(plain_demo.labels), 6), appearances=3)
+        data = demo_views(plain_demo, r, ViewSpec(), np.array([0]), appearances=draws)
         hits = trials = 0
-        for n in range(len(data)):
-            frame, draw = divmod(n, 3)
-            seed = None if draw == 0 else appearance_seed(plain_demo.seed, 6 * frame, draw)
-            seg = r.render(plain_demo.states[6 * frame], seed).segmentation_body
+        for n in range(draws):
+            seed = None if n == 0 else appearance_seed(plain_demo.seed, 0, n)
+            seg = r.render(plain_demo.states[0], seed).segmentation_body
             for name in handles:
                 k = scene.task.keypoint_index(name)
                 if data.visible[n, k]:
                     c, row = np.rint(data.keypoints_uv[n, k]).astype(int)
                     trials += 1
                     hits += int(seg[row, c] == body[name])
-    assert trials >= 10 and hits / trials >= 0.95, (hits, trials)
-    moved = [not np.allclose(data.T_world_cam[i], data.T_world_cam[0]) for i in range(1, 3)]
-    assert any(moved)  # a drawn appearance moved the camera, and the labels followed it
+    assert trials >= 16 and hits / trials >= 0.95, (hits, trials)
+    moved = [not np.allclose(data.T_world_cam[i], data.T_world_cam[0]) for i in range(1, draws)]
+    assert sum(moved) >= draws // 2  # drawn appearances moved the camera, and the labels followed it
 
 
 def test_appearance_seeds_are_their_own_stream() -> None:
@@ -103,3 +107,24 @@ def test_robustness_refuses_bad_input_in_one_line(tmp_path) -> None:
                                str(tmp_path / "out"), *extra], capture_output=True, text=True, cwd=REPO, timeout=300)
         lines = proc.stderr.strip().splitlines()
         assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr, (extra, proc.stderr)
+
+
+def test_a_moved_camera_variant_gets_a_moved_scene_file(tmp_path) -> None:
+    """The camera is moved once per variant into a copy of the scene, within the variant's range."""
+    import mujoco
+
+    from hsim.robustness import moved_camera_scene
+
+    spec = {"name": "hsim_perception", "translation_m": [0.03, 0.03], "rotation_deg": [3.0, 3.0]}
+    moved, moved_m, turned_deg = moved_camera_scene(NUT_SCENE, spec, "moved_camera", tmp_path)
+    assert moved.is_file() and task_path_for(moved).is_file()
+    assert abs(moved_m - 0.03) < 1e-6 and abs(turned_deg - 3.0) < 1e-3
+    again = moved_camera_scene(NUT_SCENE, spec, "moved_camera", tmp_path / "b")
+    assert again[1:] == (moved_m, turned_deg)  # drawn from the variant's name: the same every time
+    a, b = load(NUT_SCENE), load(moved)
+    da, db = mujoco.MjData(a.model), mujoco.MjData(b.model)
+    a.reset(da, 0)
+    b.reset(db, 0)
+    Ta, Tb = a.camera_model(da).T_world_cam, b.camera_model(db).T_world_cam
+    assert abs(np.linalg.norm(Ta[:3, 3] - Tb[:3, 3]) - 0.03) < 1e-5
+    np.testing.assert_array_equal(da.qpos, db.qpos)  # nothing but the camera moved

@@ -57,6 +57,18 @@ class EpisodeTimeout(Exception):
     """The episode's simulated time limit passed (raised from the step hook)."""
 
 
+def refresh_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """World poses (bodies, geoms, sites, cameras, lights) of the current joint positions.
+
+    After ``mj_step`` they are those of the step's start, one step behind ``qpos``; a frame
+    rendered then would not be the frame of the logged joint states. Recomputing them changes
+    no physics (the next step recomputes them from ``qpos`` anyway).
+    """
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_camlight(model, data)
+
+
 def uses_log_process(config: RunConfig) -> bool:
     """Whether a run logs through a writer process (see ``RunConfig.log_process``)."""
     if config.log_process is not None:
@@ -178,9 +190,12 @@ class Episode:
             self._gripper_closed = closed
             self._last_gripper_change_t = t
         if self.logger is not None:
-            if self.logger.due_state(t):
+            state_due, image_due = self.logger.due_state(t), self.logger.due_image(t)
+            if state_due or image_due:
+                refresh_kinematics(self.model, data)
+            if state_due:
                 self.log_state()
-            if self.logger.due_image(t):
+            if image_due:
                 self.logger.log_camera_frame(t, self.camera.name, data, self.renderer)
                 if self.config.demo_frame_rate_hz is not None:
                     self._log_label(t)
@@ -192,6 +207,7 @@ class Episode:
                 placed_objects: tuple[str, ...] = ()) -> tuple[Observation, dict[str, float]]:
         """Render the perception frame; the robot's own grasp record rides along (see Observation)."""
         t0 = time.perf_counter()
+        refresh_kinematics(self.model, self.data)
         rgb = self.renderer.rgb(self.data)
         depth = self.renderer.depth_m(self.data)
         t1 = time.perf_counter()
