@@ -28,6 +28,35 @@ from perception.training import _to_tensor
 from perception.views import ViewSpec, render_view, view_to_world
 
 
+class ViewedInput:
+    """A network's input for one observation, in its view, and the way from view pixels back.
+
+    Both learned policies read frames through this: the camera's RGB (the thesis, the frame as
+    it is), or a view (:mod:`perception.views`) whose pixels are mapped to calibrated world
+    points and their camera pixels.
+    """
+
+    def __init__(self, view: ViewSpec, observation: Observation, image_hw: tuple[int, int]) -> None:
+        rgb = observation.rgb
+        if rgb.shape[:2] != tuple(image_hw):
+            raise ValueError(f"frame is {rgb.shape[:2]} but the network was trained on {tuple(image_hw)} images")
+        self.spec, self.observation = view, observation
+        self.view = None if view.is_camera_rgb else render_view(view, rgb, observation.depth_m, observation.camera)
+        self.tensor = _to_tensor((rgb if self.view is None else self.view.image)[None], True)
+
+    def decision_points(self, uv_view: np.ndarray, plane_z_m: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """(camera pixels (K, 2), world points (K, 3) or None) of view pixels (K, 2); NaN stays NaN."""
+        if self.view is None:
+            return uv_view, None
+        world = view_to_world(self.spec, uv_view, self.view, self.observation.camera, plane_z_m)
+        return self.observation.camera.project(world)[0], world
+
+    @property
+    def heatmap_is_on_the_frame(self) -> bool:
+        """Whether the network's maps lie on the camera frame (an overlay can show them)."""
+        return self.spec.kind == "camera"
+
+
 @dataclass(frozen=True)
 class PolicyConfig:
     """Attributes:
@@ -79,32 +108,21 @@ class SeaNetPolicy:
 
     @torch.no_grad()
     def decide(self, observation: Observation) -> Decision:
-        rgb = observation.rgb
-        if rgb.shape[:2] != self.image_hw:
-            raise ValueError(f"frame is {rgb.shape[:2]} but the network was trained on {self.image_hw} images")
-        if self.view.is_camera_rgb:
-            view = None
-            logits, class_logits = self.model(_to_tensor(rgb[None], True))
-        else:
-            view = render_view(self.view, rgb, observation.depth_m, observation.camera)
-            logits, class_logits = self.model(_to_tensor(view.image[None], True))
+        inp = ViewedInput(self.view, observation, self.image_hw)
+        logits, class_logits = self.model(inp.tensor)
         n_cls = len(self.subtask_names) + 1
         probs = F.softmax(class_logits[0, :n_cls].float(), -1).numpy()
         uv, mass = argmax_uv(logits, self.model.config.subpixel_radius)
         uv, mass = uv[0].numpy().astype(np.float64), mass[0].numpy().astype(np.float64)
         c = int(probs.argmax())
         known = mass >= self.config.min_keypoint_mass
-        uv = np.where(known[:, None], uv, np.nan)
-        world = None
-        if view is not None:  # heightmap pixels are calibrated world points already; report their camera pixels too
-            world = view_to_world(self.view, uv, view, observation.camera, self.keypoint_plane_z_m)
-            uv = observation.camera.project(world)[0]
+        uv, world = inp.decision_points(np.where(known[:, None], uv, np.nan), self.keypoint_plane_z_m)
         if c == len(self.subtask_names):
             return Decision(subtask=None, subtask_name=DONE, keypoints_uv=uv, keypoint_confidence=mass,
                             confidence=float(probs[c]), class_probs=probs, keypoints_world_m=world)
         channel = self.subtask_keypoints[c][0]
         heatmap = None  # an overlay on the camera image: only a camera view's heatmap lies on it
-        if self.view.kind == "camera":
+        if inp.heatmap_is_on_the_frame:
             heatmap = F.softmax(logits[0, channel].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
         return Decision(subtask=c, subtask_name=self.subtask_names[c], keypoints_uv=uv, keypoint_confidence=mass,
                         confidence=float(probs[c]), class_probs=probs, heatmap=heatmap, keypoints_world_m=world)

@@ -34,8 +34,8 @@ import torch.nn.functional as F
 
 from perception.policy import DONE, Decision, Observation
 from perception.sea_net import argmax_uv
-from perception.sea_net_policy import PolicyConfig
-from perception.training import _to_tensor
+from perception.sea_net_policy import PolicyConfig, ViewedInput
+from perception.views import ViewSpec
 
 
 @dataclass(frozen=True)
@@ -59,7 +59,9 @@ class TransporterPolicy:
         next_step: the task's order: (held object, placed objects) -> index of the next
             step, or None when all are done.
         num_keypoints: K of the decision's keypoint array.
-        image_hw: (H, W) the network expects.
+        image_hw: (H, W) of the camera's frames.
+        view: what the network looks at (default: the camera's RGB image).
+        keypoint_plane_z_m: (K,) plane z of hole keypoints, NaN elsewhere (see SeaNetPolicy).
     """
 
     name = "transporter"
@@ -67,7 +69,8 @@ class TransporterPolicy:
 
     def __init__(self, model: torch.nn.Module, steps: list[SubtaskStep], next_step: NextStep, num_keypoints: int,
                  image_hw: tuple[int, int], config: PolicyConfig = PolicyConfig(),
-                 checkpoint_path: str | None = None) -> None:
+                 checkpoint_path: str | None = None, view: ViewSpec | None = None,
+                 keypoint_plane_z_m: np.ndarray | None = None) -> None:
         for st in steps:
             if len(st.roles) != len(st.keypoints) or max(st.roles, default=-1) >= model.config.channels:
                 raise ValueError(f"sub-task {st.name} needs roles {st.roles} for its {len(st.keypoints)} keypoints "
@@ -79,20 +82,21 @@ class TransporterPolicy:
         self.image_hw = tuple(image_hw)
         self.config = config
         self.checkpoint_path = checkpoint_path
+        self.view = view or ViewSpec()
+        self.keypoint_plane_z_m = (np.full(num_keypoints, np.nan) if keypoint_plane_z_m is None
+                                   else np.asarray(keypoint_plane_z_m, dtype=np.float64))
         torch.set_num_threads(config.num_threads)
 
     @torch.no_grad()
     def decide(self, observation: Observation) -> Decision:
-        rgb = observation.rgb
-        if rgb.shape[:2] != self.image_hw:
-            raise ValueError(f"frame is {rgb.shape[:2]} but the network was trained on {self.image_hw} images")
+        inp = ViewedInput(self.view, observation, self.image_hw)
         uv_all = np.full((self.num_keypoints, 2), np.nan)
         mass_all = np.zeros(self.num_keypoints)
         c = self.next_step(observation.held_object, tuple(observation.placed_objects))
         if c is None:
             return Decision(subtask=None, subtask_name=DONE, keypoints_uv=uv_all, keypoint_confidence=mass_all,
                             confidence=1.0)
-        logits = self.model(_to_tensor(rgb[None], True))
+        logits = self.model(inp.tensor)
         uv, mass = argmax_uv(logits, self.model.config.subpixel_radius)
         uv, mass = uv[0].numpy().astype(np.float64), mass[0].numpy().astype(np.float64)
         step = self.steps[c]
@@ -100,7 +104,10 @@ class TransporterPolicy:
             mass_all[kp] = mass[r]
             if mass[r] >= self.config.min_keypoint_mass:
                 uv_all[kp] = uv[r]
-        heatmap = F.softmax(logits[0, step.roles[0]].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
+        uv_all, world = inp.decision_points(uv_all, self.keypoint_plane_z_m)
+        heatmap = None
+        if inp.heatmap_is_on_the_frame:
+            heatmap = F.softmax(logits[0, step.roles[0]].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
         # no class head: the order, not the network, chose the sub-task, so the decision is as sure as the order
         return Decision(subtask=c, subtask_name=self.steps[c].name, keypoints_uv=uv_all,
-                        keypoint_confidence=mass_all, confidence=1.0, heatmap=heatmap)
+                        keypoint_confidence=mass_all, confidence=1.0, heatmap=heatmap, keypoints_world_m=world)

@@ -7,8 +7,13 @@ same timestamp):
   camera calibration logged in the same file, with the visibility flag the
   rendered segmentation gave;
 - class: the frame's segment after cutting the demonstration at the changes
-  of the (window-filtered) gripper command, the thesis's Algorithms 1 and 2
-  (:mod:`perception.segmentation`): 0 = first sub-task, ..., S = done.
+  of the (window-filtered) gripper state, the thesis's Algorithms 1 and 2
+  (:mod:`perception.segmentation`): 0 = first sub-task, ..., S = done. The
+  state is the fingers' measured opening (closed below
+  :data:`CLOSED_OPENING_FRACTION` of fully open), not the command: a frame is a
+  grasp's when the camera can see the fingers closing, so the frames on either
+  side of a cut look different (cut at the command, the last frame of a pick
+  and the first of its place both show open fingers round the handle).
 
 The expert's own phases (``expert_phase`` events: a grasp that held, a
 release on the peg) are read back only to measure how well the gripper-state
@@ -33,6 +38,7 @@ from perception.keypoint_data import KeypointDataset
 from perception.segmentation import agreement, segment_labels
 
 DEFAULT_WINDOW_S = 1.5  # gripper actuations shorter than this are noise (a missed grasp lasts ~0.8 s)
+CLOSED_OPENING_FRACTION = 0.8  # fingers under 80% of their full opening: closing or closed
 
 
 class NoDemonstrations(HsimError):
@@ -68,6 +74,13 @@ class LabelledDemo:
     states: tuple[KinematicState, ...]
 
 
+def fingers_closed(state: KinematicState, task: Task) -> bool:
+    """Whether the fingers of a logged state are closing or closed (their opening under
+    :data:`CLOSED_OPENING_FRACTION` of the fully open gripper's)."""
+    opening = sum(abs(state.joint_qpos[j]) for j in task.robot.gripper_joints)
+    return opening < CLOSED_OPENING_FRACTION * sum(abs(c) for c in task.robot.gripper_open_ctrl)
+
+
 def label_demo(path: str | Path, task: Task, window_s: float = DEFAULT_WINDOW_S) -> LabelledDemo:
     """Label one demonstration MCAP file."""
     log = read_episode(path)
@@ -93,17 +106,20 @@ def label_demo(path: str | Path, task: Task, window_s: float = DEFAULT_WINDOW_S)
         frames.append(img.rgb if img.rgb is not None else img.decode())
         kp_uv.append(uv.astype(np.float32))
         vis.append(np.asarray(label.visible, dtype=bool) & camera.in_image(uv) & (z > 0))
-        closed.append(bool(label.gripper_closed))
+        closed.append(fingers_closed(state, task))
         times.append(lab.t_s)
         kp_world.append(np.asarray(label.keypoints_world_m, dtype=np.float64))
         states.append(state)
     if not frames:
         raise NoDemonstrations(f"{path}: no image matches a /hsim/label timestamp")
+    closed_flags = np.asarray(closed, dtype=bool)
+    opened = np.flatnonzero(~closed_flags)
+    closed_flags[:opened[0] if len(opened) else len(closed_flags)] = False  # still opening at the start: not a grasp
     t = np.asarray(times)
     rate_hz = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else 1.0
     window = max(1, int(round(window_s * rate_hz)))
     num_classes = len(task.subtasks) + 1
-    labels = segment_labels(np.asarray(closed, dtype=np.int64), window, num_classes)
+    labels = segment_labels(closed_flags.astype(np.int64), window, num_classes)
     boundaries = sorted(e.t_s for e in log.events if e.kind is EventKind.EXPERT_PHASE)
     expert = np.minimum(np.searchsorted(np.asarray(boundaries), t, side="right"), num_classes - 1)
     kp = np.stack(kp_uv)

@@ -67,11 +67,10 @@ class PolicyEntry:
     build_for_episode: Callable[[EpisodeView], PerceptionPolicy] | None = None
 
 
-def _seanet(model: Any, meta: dict[str, Any], path: Path, task: Task, threads: int) -> PerceptionPolicy:
-    from perception.sea_net_policy import PolicyConfig, SeaNetPolicy
+def _view(model: Any, meta: dict[str, Any], path: Path) -> Any:
+    """The view a checkpoint's network was trained on (none recorded: the camera's RGB, as before views)."""
     from perception.views import ViewError, ViewSpec
 
-    subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
     try:
         view = ViewSpec.from_dict(meta.get("view"))
     except (ViewError, KeyError, TypeError, ValueError) as exc:
@@ -79,12 +78,20 @@ def _seanet(model: Any, meta: dict[str, Any], path: Path, task: Task, threads: i
     if view.num_channels != model.config.in_channels:
         raise CheckpointError(f"{path}: its view has {view.num_channels} channels but the network takes "
                               f"{model.config.in_channels}")
+    return view
+
+
+def _seanet(model: Any, meta: dict[str, Any], path: Path, task: Task, threads: int) -> PerceptionPolicy:
+    from perception.sea_net_policy import PolicyConfig, SeaNetPolicy
+
+    subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
+    view = _view(model, meta, path)
     return SeaNetPolicy(model, list(task.subtask_names), subtask_keypoints, (task.camera.height, task.camera.width),
                         PolicyConfig(num_threads=threads), checkpoint_path=str(path), view=view,
                         keypoint_plane_z_m=task.keypoint_plane_z_m)
 
 
-def _transporter(model: Any, _meta: dict[str, Any], path: Path, task: Task, threads: int) -> PerceptionPolicy:
+def _transporter(model: Any, meta: dict[str, Any], path: Path, task: Task, threads: int) -> PerceptionPolicy:
     from hsim.order import next_subtask, record_states
     from perception.baselines import transporter_roles
     from perception.sea_net_policy import PolicyConfig
@@ -98,7 +105,8 @@ def _transporter(model: Any, _meta: dict[str, Any], path: Path, task: Task, thre
                              transporter_roles(st.primitive, len(st.keypoints))) for st in task.subtasks]
         return TransporterPolicy(model, steps, next_step, len(task.keypoint_names),
                                  (task.camera.height, task.camera.width), PolicyConfig(num_threads=threads),
-                                 checkpoint_path=str(path))
+                                 checkpoint_path=str(path), view=_view(model, meta, path),
+                                 keypoint_plane_z_m=task.keypoint_plane_z_m)
     except ValueError as exc:
         raise CheckpointError(f"{path}: {exc}") from None
 
