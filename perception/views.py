@@ -13,7 +13,9 @@ image, and the keypoint maps go both ways:
 (camera-frame z, scaled from ``depth_range_m`` to 0..255). ``heightmap`` view
 (:mod:`perception.heightmap`): every depth pixel reprojected through the
 calibrated camera onto a world grid; channels ``height`` (above the floor,
-0..``max_height_m`` -> 0..255) and/or ``rgb``. In the heightmap a moved and
+0..``max_height_m`` -> 0..255), ``low`` (the same with every point above
+``low_ceiling_m`` left out: what lies under the hand, its fingers round a handle)
+and/or ``rgb``. In the heightmap a moved and
 recalibrated camera gives nearly the same image, and rotations and shifts of
 the world are exact image warps; ``height`` alone ignores light, colours and
 textures by construction.
@@ -25,7 +27,7 @@ Every view is an (H, W, C) uint8 array, channels in the order of
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -40,7 +42,7 @@ from perception.heightmap import (
 )
 
 VIEW_KINDS = ("camera", "heightmap")
-_CHANNELS = {"camera": ("rgb", "depth"), "heightmap": ("rgb", "height")}
+_CHANNELS = {"camera": ("rgb", "depth"), "heightmap": ("rgb", "height", "low")}
 
 
 class ViewError(ValueError):
@@ -58,12 +60,15 @@ class ViewSpec:
             "height" (heightmap view).
         heightmap: the grid of a heightmap view.
         depth_range_m: (near, far) camera-frame depth mapped to 0..255 in a camera view's depth channel.
+        low_ceiling_m: the "low" channel's ceiling above the floor: seen from above, the hand hides its
+            own fingers; below it they show (open or closed round a handle).
     """
 
     kind: str = "camera"
     channels: tuple[str, ...] = ("rgb",)
     heightmap: HeightmapSpec | None = None
     depth_range_m: tuple[float, float] = (0.4, 1.4)
+    low_ceiling_m: float = 0.06
 
     def __post_init__(self) -> None:
         if self.kind not in VIEW_KINDS:
@@ -78,6 +83,8 @@ class ViewSpec:
         near, far = (float(v) for v in self.depth_range_m)
         if not 0 <= near < far:
             raise ViewError(f"depth_range_m must be (near, far) with 0 <= near < far, got {self.depth_range_m!r}")
+        if not self.low_ceiling_m > 0:
+            raise ViewError(f"low_ceiling_m must be positive, got {self.low_ceiling_m!r}")
 
     @property
     def num_channels(self) -> int:
@@ -95,6 +102,7 @@ class ViewSpec:
     def as_dict(self) -> dict[str, Any]:
         hm = self.heightmap
         return {"kind": self.kind, "channels": list(self.channels), "depth_range_m": list(self.depth_range_m),
+                "low_ceiling_m": self.low_ceiling_m,
                 "heightmap": None if hm is None else {"x_range_m": list(hm.x_range_m), "y_range_m": list(hm.y_range_m),
                                                        "cell_m": hm.cell_m, "floor_z_m": hm.floor_z_m,
                                                        "max_height_m": hm.max_height_m, "ceiling_m": hm.ceiling_m,
@@ -111,7 +119,8 @@ class ViewSpec:
                        x_range_m=tuple(hm["x_range_m"]), y_range_m=tuple(hm["y_range_m"]), cell_m=hm["cell_m"],
                        floor_z_m=hm["floor_z_m"], max_height_m=hm.get("max_height_m", 0.3),
                        ceiling_m=hm.get("ceiling_m"), max_depth_step_m=hm.get("max_depth_step_m")),
-                   depth_range_m=tuple(raw.get("depth_range_m", (0.4, 1.4))))
+                   depth_range_m=tuple(raw.get("depth_range_m", (0.4, 1.4))),
+                   low_ceiling_m=float(raw.get("low_ceiling_m", 0.06)))
 
 
 @dataclass(frozen=True)
@@ -157,9 +166,29 @@ def render_view(spec: ViewSpec, rgb: np.ndarray | None, depth_m: np.ndarray | No
         raise ViewError("a heightmap view needs the depth image and the calibrated camera")
     hm = heightmap_from_rgbd(depth_m, camera.K, camera.T_world_cam, spec.heightmap,
                              rgb=rgb if "rgb" in spec.channels else None)
-    parts = [hm.rgb if c == "rgb" else _to_u8(hm.height_m, 0.0, hm.spec.max_height_m)[..., None]
-             for c in spec.channels]
+    parts = []
+    for c in spec.channels:
+        if c == "rgb":
+            parts.append(hm.rgb)
+        elif c == "height":
+            parts.append(_to_u8(hm.height_m, 0.0, hm.spec.max_height_m)[..., None])
+        else:
+            low = replace(spec.heightmap, ceiling_m=spec.low_ceiling_m, max_height_m=spec.low_ceiling_m)
+            parts.append(_to_u8(heightmap_from_rgbd(depth_m, camera.K, camera.T_world_cam, low).height_m,
+                                0.0, spec.low_ceiling_m)[..., None])
     return View(np.ascontiguousarray(np.concatenate(parts, axis=-1)), hm)
+
+
+def in_view(spec: ViewSpec, points_world: np.ndarray, uv_view: np.ndarray, camera_hw: tuple[int, int]) -> np.ndarray:
+    """(K,) whether world points can appear in the view at all: inside its image and, for a heightmap,
+    not above its ceiling (a nut lifted in the hand is in the camera's frame but not in the heightmap)."""
+    h, w = spec.input_hw(camera_hw)
+    uv = np.asarray(uv_view, np.float64).reshape(-1, 2)
+    ok = np.isfinite(uv).all(1) & (uv[:, 0] > -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < h - 0.5)
+    if spec.kind == "heightmap" and spec.heightmap.ceiling_m is not None:
+        z = np.asarray(points_world, np.float64).reshape(-1, 3)[:, 2]
+        ok &= z - spec.heightmap.floor_z_m <= spec.heightmap.ceiling_m
+    return ok
 
 
 def world_to_view_uv(spec: ViewSpec, points_world: np.ndarray, camera: CameraModel) -> np.ndarray:

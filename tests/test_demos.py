@@ -37,8 +37,11 @@ def test_labels_from_the_log_alone(demo_dir) -> None:
     # classes go through every sub-task in order and end with done
     assert list(np.unique(demo.labels)) == [0, 1, 2, 3, 4]
     assert np.all(np.diff(demo.labels) >= 0)
-    # the gripper-state segmentation agrees with the expert's own phases
-    assert np.mean(demo.labels == demo.expert_phase) >= 0.99
+    # the gripper-state segmentation agrees with the expert's own phases: every cut within one frame
+    # (the fingers' measured state lags the expert's command by the time they take to move)
+    for c in range(1, 5):
+        assert abs(int(np.argmax(demo.labels >= c)) - int(np.argmax(demo.expert_phase >= c))) <= 1, c
+    assert np.mean(demo.labels == demo.expert_phase) >= 0.95
     # keypoints of the nuts resting on the table at the start project where a fresh reset projects them
     data = mujoco.MjData(scene.model)
     scene.reset(data, 3)

@@ -29,7 +29,7 @@ from hsim.task import Task
 from hsim.truth import keypoint_body_ids, keypoint_visibility
 from perception.camera import CameraModel
 from perception.keypoint_data import KeypointDataset
-from perception.views import ViewSpec, render_view, world_to_view_uv
+from perception.views import ViewSpec, in_view, render_view, world_to_view_uv
 
 
 @dataclass(frozen=True)
@@ -175,8 +175,7 @@ def demo_views(demo, renderer: FrameRenderer, view: ViewSpec, frames: np.ndarray
             visible = keypoint_visibility(uv_cam, z, body_ids, f.segmentation_body, windows)
             visible &= f.camera.in_image(uv_cam) & (z > 0)
             uv = world_to_view_uv(view, world, f.camera)
-            h, w = view.input_hw((task.camera.height, task.camera.width))
-            visible &= (uv[:, 0] > -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < h - 0.5)
+            visible &= in_view(view, world, uv, (task.camera.height, task.camera.width))
             images.append(render_view(view, f.rgb, f.depth_m, f.camera).image)
             kp_uv.append(np.where(visible[:, None], uv, 0.0).astype(np.float32))
             vis.append(visible)

@@ -191,13 +191,14 @@ class Episode:
             self._last_gripper_change_t = t
         if self.logger is not None:
             state_due, image_due = self.logger.due_state(t), self.logger.due_image(t)
+            label_due = image_due and self.config.demo_frame_rate_hz is not None
             if state_due or image_due:
                 refresh_kinematics(self.model, data)
-            if state_due:
+            if state_due or label_due:  # a label frame's state is logged with it, at any frame rate
                 self.log_state()
             if image_due:
                 self.logger.log_camera_frame(t, self.camera.name, data, self.renderer)
-                if self.config.demo_frame_rate_hz is not None:
+                if label_due:
                     self._log_label(t)
         if t > self.task.time_limit_s:
             raise EpisodeTimeout(f"timeout: time limit {self.task.time_limit_s:.0f} s of simulated time reached")
