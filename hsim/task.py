@@ -23,6 +23,7 @@ import numpy as np
 
 from hsim.errors import InvalidTask, SceneNotFound
 from perception.heightmap import HeightmapError, HeightmapSpec
+from perception.rigid_keypoints import RigidPair
 from hsim.success import SuccessRule, success_rule_from_dict
 
 if TYPE_CHECKING:
@@ -132,6 +133,9 @@ class Task:
     success: SuccessRule
     time_limit_s: float
     source: Path | None = field(default=None, compare=False)
+    # keypoints on one rigid body and their distance, measured on the compiled scene by
+    # hsim.scene.load (empty for a task read without its scene)
+    rigid_pairs: tuple[RigidPair, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         kp_names = {k.name for k in self.keypoints}

@@ -14,6 +14,7 @@ import numpy as np
 from hsim.actions.base import ObjectState
 from hsim.success.base import WorldPoints
 from hsim.task import KeypointSpec, Task
+from perception.rigid_keypoints import RigidPair
 
 HELD_MIN_LIFT_M = 0.02  # an object this far above its resting height, next to the gripper, is held
 HELD_MAX_GRIP_DIST_M = 0.12
@@ -32,6 +33,21 @@ def keypoint_pos_world(model: mujoco.MjModel, data: mujoco.MjData, kp: KeypointS
 def keypoints_world(model: mujoco.MjModel, data: mujoco.MjData, task: Task) -> np.ndarray:
     """(K, 3) world positions of every task keypoint, in the task's keypoint order."""
     return np.stack([keypoint_pos_world(model, data, kp) for kp in task.keypoints])
+
+
+def rigid_keypoint_pairs(model: mujoco.MjModel, task: Task) -> tuple[RigidPair, ...]:
+    """Every two keypoints that name the same body, with their distance in the compiled scene
+    (measured at the model's reference pose; a rigid body keeps it in every pose)."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    points = keypoints_world(model, data, task)
+    pairs = []
+    for a, ka in enumerate(task.keypoints):
+        for b in range(a + 1, len(task.keypoints)):
+            distance = float(np.linalg.norm(points[a] - points[b]))
+            if task.keypoints[b].body == ka.body and distance > 1e-3:
+                pairs.append(RigidPair(a, b, distance))
+    return tuple(pairs)
 
 
 def keypoint_body_ids(model: mujoco.MjModel, task: Task) -> np.ndarray:

@@ -11,7 +11,10 @@ in the thesis, or a calibrated heightmap). A heightmap pixel already is a
 calibrated world point (the heightmap was built by back-projecting every depth
 pixel): the decision carries those points (``keypoints_world_m``) beside their
 camera pixels, and the loop uses them instead of back-projecting the pixels
-again, which would lose a thin peg's top to the table behind it.
+again, which would lose a thin peg's top to the table behind it. There, too,
+two keypoints of one rigid body are read out as a pair whose world distance is
+the body's (:mod:`perception.rigid_keypoints`): a peak on an unrelated object
+loses to the smaller peak that fits the nut.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import torch
 import torch.nn.functional as F
 
 from perception.policy import DONE, Decision, Observation
+from perception.rigid_keypoints import RigidPair, best_rigid_pair, peak_candidates
 from perception.sea_net import SeaNet, argmax_uv
 from perception.training import _to_tensor
 from perception.views import ViewSpec, render_view, view_to_world
@@ -63,14 +67,24 @@ class PolicyConfig:
         min_keypoint_mass: a needed keypoint whose read-out window holds less
             softmax mass than this is reported as unknown.
         num_threads: torch threads for inference.
+        rigid_tolerance_m: read two keypoints of one rigid body as the strongest pair of peaks
+            whose world distance is the body's within this (heightmap views); None: each
+            channel's own peak, always.
+        rigid_candidates: peaks per channel considered for a rigid pair.
     """
 
     min_keypoint_mass: float = 0.05
     num_threads: int = 2
+    rigid_tolerance_m: float | None = 0.015
+    rigid_candidates: int = 4
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_keypoint_mass <= 1.0:
             raise ValueError(f"min_keypoint_mass must be in [0, 1], got {self.min_keypoint_mass}")
+        if self.rigid_tolerance_m is not None and not self.rigid_tolerance_m > 0:
+            raise ValueError(f"rigid_tolerance_m must be positive or None, got {self.rigid_tolerance_m}")
+        if self.rigid_candidates < 1:
+            raise ValueError(f"rigid_candidates must be >= 1, got {self.rigid_candidates}")
 
 
 class SeaNetPolicy:
@@ -84,6 +98,8 @@ class SeaNetPolicy:
         view: what the network looks at (default: the camera's RGB image).
         keypoint_plane_z_m: (K,) world z of the plane a keypoint lies on where it has no surface
             of its own (NaN elsewhere); a heightmap view places such keypoints on it.
+        rigid_pairs: keypoints on one rigid body and their distance (read out together, see
+            :class:`PolicyConfig`).
     """
 
     name = "seanet"
@@ -92,7 +108,7 @@ class SeaNetPolicy:
     def __init__(self, model: SeaNet, subtask_names: list[str], subtask_keypoints: list[list[int]],
                  image_hw: tuple[int, int], config: PolicyConfig = PolicyConfig(),
                  checkpoint_path: str | None = None, view: ViewSpec | None = None,
-                 keypoint_plane_z_m: np.ndarray | None = None) -> None:
+                 keypoint_plane_z_m: np.ndarray | None = None, rigid_pairs: tuple[RigidPair, ...] = ()) -> None:
         # channels-last lets oneDNN run the convolutions about 1.5x faster on this CPU (benchmarks/seanet_latency.py)
         self.model = model.eval().to(memory_format=torch.channels_last)
         self.subtask_names = list(subtask_names)
@@ -104,6 +120,7 @@ class SeaNetPolicy:
         k = model.config.num_keypoints
         self.keypoint_plane_z_m = (np.full(k, np.nan) if keypoint_plane_z_m is None
                                    else np.asarray(keypoint_plane_z_m, dtype=np.float64))
+        self.rigid_pairs = tuple(rigid_pairs)
         torch.set_num_threads(config.num_threads)
 
     @torch.no_grad()
@@ -116,6 +133,11 @@ class SeaNetPolicy:
         uv, mass = uv[0].numpy().astype(np.float64), mass[0].numpy().astype(np.float64)
         c = int(probs.argmax())
         known = mass >= self.config.min_keypoint_mass
+        if inp.view is not None and self.config.rigid_tolerance_m is not None:
+            for pair in self.rigid_pairs:
+                if self._read_rigid_pair(inp, logits[0], pair, uv, mass):
+                    # the body's distance vouches for the weaker of a pair whose stronger peak is known
+                    known[[pair.a, pair.b]] = max(mass[pair.a], mass[pair.b]) >= self.config.min_keypoint_mass
         uv, world = inp.decision_points(np.where(known[:, None], uv, np.nan), self.keypoint_plane_z_m)
         if c == len(self.subtask_names):
             return Decision(subtask=None, subtask_name=DONE, keypoints_uv=uv, keypoint_confidence=mass,
@@ -126,3 +148,22 @@ class SeaNetPolicy:
             heatmap = F.softmax(logits[0, channel].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
         return Decision(subtask=c, subtask_name=self.subtask_names[c], keypoints_uv=uv, keypoint_confidence=mass,
                         confidence=float(probs[c]), class_probs=probs, heatmap=heatmap, keypoints_world_m=world)
+
+    def _read_rigid_pair(self, inp: ViewedInput, logits: torch.Tensor, pair: RigidPair, uv: np.ndarray,
+                         mass: np.ndarray) -> bool:
+        """Overwrite ``uv`` and ``mass`` of a rigid pair's keypoints with the strongest pair of peaks
+        whose world points are the body's distance apart; False (left as they are) when none is."""
+        r = self.model.config.subpixel_radius or 0
+        cands = []
+        for k in (pair.a, pair.b):
+            prob = F.softmax(logits[k].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
+            c_uv, c_mass = peak_candidates(prob, self.config.rigid_candidates, r, suppress_px=2 * r + 1)
+            world = inp.decision_points(c_uv, np.full(len(c_uv), self.keypoint_plane_z_m[k]))[1]
+            cands.append((c_uv, c_mass, world))
+        (uv_a, m_a, w_a), (uv_b, m_b, w_b) = cands
+        best = best_rigid_pair(w_a, m_a, w_b, m_b, pair.distance_m, self.config.rigid_tolerance_m)
+        if best is not None:
+            i, j = best
+            uv[pair.a], mass[pair.a] = uv_a[i], m_a[i]
+            uv[pair.b], mass[pair.b] = uv_b[j], m_b[j]
+        return best is not None

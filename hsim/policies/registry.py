@@ -88,7 +88,7 @@ def _seanet(model: Any, meta: dict[str, Any], path: Path, task: Task, threads: i
     view = _view(model, meta, path)
     return SeaNetPolicy(model, list(task.subtask_names), subtask_keypoints, (task.camera.height, task.camera.width),
                         PolicyConfig(num_threads=threads), checkpoint_path=str(path), view=view,
-                        keypoint_plane_z_m=task.keypoint_plane_z_m)
+                        keypoint_plane_z_m=task.keypoint_plane_z_m, rigid_pairs=task.rigid_pairs)
 
 
 def _transporter(model: Any, meta: dict[str, Any], path: Path, task: Task, threads: int) -> PerceptionPolicy:
