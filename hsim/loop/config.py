@@ -40,6 +40,9 @@ class RunConfig:
         gate_by_grasp: combine the policy's class probabilities with what the robot knows of itself
             (while it holds an object only that object's place is possible, while it holds nothing no
             place is); the most probable possible class is taken.
+        rigid_pairs: read two keypoints of one rigid body (a nut's handle and centre) as the strongest
+            pair of peaks whose world distance is the body's (heightmap views; --no-rigid-pairs: each
+            channel's own peak).
         follow_task_order: take the sub-task from the task's fixed order and the robot's own grasp
             record instead of the policy's class head (an ablation; the transporter baseline always does
             this).
@@ -70,6 +73,7 @@ class RunConfig:
     state_rate_hz: float = field(default=50.0, metadata={"flag": "--state-rate"})
     demo_frame_rate_hz: float | None = field(default=None, metadata={"cli": False})
     gate_by_grasp: bool = field(default=True, metadata={"flag": "--no-gate"})
+    rigid_pairs: bool = field(default=True, metadata={"flag": "--no-rigid-pairs"})
     follow_task_order: bool = field(default=False, metadata={"flag": "--task-order"})
     log_process: bool | None = field(default=None, metadata={"flag": "--log-inline", "const": False})
     stream_antialias: bool = field(default=False, metadata={"flag": "--exact-stream"})

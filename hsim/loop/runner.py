@@ -62,6 +62,7 @@ def summarize(config: RunConfig, entries: list[dict[str, Any]], interrupted: boo
         "scene": str(config.scene),
         "perception": config.perception,
         "follow_task_order": config.follows_task_order,
+        "rigid_pairs": config.rigid_pairs,
         "checkpoint": None if config.checkpoint is None else str(config.checkpoint),
         "calibration": None if config.calibration is None else str(config.calibration),
         "out_dir": str(config.out_dir),
@@ -105,7 +106,7 @@ def run_episodes(config: RunConfig, progress: bool = True,
     config.out_dir.mkdir(parents=True, exist_ok=True)
     scene = config.load_scene()  # fail fast on a bad scene, variant or checkpoint, before any worker starts
     policy = load_policy(config.perception, config.checkpoint, scene.task,
-                         num_threads=max(1, (os.cpu_count() or 1) // config.workers))
+                         num_threads=max(1, (os.cpu_count() or 1) // config.workers), rigid_pairs=config.rigid_pairs)
     seeds = [config.seed + i for i in range(config.episodes)]
     entries: list[dict[str, Any]] = []
     previous = signal.getsignal(signal.SIGTERM)

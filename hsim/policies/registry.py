@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -40,8 +40,8 @@ class EpisodeView(Protocol):
     camera: CameraModel
 
 
-#: builds a learned policy: (model, meta, checkpoint path, task, torch threads) -> policy
-LearnedBuilder = Callable[[Any, dict[str, Any], Path, Task, int], PerceptionPolicy]
+#: builds a learned policy: (model, meta, checkpoint path, task, inference settings) -> policy
+LearnedBuilder = Callable[[Any, dict[str, Any], Path, Task, Any], PerceptionPolicy]
 
 
 @dataclass(frozen=True)
@@ -81,20 +81,19 @@ def _view(model: Any, meta: dict[str, Any], path: Path) -> Any:
     return view
 
 
-def _seanet(model: Any, meta: dict[str, Any], path: Path, task: Task, threads: int) -> PerceptionPolicy:
-    from perception.sea_net_policy import PolicyConfig, SeaNetPolicy
+def _seanet(model: Any, meta: dict[str, Any], path: Path, task: Task, settings: Any) -> PerceptionPolicy:
+    from perception.sea_net_policy import SeaNetPolicy
 
     subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
     view = _view(model, meta, path)
     return SeaNetPolicy(model, list(task.subtask_names), subtask_keypoints, (task.camera.height, task.camera.width),
-                        PolicyConfig(num_threads=threads), checkpoint_path=str(path), view=view,
+                        settings, checkpoint_path=str(path), view=view,
                         keypoint_plane_z_m=task.keypoint_plane_z_m, rigid_pairs=task.rigid_pairs)
 
 
-def _transporter(model: Any, meta: dict[str, Any], path: Path, task: Task, threads: int) -> PerceptionPolicy:
+def _transporter(model: Any, meta: dict[str, Any], path: Path, task: Task, settings: Any) -> PerceptionPolicy:
     from hsim.order import next_subtask, record_states
     from perception.baselines import transporter_roles
-    from perception.sea_net_policy import PolicyConfig
     from perception.transporter_policy import SubtaskStep, TransporterPolicy
 
     def next_step(held: str | None, placed: tuple[str, ...]) -> int | None:
@@ -104,7 +103,7 @@ def _transporter(model: Any, meta: dict[str, Any], path: Path, task: Task, threa
         steps = [SubtaskStep(st.name, tuple(task.keypoint_index(k) for k in st.keypoints),
                              transporter_roles(st.primitive, len(st.keypoints))) for st in task.subtasks]
         return TransporterPolicy(model, steps, next_step, len(task.keypoint_names),
-                                 (task.camera.height, task.camera.width), PolicyConfig(num_threads=threads),
+                                 (task.camera.height, task.camera.width), settings,
                                  checkpoint_path=str(path), view=_view(model, meta, path),
                                  keypoint_plane_z_m=task.keypoint_plane_z_m)
     except ValueError as exc:
@@ -176,13 +175,16 @@ class LoadedPolicy:
         return self.entry.build_for_episode(episode)
 
 
-def load_policy(name: str, checkpoint: Path | None, task: Task, num_threads: int | None = None) -> LoadedPolicy:
+def load_policy(name: str, checkpoint: Path | None, task: Task, num_threads: int | None = None,
+                rigid_pairs: bool = True) -> LoadedPolicy:
     """Resolve and load a perception for ``task``.
 
     Args:
         name: a name of :data:`POLICIES`.
         checkpoint: its checkpoint (None: the shipped default where there is one).
         num_threads: torch threads for inference (default: up to 2).
+        rigid_pairs: read a rigid body's two keypoints as a pair (see
+            :class:`perception.sea_net_policy.PolicyConfig`); False: each channel's own peak.
     Raises:
         InvalidConfig: unknown name. CheckpointError: missing, unreadable, of another kind or for
         another task.
@@ -192,5 +194,9 @@ def load_policy(name: str, checkpoint: Path | None, task: Task, num_threads: int
     if entry.build_learned is None or path is None:
         return LoadedPolicy(entry, None)
     model, meta = load_for_task(path, task, entry.model_kind, PERCEPTION_OF_KIND)
-    threads = num_threads or min(2, os.cpu_count() or 1)
-    return LoadedPolicy(entry, path, entry.build_learned(model, meta, path, task, threads))
+    from perception.sea_net_policy import PolicyConfig
+
+    settings = PolicyConfig(num_threads=num_threads or min(2, os.cpu_count() or 1))
+    if not rigid_pairs:
+        settings = replace(settings, rigid_tolerance_m=None)
+    return LoadedPolicy(entry, path, entry.build_learned(model, meta, path, task, settings))
