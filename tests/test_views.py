@@ -8,7 +8,7 @@ import pytest
 
 from perception.heightmap import HeightmapSpec
 from perception.task_training import augment_batch
-from perception.views import ViewError, ViewSpec, render_view, view_to_camera_uv, world_to_view_uv
+from perception.views import ViewError, ViewSpec, in_view, render_view, view_to_camera_uv, world_to_view_uv
 
 from .conftest import NUT_SCENE
 
@@ -71,6 +71,21 @@ def test_view_spec_round_trips_through_its_dict() -> None:
     for v in (ViewSpec(), ViewSpec("heightmap", ("height",), hm), ViewSpec("camera", ("depth",))):
         assert ViewSpec.from_dict(v.as_dict()) == v
     assert ViewSpec.from_dict(None) == ViewSpec()  # checkpoints from before views
+
+
+def test_a_point_above_the_ceiling_or_off_the_grid_is_not_in_the_heightmap() -> None:
+    hm = HeightmapSpec((-0.2, 0.2), (-0.3, 0.3), 0.005, 0.8, ceiling_m=0.16)
+    spec = ViewSpec("heightmap", ("height",), hm)
+    world = np.array([[0.0, 0.0, 0.85],     # a nut on the table
+                      [0.0, 0.0, 0.99],     # lifted 19 cm: above the ceiling
+                      [0.5, 0.0, 0.85],     # beyond the grid in x
+                      [np.nan, 0.0, 0.85]])
+    uv = world_to_view_uv(spec, world, None)
+    assert in_view(spec, world, uv, (128, 128)).tolist() == [True, False, False, False]
+    # a camera view has no ceiling: only the image's bounds count
+    cam = ViewSpec()
+    assert in_view(cam, world, np.array([[5.0, 5.0], [5.0, 5.0], [130.0, 5.0], [np.nan, 1.0]]), (128, 128)).tolist() \
+        == [True, True, False, False]
 
 
 def _dots(n: int, h: int, w: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
