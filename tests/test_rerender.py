@@ -69,6 +69,43 @@ def test_drawn_appearances_keep_their_labels(plain_demo) -> None:
     assert sum(moved) >= draws // 2  # drawn appearances moved the camera, and the labels followed it
 
 
+@pytest.mark.slow
+def test_turned_objects_carry_their_labels(plain_demo) -> None:
+    """With turn_objects the drawn samples of the first frame (the hand up, both nuts resting) turn
+    both nuts; each visible handle's label turns with its nut and still lies on its nut's pixels."""
+    randomization = load_task_randomization(task_path_for(NUT_SCENE))
+    scene = load(NUT_SCENE, randomization=randomization)
+    body = {k.name: scene.body_id(k.body) for k in scene.task.keypoints}
+    handles = [k.name for k in scene.task.keypoints if k.name.endswith("_handle")]
+    centres = [k.replace("_handle", "_center") for k in handles]
+    draws = 8
+    with FrameRenderer(scene) as r:
+        data = demo_views(plain_demo, r, ViewSpec(), np.array([0]), appearances=draws, turn_objects=True)
+        hits = trials = 0
+        for n in range(1, draws):
+            seed = appearance_seed(plain_demo.seed, 0, n)
+            seg = r.render(plain_demo.states[0], seed, seed ^ 0x5A5A5A5A).segmentation_body
+            for name in handles:
+                k = scene.task.keypoint_index(name)
+                if data.visible[n, k]:
+                    c, row = np.rint(data.keypoints_uv[n, k]).astype(int)
+                    trials += 1
+                    hits += int(seg[row, c] == body[name])
+    assert trials >= 8 and hits / trials >= 0.95, (hits, trials)
+    world = data.keypoints_world_m
+    for h, c in zip(handles, centres):
+        kh, kc = scene.task.keypoint_index(h), scene.task.keypoint_index(c)
+        # the centre stays, the handle turns about it at the nut's own distance
+        np.testing.assert_allclose(world[1:, kc], np.repeat(world[:1, kc], draws - 1, 0), atol=1e-9)
+        radius = np.linalg.norm(world[:, kh] - world[:, kc], axis=1)
+        np.testing.assert_allclose(radius, radius[0], atol=1e-6)
+        assert np.ptp(np.arctan2(*(world[:, kh, :2] - world[:, kc, :2]).T[::-1])) > 1.0  # really turned
+    # without the flag the drawn samples keep the logged pose
+    with FrameRenderer(scene) as r:
+        plain = demo_views(plain_demo, r, ViewSpec(), np.array([0]), appearances=3)
+    np.testing.assert_allclose(plain.keypoints_world_m, np.repeat(plain.keypoints_world_m[:1], 3, 0))
+
+
 def test_appearance_seeds_are_their_own_stream() -> None:
     seeds = {appearance_seed(s, f, d) for s in range(3) for f in range(20) for d in range(4)}
     assert len(seeds) == 240 and all(0 <= s < 2**31 for s in seeds)

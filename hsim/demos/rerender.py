@@ -11,7 +11,10 @@ frame is the logged one (``tests/test_rerender.py`` checks it within 2/255).
 perception view (:mod:`perception.views`): for every frame, the original
 appearance and ``appearances - 1`` drawn ones, each with its keypoints
 projected through the camera it was rendered with and its visibility from the
-rendered segmentation.
+rendered segmentation. With ``turn_objects`` the drawn samples also turn every
+object that rests away from the hand about its own vertical axis (a nut on the
+table or on its peg turns freely there), its keypoints turning with it: the nut
+yaws a handful of demonstrations never showed, still at no demonstration's cost.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from hsim.log.reader import EpisodeLog
 from hsim.render import CameraRenderer
 from hsim.scene import Scene
 from hsim.task import Task
-from hsim.truth import keypoint_body_ids, keypoint_visibility
+from hsim.truth import keypoint_body_ids, keypoint_visibility, keypoints_world
 from perception.camera import CameraModel
 from perception.keypoint_data import KeypointDataset
 from perception.views import ViewSpec, in_view, render_view, world_to_view_uv
@@ -45,6 +48,35 @@ class KinematicState:
     t_s: float
     joint_qpos: dict[str, float]
     body_poses: dict[str, tuple[np.ndarray, np.ndarray]]
+
+
+HAND_CLEARANCE_M = 0.12  # an object whose centre is this far from every finger is turned
+UPRIGHT_COS = 0.98  # ... when its own z axis is within ~11 degrees of the vertical
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of two wxyz quaternions."""
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def turned_state(scene: Scene, data: mujoco.MjData, state: KinematicState, seed: int) -> KinematicState:
+    """``state`` with every upright object that rests away from the fingers turned about its own
+    vertical axis by a yaw drawn from ``seed`` (``data`` must hold ``state``, forwarded)."""
+    rng = np.random.default_rng(seed)
+    fingers = np.array([data.xpos[scene.body_id(b)] for b in scene.task.robot.finger_bodies])
+    poses = dict(state.body_poses)
+    for obj in scene.task.objects:
+        pos, quat = poses[obj.body]
+        yaw = rng.uniform(0.0, 2.0 * np.pi)
+        z_axis = np.asarray(data.xmat[scene.body_id(obj.body)]).reshape(3, 3)[:, 2]
+        far = np.min(np.linalg.norm(fingers - np.asarray(pos), axis=1)) > HAND_CLEARANCE_M
+        if far and z_axis[2] >= UPRIGHT_COS:
+            turn = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+            poses[obj.body] = (np.asarray(pos), _quat_mul(turn, np.asarray(quat)))
+    return KinematicState(state.t_s, state.joint_qpos, poses)
 
 
 def _key(t_s: float) -> int:
@@ -90,12 +122,14 @@ class RenderedFrame:
         depth_m: (H, W) float32 camera-frame depth, metres.
         segmentation_body: (H, W) int32 body id per pixel.
         camera: the camera it was rendered with (moved, if the appearance moved it), analytic.
+        keypoints_world_m: (K, 3) the task's keypoints in the rendered state, metres.
     """
 
     rgb: np.ndarray | None
     depth_m: np.ndarray
     segmentation_body: np.ndarray
     camera: CameraModel
+    keypoints_world_m: np.ndarray
 
 
 class FrameRenderer:
@@ -115,12 +149,16 @@ class FrameRenderer:
         self.renderer = CameraRenderer(scene.model, cam.name, cam.width, cam.height)
         self.want_rgb = rgb
 
-    def render(self, state: KinematicState, appearance_seed: int | None = None) -> RenderedFrame:
-        """The frame of ``state``: the scene's own appearance (None) or the one drawn from ``appearance_seed``."""
+    def render(self, state: KinematicState, appearance_seed: int | None = None,
+               turn_seed: int | None = None) -> RenderedFrame:
+        """The frame of ``state``: the scene's own appearance (None) or the one drawn from ``appearance_seed``;
+        with ``turn_seed``, resting objects turned (:func:`turned_state`; the frame's keypoints follow)."""
         from hsim import randomize
 
         scene, data = self.scene, self.data
         set_state(scene, data, state)
+        if turn_seed is not None:
+            set_state(scene, data, turned_state(scene, data, state, turn_seed))
         if scene.handles is not None:
             if appearance_seed is None:
                 randomize.restore(scene.model, data, scene.handles)
@@ -134,7 +172,8 @@ class FrameRenderer:
             raise ValueError("the scene has no randomisation to draw an appearance from")
         r = self.renderer
         return RenderedFrame(rgb=r.rgb(data) if self.want_rgb else None, depth_m=r.depth_m(data),
-                             segmentation_body=r.segmentation_body(data), camera=scene.camera_model(data))
+                             segmentation_body=r.segmentation_body(data), camera=scene.camera_model(data),
+                             keypoints_world_m=keypoints_world(scene.model, data, scene.task))
 
     def close(self) -> None:
         self.renderer.close()
@@ -152,7 +191,7 @@ def appearance_seed(demo_seed: int, frame: int, draw: int) -> int:
 
 
 def demo_views(demo, renderer: FrameRenderer, view: ViewSpec, frames: np.ndarray,  # noqa: ANN001
-               appearances: int, original: bool = True) -> KeypointDataset:
+               appearances: int, original: bool = True, turn_objects: bool = False) -> KeypointDataset:
     """Training samples of one labelled demonstration (:class:`hsim.demos.labelling.LabelledDemo`).
 
     Args:
@@ -160,6 +199,7 @@ def demo_views(demo, renderer: FrameRenderer, view: ViewSpec, frames: np.ndarray
         appearances: samples per frame.
         original: the first sample of each frame has the scene's own appearance; the others
             (all, when False) are drawn (:func:`appearance_seed`).
+        turn_objects: the drawn samples also turn the resting objects (:func:`turned_state`).
     """
     task = renderer.scene.task
     body_ids = keypoint_body_ids(renderer.scene.model, task)
@@ -169,8 +209,9 @@ def demo_views(demo, renderer: FrameRenderer, view: ViewSpec, frames: np.ndarray
         state = demo.states[i]
         for a in range(appearances):
             seed = None if (original and a == 0) else appearance_seed(demo.seed, int(i), a)
-            f = renderer.render(state, seed)
-            world = demo.keypoints_world_m[i]
+            turn = None if (seed is None or not turn_objects) else seed ^ 0x5A5A5A5A
+            f = renderer.render(state, seed, turn)
+            world = demo.keypoints_world_m[i] if turn is None else f.keypoints_world_m
             uv_cam, z = f.camera.project(world)
             visible = keypoint_visibility(uv_cam, z, body_ids, f.segmentation_body, windows)
             visible &= f.camera.in_image(uv_cam) & (z > 0)

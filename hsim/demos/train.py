@@ -34,6 +34,8 @@ class TrainRequest:
             "randomization" block (light, surfaces, a moved camera, clutter); 1 = the scene as it was.
         val_fraction: demonstrations held out for validation, from 20 demonstrations on (fewer all train,
             and the weights after the last step are kept).
+        turn_objects: the drawn training images also turn every object that rests away from the hand
+            about its own vertical axis (yaws the demonstrations never showed; see hsim.demos.rerender).
         workers: render processes (default: one per CPU).
         window_s: gripper actuations shorter than this are noise when segmenting (Algorithm 2's window).
     """
@@ -45,6 +47,7 @@ class TrainRequest:
     frame_stride: int = 2
     appearances: int = 4
     val_fraction: float = 0.2
+    turn_objects: bool = False
     workers: int | None = None
     window_s: float = field(default=DEFAULT_WINDOW_S, metadata={"cli": False})
 
@@ -95,15 +98,15 @@ def _render_init(scene_path: str, want_rgb: bool) -> None:
     _RENDER["renderer"] = FrameRenderer(scene, rgb=want_rgb)
 
 
-def _render_job(job: tuple[str, float, Any, str, int, int, bool]) -> tuple[str, Any, Any]:
+def _render_job(job: tuple[str, float, Any, str, int, int, bool, bool]) -> tuple[str, Any, Any]:
     """(role, labelled demo's report, dataset) for one demonstration file."""
     from hsim.demos.rerender import demo_views
 
-    path, window_s, view, role, stride, appearances, original = job
+    path, window_s, view, role, stride, appearances, original, turn = job
     renderer = _RENDER["renderer"]
     demo = label_demo(path, renderer.scene.task, window_s)
     frames = np.arange(0, len(demo.labels), stride)
-    data = demo_views(demo, renderer, view, frames, appearances, original) if demo.success else None
+    data = demo_views(demo, renderer, view, frames, appearances, original, turn) if demo.success else None
     slim = replace(demo, images_rgb=demo.images_rgb[:0], states=())
     return role, slim, data
 
@@ -122,11 +125,11 @@ def render_training_sets(scene_path: Path, files: list[Path], n_val: int, reques
     from perception.keypoint_data import KeypointDataset
 
     train_files, val_files = files[:len(files) - n_val], files[len(files) - n_val:]
-    jobs = [(str(f), request.window_s, view, "train", request.frame_stride, request.appearances, True)
-            for f in train_files]
+    jobs = [(str(f), request.window_s, view, "train", request.frame_stride, request.appearances, True,
+             request.turn_objects) for f in train_files]
     for f in val_files:
-        jobs += [(str(f), request.window_s, view, "default", 1, 1, True),
-                 (str(f), request.window_s, view, "randomized", 1, 1, False)]
+        jobs += [(str(f), request.window_s, view, "default", 1, 1, True, False),
+                 (str(f), request.window_s, view, "randomized", 1, 1, False, False)]
     workers = max(1, min(request.workers or os.cpu_count() or 1, len(jobs)))
     want_rgb = "rgb" in view.channels
     results: list[tuple[str, Any, Any]] = []
@@ -210,6 +213,7 @@ def train_from_demos(request: TrainRequest, config: Any = None, progress: bool =
         "train_frames": len(train_set),
         "frame_stride": request.frame_stride,
         "appearances": request.appearances,
+        "turn_objects": request.turn_objects,
         "val_frames": {name: len(v) for name, v in val_sets.items()},
         "train_config": asdict(config),
         "val_metrics": result.best.as_dict() if result.best else None,
