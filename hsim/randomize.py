@@ -112,7 +112,7 @@ import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import mujoco
 import numpy as np
@@ -120,8 +120,18 @@ import numpy as np
 from hsim.errors import InvalidTask
 
 if TYPE_CHECKING:
-    from hsim.scene import Scene
     from hsim.task import Task
+
+
+class ResettableScene(Protocol):
+    """What an episode's randomised reset needs of a scene (:class:`hsim.scene.Scene`, a dataclass)."""
+
+    task: Task
+    model: mujoco.MjModel
+
+    def reset(self, data: mujoco.MjData, seed: int) -> None: ...
+
+    def body_id(self, name: str) -> int: ...
 
 Range = tuple[float, float]
 RGB = tuple[float, float, float]
@@ -1149,7 +1159,7 @@ def _apply_camera(model: mujoco.MjModel, data: mujoco.MjData, d: _Defaults, s: C
 # -- one call per episode ----------------------------------------------------------------------
 
 
-def reset_randomized(scene: Scene, data: mujoco.MjData, handles: RandomizationHandles,
+def reset_randomized(scene: ResettableScene, data: mujoco.MjData, handles: RandomizationHandles,
                      randomization: RandomizationSpec, seed: int) -> AppearanceSample:
     """Reset an episode with its randomisation: widened placement, reset, draw, apply.
 
