@@ -11,7 +11,7 @@ import pytest
 
 from hsim.demos.collect import CollectConfig, collect_demos
 from hsim.demos.labelling import label_demo
-from hsim.demos.rerender import FrameRenderer, appearance_seed, demo_views
+from hsim.demos.rerender import FrameRenderer, appearance_seed, demo_views, turn_seed
 from hsim.randomize import load_task_randomization
 from hsim.scene import load
 from hsim.task import task_path_for
@@ -28,6 +28,18 @@ def plain_demo(tmp_path_factory):
                                           randomize=False), progress=False)
     assert summary["successes"] == 1
     return label_demo(out / "episode_5.mcap", load(NUT_SCENE).task)
+
+
+def _handle_hits(data, n: int, seg: np.ndarray, scene, handles: list[str]) -> tuple[int, int]:  # noqa: ANN001
+    """(labels on their own nut's pixels, visible handle labels) of sample ``n``."""
+    hits = trials = 0
+    for name in handles:
+        k = scene.task.keypoint_index(name)
+        if data.visible[n, k]:
+            c, row = np.rint(data.keypoints_uv[n, k]).astype(int)
+            trials += 1
+            hits += int(seg[row, c] == scene.body_id(scene.task.keypoints[k].body))
+    return hits, trials
 
 
 @pytest.mark.slow
@@ -49,7 +61,6 @@ def test_drawn_appearances_keep_their_labels(plain_demo) -> None:
     """
     randomization = load_task_randomization(task_path_for(NUT_SCENE))
     scene = load(NUT_SCENE, randomization=randomization)
-    body = {k.name: scene.body_id(k.body) for k in scene.task.keypoints}
     handles = [k.name for k in scene.task.keypoints if k.name.endswith("_handle")]
     draws = 12
     with FrameRenderer(scene) as r:
@@ -57,13 +68,8 @@ def test_drawn_appearances_keep_their_labels(plain_demo) -> None:
         hits = trials = 0
         for n in range(draws):
             seed = None if n == 0 else appearance_seed(plain_demo.seed, 0, n)
-            seg = r.render(plain_demo.states[0], seed).segmentation_body
-            for name in handles:
-                k = scene.task.keypoint_index(name)
-                if data.visible[n, k]:
-                    c, row = np.rint(data.keypoints_uv[n, k]).astype(int)
-                    trials += 1
-                    hits += int(seg[row, c] == body[name])
+            h, t = _handle_hits(data, n, r.render(plain_demo.states[0], seed).segmentation_body, scene, handles)
+            hits, trials = hits + h, trials + t
     assert trials >= 16 and hits / trials >= 0.95, (hits, trials)
     moved = [not np.allclose(data.T_world_cam[i], data.T_world_cam[0]) for i in range(1, draws)]
     assert sum(moved) >= draws // 2  # drawn appearances moved the camera, and the labels followed it
@@ -75,7 +81,6 @@ def test_turned_objects_carry_their_labels(plain_demo) -> None:
     both nuts; each visible handle's label turns with its nut and still lies on its nut's pixels."""
     randomization = load_task_randomization(task_path_for(NUT_SCENE))
     scene = load(NUT_SCENE, randomization=randomization)
-    body = {k.name: scene.body_id(k.body) for k in scene.task.keypoints}
     handles = [k.name for k in scene.task.keypoints if k.name.endswith("_handle")]
     centres = [k.replace("_handle", "_center") for k in handles]
     draws = 8
@@ -84,13 +89,9 @@ def test_turned_objects_carry_their_labels(plain_demo) -> None:
         hits = trials = 0
         for n in range(1, draws):
             seed = appearance_seed(plain_demo.seed, 0, n)
-            seg = r.render(plain_demo.states[0], seed, seed ^ 0x5A5A5A5A).segmentation_body
-            for name in handles:
-                k = scene.task.keypoint_index(name)
-                if data.visible[n, k]:
-                    c, row = np.rint(data.keypoints_uv[n, k]).astype(int)
-                    trials += 1
-                    hits += int(seg[row, c] == body[name])
+            seg = r.render(plain_demo.states[0], seed, turn_seed(seed)).segmentation_body
+            h, t = _handle_hits(data, n, seg, scene, handles)
+            hits, trials = hits + h, trials + t
     assert trials >= 8 and hits / trials >= 0.95, (hits, trials)
     world = data.keypoints_world_m
     for h, c in zip(handles, centres):

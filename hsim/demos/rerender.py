@@ -190,6 +190,11 @@ def appearance_seed(demo_seed: int, frame: int, draw: int) -> int:
     return zlib.crc32(f"rerender:{demo_seed}:{frame}:{draw}".encode()) & 0x7FFFFFFF
 
 
+def turn_seed(appearance_seed: int) -> int:
+    """The seed of a drawn sample's object turns (:func:`turned_state`), from its appearance seed."""
+    return appearance_seed ^ 0x5A5A5A5A
+
+
 def demo_views(demo, renderer: FrameRenderer, view: ViewSpec, frames: np.ndarray,  # noqa: ANN001
                appearances: int, original: bool = True, turn_objects: bool = False) -> KeypointDataset:
     """Training samples of one labelled demonstration (:class:`hsim.demos.labelling.LabelledDemo`).
@@ -209,7 +214,7 @@ def demo_views(demo, renderer: FrameRenderer, view: ViewSpec, frames: np.ndarray
         state = demo.states[i]
         for a in range(appearances):
             seed = None if (original and a == 0) else appearance_seed(demo.seed, int(i), a)
-            turn = None if (seed is None or not turn_objects) else seed ^ 0x5A5A5A5A
+            turn = None if (seed is None or not turn_objects) else turn_seed(seed)
             f = renderer.render(state, seed, turn)
             world = demo.keypoints_world_m[i] if turn is None else f.keypoints_world_m
             uv_cam, z = f.camera.project(world)
