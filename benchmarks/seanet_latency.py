@@ -62,7 +62,8 @@ def main() -> int:
         res.scene.reset(data, 20000 + i)
         cam = res.scene.camera_model(data)
         t0 = time.perf_counter()
-        obs = Observation(rgb=renderer.rgb(data), depth_m=renderer.depth_m(data), time_s=0.0, camera=cam)
+        obs = Observation(rgb=renderer.rgb(data), depth_m=renderer.depth_m(data), time_s=0.0, camera=cam,
+                          gripper_opening=1.0)
         t1 = time.perf_counter()
         decision = policy.decide(obs)
         t2 = time.perf_counter()

@@ -64,6 +64,11 @@ def finger_opening_m(robot: BoundRobot, data: mujoco.MjData) -> float:
     return float(np.sum(np.abs(data.qpos[robot.gripper_qpos_adr])))
 
 
+def opening_fraction(finger_qpos_m: np.ndarray, open_ctrl: np.ndarray) -> float:
+    """The fingers' opening as a fraction of fully open: sum |finger joint| / sum |open ctrl|."""
+    return float(np.sum(np.abs(finger_qpos_m)) / np.sum(np.abs(open_ctrl)))
+
+
 def finger_contacts(robot: BoundRobot, data: mujoco.MjData, body_id: int) -> tuple[bool, ...]:
     """Per finger body: whether any of its geoms is in contact with a geom of ``body_id``."""
     model = robot.model

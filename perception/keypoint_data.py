@@ -55,6 +55,8 @@ class KeypointDataset:
         camera_K: (N, 3, 3) intrinsics of the camera each frame was seen with, or None.
         T_world_cam: (N, 4, 4) that camera's pose, or None; with the two above, predictions in a view's
             pixels can be scored in the camera's pixels (perception.task_training.camera_pixel_frames).
+        gripper_opening: (N,) float32 the robot's finger opening at each frame, a fraction of fully
+            open, or None (synthetic data; a model with ``gripper_input`` needs it).
     """
 
     images_rgb: np.ndarray
@@ -66,6 +68,7 @@ class KeypointDataset:
     keypoints_world_m: np.ndarray | None = None
     camera_K: np.ndarray | None = None
     T_world_cam: np.ndarray | None = None
+    gripper_opening: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.images_rgb)
@@ -77,6 +80,8 @@ class KeypointDataset:
         if self.labels.shape != (n,) or self.visible.shape != (n, k) or self.groups.shape != (n,):
             raise ValueError(f"labels/visible/groups shapes {self.labels.shape}/{self.visible.shape}/"
                              f"{self.groups.shape} do not match N={n}, k={k}")
+        if self.gripper_opening is not None and self.gripper_opening.shape != (n,):
+            raise ValueError(f"gripper_opening must be ({n},), got {self.gripper_opening.shape}")
         if n and (self.labels.min() < 0 or self.labels.max() >= k):
             raise ValueError(f"labels must lie in [0, {k}), got range [{self.labels.min()}, {self.labels.max()}]")
 
@@ -103,7 +108,8 @@ class KeypointDataset:
 
         return KeypointDataset(self.images_rgb[idx], self.keypoints_uv[idx], self.labels[idx],
                                self.visible[idx], self.groups[idx], self.keypoint_names,
-                               pick(self.keypoints_world_m), pick(self.camera_K), pick(self.T_world_cam))
+                               pick(self.keypoints_world_m), pick(self.camera_K), pick(self.T_world_cam),
+                               pick(self.gripper_opening))
 
     @staticmethod
     def concatenate(parts: Sequence["KeypointDataset"]) -> "KeypointDataset":
@@ -113,7 +119,8 @@ class KeypointDataset:
             return None if any(a is None for a in arrays) else np.concatenate(arrays)
 
         return KeypointDataset(*(cat(n) for n in ("images_rgb", "keypoints_uv", "labels", "visible", "groups")),
-                               parts[0].keypoint_names, cat("keypoints_world_m"), cat("camera_K"), cat("T_world_cam"))
+                               parts[0].keypoint_names, cat("keypoints_world_m"), cat("camera_K"), cat("T_world_cam"),
+                               cat("gripper_opening"))
 
     @property
     def target_uv(self) -> np.ndarray:

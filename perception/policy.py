@@ -38,6 +38,8 @@ class Observation:
             the task's order (:mod:`perception.transporter_policy`).
         camera: the calibrated camera model of the frame (a heightmap view reprojects
             the depth through it), or None.
+        gripper_opening: the robot's own finger opening, a fraction of fully open (its joint
+            encoders), or None; SEA Net's class head reads it where it was trained to.
     """
 
     rgb: np.ndarray
@@ -47,6 +49,7 @@ class Observation:
     held_object: str | None = None
     placed_objects: tuple[str, ...] = ()
     camera: CameraModel | None = None
+    gripper_opening: float | None = None
 
 
 @dataclass(frozen=True)

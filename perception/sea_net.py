@@ -21,6 +21,9 @@ import torch.nn.functional as F
 
 from perception.backbone import BackboneConfig, ResNet43Hourglass
 from perception.losses import sea_net_loss
+from perception.segmentation import CLOSED_OPENING_FRACTION
+
+GRIPPER_FEATURES = 2  # the opening fraction and the closed flag
 
 
 @dataclass
@@ -32,12 +35,15 @@ class Batch:
         keypoints_uv: (N, k, 2) float32 pixels, model-input frame.
         labels: (N,) int64 class label (the channel that matters now).
         visible: (N, k) bool per-keypoint visibility.
+        gripper_opening: (N,) float32 the fingers' measured opening as a fraction of fully open
+            (the robot's own state), or None; needed by a model with ``gripper_input``.
     """
 
     images: torch.Tensor
     keypoints_uv: torch.Tensor
     labels: torch.Tensor
     visible: torch.Tensor
+    gripper_opening: torch.Tensor | None = None
 
     @property
     def target_uv(self) -> torch.Tensor:
@@ -161,6 +167,11 @@ class SeaNetConfig:
             checkpoint: 94.7% -> 95.8%).
         in_channels: input image channels (3: RGB, the thesis; a heightmap view may give 1 or 4,
             see perception.views).
+        gripper_input: the classification head also reads the robot's own finger opening (a
+            fraction of fully open) and whether it is under the closed threshold the demonstrations
+            are cut at (perception.segmentation). From above the hand hides its fingers: the frames
+            just before and after a grasp closes look alike, and every class error of image-only
+            heads lay within three frames of such a cut. Off in the thesis (images only).
     """
 
     num_keypoints: int = 2
@@ -175,6 +186,7 @@ class SeaNetConfig:
     head_norm: bool = False
     head_attend: bool = False
     in_channels: int = 3
+    gripper_input: bool = False
 
     def __post_init__(self) -> None:
         if self.in_channels < 1:
@@ -194,8 +206,15 @@ class SeaNetConfig:
         BackboneConfig(self.num_keypoints, self.width, self.batchnorm)
 
 
+def gripper_features(opening_fraction: torch.Tensor) -> torch.Tensor:
+    """(N,) finger opening fractions -> (N, 2): the fraction and the closed flag (1.0 / 0.0)."""
+    f = opening_fraction.reshape(-1, 1).float()
+    return torch.cat([f, (f < CLOSED_OPENING_FRACTION).float()], 1)
+
+
 class SeaNet(nn.Module):
-    """SEA Net. forward(images (N,C,H,W) float [0,1]) -> (logits (N,k,H,W), class_logits (N,k))."""
+    """SEA Net. forward(images (N,C,H,W) float [0,1], gripper_opening (N,) or None)
+    -> (logits (N,k,H,W), class_logits (N,k))."""
 
     kind = "sea_net"
 
@@ -207,15 +226,22 @@ class SeaNet(nn.Module):
         c = self.hourglass.bottleneck_channels
         if config.head_attend:
             c += config.num_keypoints * self.hourglass.quarter_channels
+        if config.gripper_input:
+            c += GRIPPER_FEATURES
         self.head_norm = nn.BatchNorm1d(c) if config.head_norm else nn.Identity()
         self.classifier = nn.Linear(c, config.num_keypoints)
 
-    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, images: torch.Tensor, gripper_opening: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
         z = self.hourglass.encode(images)
         logits, quarter = self.hourglass.decode_with_features(z)
         pooled = z.mean((2, 3)) if self.config.pooling == "avg" else z.amax((2, 3))
         if self.config.head_attend:
             pooled = torch.cat([pooled, keypoint_attended_features(logits.detach(), quarter.detach())], 1)
+        if self.config.gripper_input:
+            if gripper_opening is None or len(gripper_opening) != len(images):
+                raise ValueError("this SEA Net's class head reads the gripper's opening: pass one per image")
+            pooled = torch.cat([pooled, gripper_features(gripper_opening).to(pooled.dtype)], 1)
         if self.training and len(pooled) == 1 and isinstance(self.head_norm, nn.BatchNorm1d):
             norm = self.head_norm  # a batch of one has no batch statistics: use the running ones
             normed = F.batch_norm(pooled, norm.running_mean, norm.running_var, norm.weight, norm.bias, False, 0.0,
@@ -230,16 +256,17 @@ class SeaNet(nn.Module):
                  "lr": lr * self.config.head_lr_scale}]
 
     def loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
-        logits, class_logits = self(batch.images)
+        logits, class_logits = self(batch.images, batch.gripper_opening)
         cfg = self.config
         lam = cfg.lam if cfg.classify else 0.0
         return sea_net_loss(logits, class_logits, batch.keypoints_uv, batch.labels, batch.visible,
                             lam, cfg.target_sigma_px)
 
     @torch.no_grad()
-    def predict(self, images: torch.Tensor, labels: torch.Tensor | None = None) -> PickPrediction:
+    def predict(self, images: torch.Tensor, labels: torch.Tensor | None = None,
+                gripper_opening: torch.Tensor | None = None) -> PickPrediction:
         """Inference. ``labels`` is used only when ``classify`` is False (oracle channel choice)."""
-        logits, class_logits = self(images)
+        logits, class_logits = self(images, gripper_opening)
         uv, mass = argmax_uv(logits, self.config.subpixel_radius)
         probs = F.softmax(class_logits.float(), -1)
         if self.config.classify or labels is None:

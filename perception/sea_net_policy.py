@@ -126,7 +126,12 @@ class SeaNetPolicy:
     @torch.no_grad()
     def decide(self, observation: Observation) -> Decision:
         inp = ViewedInput(self.view, observation, self.image_hw)
-        logits, class_logits = self.model(inp.tensor)
+        grip = None
+        if self.model.config.gripper_input:
+            if observation.gripper_opening is None:
+                raise ValueError("this SEA Net reads the gripper's opening, and the observation has none")
+            grip = torch.tensor([observation.gripper_opening], dtype=torch.float32)
+        logits, class_logits = self.model(inp.tensor, grip)
         n_cls = len(self.subtask_names) + 1
         probs = F.softmax(class_logits[0, :n_cls].float(), -1).numpy()
         uv, mass = argmax_uv(logits, self.model.config.subpixel_radius)

@@ -23,6 +23,16 @@ from __future__ import annotations
 
 import numpy as np
 
+CLOSED_OPENING_FRACTION = 0.8
+"""Fingers under this fraction of their fully open opening are closing or closed: the gripper state
+demonstrations are cut at (:mod:`hsim.demos.labelling`), and the flag SEA Net's class head reads
+beside the opening itself (``SeaNetConfig.gripper_input``)."""
+
+
+def gripper_closed(opening_fraction: np.ndarray | float) -> np.ndarray:
+    """Whether fingers at ``opening_fraction`` of fully open are closing or closed."""
+    return np.asarray(opening_fraction) < CLOSED_OPENING_FRACTION
+
 
 def change_points(gripper_state: np.ndarray) -> np.ndarray:
     """Algorithm 1: frame indices i where gs[i] != gs[i-1].

@@ -66,6 +66,8 @@ class TaskTrainConfig:
             in the thesis.
         head_attend: the class head also reads decoder features under each
             keypoint's heatmap (see SeaNetConfig); off in the thesis.
+        gripper_input: the class head also reads the robot's own finger opening (see
+            SeaNetConfig); the training frames must carry it. Off in the thesis.
         model: "sea_net", or "transporter" for the closed-loop baseline (role
             channels, no class head; the class settings are then unused).
         num_threads: torch threads.
@@ -89,6 +91,7 @@ class TaskTrainConfig:
     head_lr_scale: float = 10.0
     class_weight: float = 10.0
     head_attend: bool = True
+    gripper_input: bool = field(default=True, metadata={"flag": "--no-gripper-input"})
     model: str = field(default="sea_net", metadata={"choices": TASK_MODELS})
     num_threads: int | None = field(default=None, metadata={"flag": "--threads"})
     seed: int = 0
@@ -156,17 +159,22 @@ def build_task_model(num_keypoints: int, config: TaskTrainConfig) -> torch.nn.Mo
                                target_sigma_px=config.target_sigma_px, subpixel_radius=config.subpixel_radius,
                                head_norm=config.head_norm, head_lr_scale=config.head_lr_scale,
                                lam=config.class_weight, head_attend=config.head_attend,
-                               in_channels=config.in_channels))
+                               in_channels=config.in_channels, gripper_input=config.gripper_input))
 
 
 @torch.no_grad()
-def predict_frames(model: SeaNet, images_rgb: np.ndarray, num_classes: int, batch_size: int = 32
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Returns class probabilities (N, C), every channel's pixel (N, K, 2), and its window mass (N, K)."""
+def predict_frames(model: SeaNet, images_rgb: np.ndarray, num_classes: int, batch_size: int = 32,
+                   gripper_opening: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Returns class probabilities (N, C), every channel's pixel (N, K, 2), and its window mass (N, K).
+
+    ``gripper_opening`` (N,): each frame's finger opening, for a model whose class head reads it.
+    """
     model.eval()
     probs, uvs, masses = [], [], []
     for b in range(0, len(images_rgb), batch_size):
-        logits, class_logits = model(_to_tensor(images_rgb[b:b + batch_size], False))
+        grip = None if gripper_opening is None else torch.from_numpy(
+            np.asarray(gripper_opening[b:b + batch_size], np.float32))
+        logits, class_logits = model(_to_tensor(images_rgb[b:b + batch_size], False), grip)
         uv, mass = argmax_uv(logits, model.config.subpixel_radius)
         probs.append(F.softmax(class_logits[:, :num_classes].float(), -1).numpy())
         uvs.append(uv.numpy())
@@ -323,7 +331,7 @@ def in_camera_pixels(data: KeypointDataset, view: ViewSpec) -> KeypointDataset:
     uv = np.stack([project(data.keypoints_world_m[i], data.camera_K[i], data.T_world_cam[i])[0]
                    for i in range(len(data))]).astype(np.float32)
     return KeypointDataset(data.images_rgb, uv, data.labels, data.visible, data.groups, data.keypoint_names,
-                           data.keypoints_world_m, data.camera_K, data.T_world_cam)
+                           data.keypoints_world_m, data.camera_K, data.T_world_cam, data.gripper_opening)
 
 
 def augment_batch(images: np.ndarray, kps: np.ndarray, visible: np.ndarray, rng: np.random.Generator,
@@ -395,7 +403,8 @@ def _evaluate(model: torch.nn.Module, data: KeypointDataset, subtask_keypoints: 
             z = np.take_along_axis(data.keypoints_world_m[..., 2], np.where(kp >= 0, kp, 0), 1)
             role_uv = camera_pixels(role_uv, z, data, view)
         return role_metrics(role_uv, cam, subtask_keypoints, subtask_roles)
-    probs, uv, _mass = predict_frames(model, data.images_rgb, len(subtask_keypoints) + 1)
+    grip = data.gripper_opening if model.config.gripper_input else None
+    probs, uv, _mass = predict_frames(model, data.images_rgb, len(subtask_keypoints) + 1, gripper_opening=grip)
     if view.kind == "heightmap":
         uv = camera_pixels(uv, data.keypoints_world_m[..., 2], data, view)
     return task_metrics(probs, uv, cam, subtask_keypoints)
@@ -428,6 +437,10 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
     if train.images_rgb.shape[-1] != config.in_channels:
         raise ValueError(f"the images have {train.images_rgb.shape[-1]} channels, the config's view "
                          f"{config.channels} has {config.in_channels}")
+    uses_gripper = config.gripper_input and not headless
+    if uses_gripper and any(d.gripper_opening is None for d in (train, *vals.values())):
+        raise ValueError("gripper_input: every frame must carry the gripper's opening (robot demonstrations do; "
+                         "synthetic data does not)")
     if config.num_threads is not None:
         torch.set_num_threads(config.num_threads)
     torch.manual_seed(config.seed)
@@ -468,8 +481,9 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
                                              model.config.channels)
             loss = model.role_loss(x, torch.from_numpy(role_uv), torch.from_numpy(role_vis))
         else:
+            grip = torch.from_numpy(train.gripper_opening[idx].astype(np.float32)) if uses_gripper else None
             batch = Batch(x, torch.from_numpy(kps.astype(np.float32)), torch.from_numpy(train.labels[idx]),
-                          torch.from_numpy(vis))
+                          torch.from_numpy(vis), grip)
             loss, _parts = model.loss(batch)
         opt.zero_grad(set_to_none=True)
         loss.backward()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -52,6 +53,11 @@ def test_labels_from_the_log_alone(demo_dir) -> None:
     np.testing.assert_allclose(demo.keypoints_uv[0][first], uv[first], atol=0.5)  # the arm barely moved yet
     ds = to_dataset([demo], scene.task)
     assert ds.images_rgb.shape == (n, 128, 128, 3) and ds.visible.mean() > 0.8
+    # every frame carries the fingers' opening; a place's frames (the nut in the hand) are closed ones
+    from perception.segmentation import gripper_closed
+
+    assert ds.gripper_opening.shape == (n,) and np.all((ds.gripper_opening >= 0) & (ds.gripper_opening <= 1.05))
+    assert ds.gripper_opening[0] > 0.9 and np.mean(gripper_closed(ds.gripper_opening) == (ds.labels % 2 == 1)) >= 0.95
 
 
 def test_collect_refuses_evaluation_seeds(tmp_path) -> None:
@@ -100,12 +106,16 @@ def test_sea_net_policy_decides_in_pixels(tmp_path) -> None:
     task = load(NUT_SCENE).task
     path = _tiny_checkpoint(tmp_path / "tiny.pt", task_meta(task))
     policy = load_policy("seanet", path, task).for_episode(None)
-    obs = Observation(rgb=np.zeros((128, 128, 3), np.uint8), depth_m=np.ones((128, 128), np.float32), time_s=0.0)
+    obs = Observation(rgb=np.zeros((128, 128, 3), np.uint8), depth_m=np.ones((128, 128), np.float32), time_s=0.0,
+                      gripper_opening=1.0)
     d = policy.decide(obs)
     assert d.keypoints_uv.shape == (6, 2) and d.class_probs.shape == (5,)
     assert abs(d.class_probs.sum() - 1) < 1e-5 and 0 <= d.confidence <= 1
     with pytest.raises(ValueError, match="trained on"):
-        policy.decide(Observation(rgb=np.zeros((64, 64, 3), np.uint8), depth_m=np.ones((64, 64)), time_s=0.0))
+        policy.decide(Observation(rgb=np.zeros((64, 64, 3), np.uint8), depth_m=np.ones((64, 64)), time_s=0.0,
+                                  gripper_opening=1.0))
+    with pytest.raises(ValueError, match="gripper's opening"):  # the class head reads the robot's own state
+        policy.decide(replace(obs, gripper_opening=None))
 
 
 def test_cli_train_without_demonstrations_is_one_line(tmp_path) -> None:

@@ -71,6 +71,31 @@ def test_sea_net_outputs_shapes_and_normalisation(radius):
     assert (pred.channel_uv[..., 0] <= 39).all() and (pred.channel_uv[..., 1] <= 31).all()
 
 
+def test_class_head_reads_the_gripper_opening():
+    """One image whose class is the gripper's state alone: only a head that reads the opening learns it."""
+    torch.manual_seed(0)
+    opening = torch.tensor([1.0, 0.95, 0.9, 0.85, 0.5, 0.4, 0.3, 0.2])  # open, then closing or closed
+    labels = (opening < 0.8).long()
+    images = torch.rand(1, 3, 16, 16).expand(len(opening), -1, -1, -1).contiguous()
+    kps = torch.full((len(opening), 2, 2), 8.0)
+    accuracy = {}
+    for reads in (True, False):
+        net = SeaNet(SeaNetConfig(num_keypoints=2, width=W, lam=10.0, gripper_input=reads))
+        opt = torch.optim.Adam(net.optimizer_groups(1e-2))
+        batch = Batch(images, kps, labels, torch.ones(len(opening), 2, dtype=torch.bool), opening if reads else None)
+        for _ in range(80):  # enough for the batch norm's running statistics to settle (momentum 0.1)
+            loss, _ = net.loss(batch)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        net.eval()
+        accuracy[reads] = float((net.predict(images, gripper_opening=batch.gripper_opening).chosen == labels)
+                                .float().mean())
+    assert accuracy[True] == 1.0 and accuracy[False] <= 0.5
+    with pytest.raises(ValueError, match="gripper"):
+        SeaNet(SeaNetConfig(num_keypoints=2, width=W, gripper_input=True))(images)
+
+
 def test_argmax_and_soft_argmax_read_out():
     logits = torch.full((1, 1, 8, 8), -30.0)
     logits[0, 0, 3, 5] = 0.0  # v=3, u=5

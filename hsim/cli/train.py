@@ -18,11 +18,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "train", help=HELP,
         description="Label the demonstrations in --demos from their logs alone (keypoint pixels by projecting the "
-        "logged keypoint poses through the logged calibration; classes by segmenting the gripper command with the "
-        "thesis's Algorithms 1 and 2), hold out the last 20%% of demonstrations for validation, train SEA Net with "
-        "early stopping and write a checkpoint that records what it was made for. --model transporter trains "
-        "the data-efficiency study's baseline on the same frames instead: the Transporter pick net with role "
-        "channels and no class head.",
+        "logged keypoint poses through the logged calibration; classes by segmenting the fingers' measured opening "
+        "with the thesis's Algorithms 1 and 2), re-render every frame under drawn scene appearances (the resting "
+        "nuts turned too), hold out the last 20% of demonstrations for validation (from 20 demonstrations on), "
+        "train SEA Net (its class head also reads the robot's finger opening) and write a checkpoint that records "
+        "what it was made for. --model transporter trains the data-efficiency study's baseline on the same frames "
+        "instead: the Transporter pick net with role channels and no class head.",
     )
     add_config_arguments(p, TrainRequest)
     add_config_arguments(p, TaskTrainConfig)

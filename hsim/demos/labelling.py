@@ -10,7 +10,7 @@ same timestamp):
   of the (window-filtered) gripper state, the thesis's Algorithms 1 and 2
   (:mod:`perception.segmentation`): 0 = first sub-task, ..., S = done. The
   state is the fingers' measured opening (closed below
-  :data:`CLOSED_OPENING_FRACTION` of fully open), not the command: a frame is a
+  :data:`perception.segmentation.CLOSED_OPENING_FRACTION` of fully open), not the command: a frame is a
   grasp's when the camera can see the fingers closing, so the frames on either
   side of a cut look different (cut at the command, the last frame of a pick
   and the first of its place both show open fingers round the handle).
@@ -35,10 +35,9 @@ from hsim.log.reader import read_episode
 from hsim.task import Task
 from perception.camera import CameraModel
 from perception.keypoint_data import KeypointDataset
-from perception.segmentation import agreement, segment_labels
+from perception.segmentation import agreement, gripper_closed, segment_labels
 
 DEFAULT_WINDOW_S = 1.5  # gripper actuations shorter than this are noise (a missed grasp lasts ~0.8 s)
-CLOSED_OPENING_FRACTION = 0.8  # fingers under 80% of their full opening: closing or closed
 
 
 class NoDemonstrations(HsimError):
@@ -74,13 +73,6 @@ class LabelledDemo:
     states: tuple[KinematicState, ...]
 
 
-def fingers_closed(state: KinematicState, task: Task) -> bool:
-    """Whether the fingers of a logged state are closing or closed (their opening under
-    :data:`CLOSED_OPENING_FRACTION` of the fully open gripper's)."""
-    opening = sum(abs(state.joint_qpos[j]) for j in task.robot.gripper_joints)
-    return opening < CLOSED_OPENING_FRACTION * sum(abs(c) for c in task.robot.gripper_open_ctrl)
-
-
 def label_demo(path: str | Path, task: Task, window_s: float = DEFAULT_WINDOW_S) -> LabelledDemo:
     """Label one demonstration MCAP file."""
     log = read_episode(path)
@@ -106,7 +98,7 @@ def label_demo(path: str | Path, task: Task, window_s: float = DEFAULT_WINDOW_S)
         frames.append(img.rgb if img.rgb is not None else img.decode())
         kp_uv.append(uv.astype(np.float32))
         vis.append(np.asarray(label.visible, dtype=bool) & camera.in_image(uv) & (z > 0))
-        closed.append(fingers_closed(state, task))
+        closed.append(bool(gripper_closed(state.gripper_opening(task))))
         times.append(lab.t_s)
         kp_world.append(np.asarray(label.keypoints_world_m, dtype=np.float64))
         states.append(state)
@@ -150,6 +142,7 @@ def to_dataset(demos: list[LabelledDemo], task: Task) -> KeypointDataset:
         visible=np.concatenate([d.visible for d in demos]),
         groups=np.concatenate([np.full(len(d.labels), d.seed, dtype=np.int64) for d in demos]),
         keypoint_names=task.keypoint_names,
+        gripper_opening=np.concatenate([[s.gripper_opening(task) for s in d.states] for d in demos]).astype(np.float32),
     )
 
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from controllers.gripper import opening_fraction
 from hsim.log.reader import EpisodeLog
 from hsim.render import CameraRenderer
 from hsim.scene import Scene
@@ -48,6 +49,11 @@ class KinematicState:
     t_s: float
     joint_qpos: dict[str, float]
     body_poses: dict[str, tuple[np.ndarray, np.ndarray]]
+
+    def gripper_opening(self, task: Task) -> float:
+        """The fingers' opening, a fraction of fully open (what the robot's encoders read)."""
+        return opening_fraction(np.array([self.joint_qpos[j] for j in task.robot.gripper_joints]),
+                                np.array(task.robot.gripper_open_ctrl))
 
 
 HAND_CLEARANCE_M = 0.12  # an object whose centre is this far from every finger is turned
@@ -209,9 +215,10 @@ def demo_views(demo, renderer: FrameRenderer, view: ViewSpec, frames: np.ndarray
     task = renderer.scene.task
     body_ids = keypoint_body_ids(renderer.scene.model, task)
     windows = np.array([k.visibility_window_px for k in task.keypoints])
-    images, kp_uv, vis, labels, kp_w, Ks, Ts = [], [], [], [], [], [], []
+    images, kp_uv, vis, labels, kp_w, Ks, Ts, grip = [], [], [], [], [], [], [], []
     for i in frames:
         state = demo.states[i]
+        opening = state.gripper_opening(task)
         for a in range(appearances):
             seed = None if (original and a == 0) else appearance_seed(demo.seed, int(i), a)
             turn = None if (seed is None or not turn_objects) else turn_seed(seed)
@@ -229,7 +236,8 @@ def demo_views(demo, renderer: FrameRenderer, view: ViewSpec, frames: np.ndarray
             kp_w.append(world)
             Ks.append(f.camera.K)
             Ts.append(f.camera.T_world_cam)
+            grip.append(opening)
     n = len(images)
     return KeypointDataset(np.stack(images), np.stack(kp_uv), np.asarray(labels, np.int64), np.stack(vis),
                            np.full(n, demo.seed, np.int64), task.keypoint_names, np.stack(kp_w).astype(np.float64),
-                           np.stack(Ks), np.stack(Ts))
+                           np.stack(Ks), np.stack(Ts), np.asarray(grip, np.float32))

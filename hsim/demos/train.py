@@ -36,6 +36,8 @@ class TrainRequest:
             and the weights after the last step are kept).
         turn_objects: the drawn training images also turn every object that rests away from the hand
             about its own vertical axis (yaws the demonstrations never showed; see hsim.demos.rerender).
+            On by default: from 5 and 10 demonstrations it is what lifts closed-loop success to the
+            bar (docs/results/data_efficiency.md).
         workers: render processes (default: one per CPU).
         window_s: gripper actuations shorter than this are noise when segmenting (Algorithm 2's window).
     """
@@ -47,7 +49,7 @@ class TrainRequest:
     frame_stride: int = 2
     appearances: int = 4
     val_fraction: float = 0.2
-    turn_objects: bool = False
+    turn_objects: bool = field(default=True, metadata={"flag": "--no-turn-objects"})
     workers: int | None = None
     window_s: float = field(default=DEFAULT_WINDOW_S, metadata={"cli": False})
 

@@ -33,6 +33,7 @@ import mujoco
 import numpy as np
 
 from controllers import Workspace, bind
+from controllers.gripper import opening_fraction
 from controllers.primitives import GraspRecord, MotionPrimitives, PrimitiveResult
 from hsim.actions import ActionContext, action
 from hsim.camera import perception_camera
@@ -214,8 +215,10 @@ class Episode:
         depth = self.renderer.depth_m(self.data)
         t1 = time.perf_counter()
         seg = self.renderer.segmentation_body(self.data) if need_segmentation else None
+        opening = opening_fraction(self.data.qpos[self.robot.gripper_qpos_adr], self.robot.open_ctrl)
         obs = Observation(rgb=rgb, depth_m=depth, time_s=float(self.data.time), segmentation_body=seg,
-                          held_object=held_object, placed_objects=placed_objects, camera=self.camera)
+                          held_object=held_object, placed_objects=placed_objects, camera=self.camera,
+                          gripper_opening=opening)
         return obs, {"render": t1 - t0}
 
     def _log_decision(self, obs: Observation, decision: Decision, targets: Any) -> None:
