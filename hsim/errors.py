@@ -68,3 +68,15 @@ class TruncatedMcap(McapReadError):
 
 class OutputError(HsimError):
     """An output file (a video, exported frames) could not be written or does not read back."""
+
+
+class RunFolderLocked(OutputError):
+    """Another run (a live process) is writing into the run folder asked for."""
+
+
+class RunFolderOccupied(OutputError):
+    """The run folder holds another run's episodes and neither --resume nor --overwrite was given."""
+
+
+class ResumeMismatch(InvalidConfig):
+    """``--resume`` was asked for a folder whose recorded run has another configuration."""

@@ -172,7 +172,8 @@ def run_robustness(req: RobustnessRequest, progress: bool = True,
                                checkpoint=checkpoint if perception != "oracle" else None, episodes=req.episodes,
                                seed=req.seed, out_dir=out / name / perception,
                                workers=req.workers or min(2, req.episodes), log=False, calibration=calibration,
-                               variant=name if variants_file else None, variants=variants_file)
+                               variant=name if variants_file else None, variants=variants_file,
+                               overwrite=True)  # the study's own folders: a new study replaces the last
             summary = run_episodes(config, progress=progress)
             row[perception] = {**summary_rate(summary), "failures_by_kind": summary["failures_by_kind"]}
         rows.append(row)

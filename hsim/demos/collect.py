@@ -20,6 +20,7 @@ from hsim.errors import InvalidConfig
 from hsim.loop import RunConfig, run_episodes
 
 EVAL_SEED_START = 10000
+DEFAULT_DEMOS_DIR = Path("runs/demos")
 
 
 @dataclass(frozen=True)
@@ -30,22 +31,32 @@ class CollectConfig:
         scene: scene MJCF file, e.g. scenes/nut_assembly.xml.
         episodes: number of demonstrations.
         seed: first seed; seed + episodes must stay at or below 10000, where the evaluation seeds begin.
-        out_dir: output folder of the MCAP files and summary.json.
+        out_dir: output folder of the MCAP files and summary.json (default runs/demos, which every collection
+            overwrites; a folder given here that holds another run's episodes is refused unless --resume or
+            --overwrite; a folder another live run is writing to is always refused).
         frame_rate_hz: camera frames per simulated second, each with its /hsim/label message.
         workers: parallel worker processes (default: one per CPU, at most one per demonstration).
         randomize: draw the task's scene randomisation at every reset (the wider layout and the appearance;
             hsim train draws more appearances when it re-renders the frames).
+        resume: finish the collection recorded in --out (its missing or interrupted seeds only).
+        overwrite: replace the episodes and summary.json another run left in --out.
     """
 
     scene: Path = field(metadata={"positional": True})
     episodes: int = 50
     seed: int = 0
-    out_dir: Path = field(default=Path("runs/demos"), metadata={"flag": "--out"})
+    out_dir: Path | None = field(default=None, metadata={"flag": "--out"})
     frame_rate_hz: float = field(default=5.0, metadata={"flag": "--frame-rate"})
     workers: int | None = None
     randomize: bool = True
+    resume: bool = False
+    overwrite: bool = False
 
     def __post_init__(self) -> None:
+        if self.out_dir is None:  # the default folder: every collection overwrites it (unless resuming it)
+            object.__setattr__(self, "out_dir", DEFAULT_DEMOS_DIR)
+            object.__setattr__(self, "overwrite", self.overwrite or not self.resume)
+        object.__setattr__(self, "out_dir", Path(self.out_dir))
         if self.seed < 0 or self.episodes < 1:
             raise InvalidConfig(f"need seed >= 0 and episodes >= 1, got seed {self.seed}, episodes {self.episodes}")
         if self.seed + self.episodes > EVAL_SEED_START:
@@ -61,7 +72,7 @@ class CollectConfig:
         workers = self.workers or max(1, min(os.cpu_count() or 1, self.episodes))
         return RunConfig(scene=self.scene, perception="oracle", episodes=self.episodes, seed=self.seed,
                          out_dir=self.out_dir, workers=workers, log=True, demo_frame_rate_hz=self.frame_rate_hz,
-                         randomize=self.randomize)
+                         randomize=self.randomize, resume=self.resume, overwrite=self.overwrite)
 
 
 def collect_demos(config: CollectConfig, progress: bool = True,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -15,6 +16,17 @@ if TYPE_CHECKING:
     from hsim.scene import Scene
 
 
+DEFAULT_OUT_DIR = Path("runs/latest")
+
+
+def available_cpus() -> int:
+    """The CPUs this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """A run of episodes.
@@ -24,8 +36,11 @@ class RunConfig:
         perception: the perception policy (see hsim.policies: seanet, oracle or transporter).
         episodes: number of episodes; episode i uses seed SEED+i.
         seed: first seed (default 10000: evaluation seeds never overlap the training seeds below 10000).
-        out_dir: output folder for summary.json and the MCAP files.
-        workers: parallel worker processes (results identical to a serial run).
+        out_dir: output folder for summary.json and the MCAP files (default runs/latest, which every run
+            overwrites; a folder given here that holds another run's episodes is refused unless --resume
+            or --overwrite; a folder another live run is writing to is always refused).
+        workers: parallel worker processes (results identical to a serial run); at most one per episode
+            and per CPU.
         checkpoint: SEA Net or Transporter checkpoint (default: the SEA Net one shipped beside the scene).
         calibration: camera calibration file from hsim calibrate (default: the scene's own camera).
         log: write one MCAP file per episode.
@@ -55,13 +70,17 @@ class RunConfig:
             surfaces, camera, clutter, layout) from each episode's seed at reset.
         variant: apply this named scene change (from --variants) at every reset instead.
         variants: file of named scene changes (default: scenes/<task>.variants.json beside the scene).
+        resume: finish the run recorded in --out: keep its finished episodes (those listed in its
+            summary.json) and run only the missing or interrupted seeds; refused when the scene,
+            perception, checkpoint, seeds or another setting differ from the recorded ones.
+        overwrite: replace the episodes and summary.json another run left in --out.
     """
 
     scene: Path = field(metadata={"positional": True})
     perception: str = field(default="seanet", metadata={"choices": tuple(POLICIES)})
     episodes: int = 10
     seed: int = 10000
-    out_dir: Path = field(default=Path("runs/latest"), metadata={"flag": "--out"})
+    out_dir: Path | None = field(default=None, metadata={"flag": "--out"})
     workers: int = 1
     checkpoint: Path | None = None
     calibration: Path | None = None
@@ -80,9 +99,16 @@ class RunConfig:
     randomize: bool = False
     variant: str | None = None
     variants: Path | None = None
+    resume: bool = False
+    overwrite: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scene", Path(self.scene))
+        if self.resume and self.overwrite:
+            raise InvalidConfig("resume and overwrite exclude each other: pick one")
+        if self.out_dir is None:  # the default folder: every run overwrites it (unless resuming it)
+            object.__setattr__(self, "out_dir", DEFAULT_OUT_DIR)
+            object.__setattr__(self, "overwrite", not self.resume)
         object.__setattr__(self, "out_dir", Path(self.out_dir))
         policy_entry(self.perception)  # an unknown name fails here, naming the choices
         for name in ("episodes", "workers", "max_looks"):
@@ -107,6 +133,15 @@ class RunConfig:
             if not (math.isfinite(self.demo_frame_rate_hz) and self.demo_frame_rate_hz > 0):
                 raise InvalidConfig(f"demo_frame_rate_hz must be positive, got {self.demo_frame_rate_hz}")
             object.__setattr__(self, "image_rate_hz", float(self.demo_frame_rate_hz))
+
+    def worker_count(self) -> tuple[int, str | None]:
+        """(the workers this run starts, a line saying why when fewer than asked): min(workers, episodes, CPUs)."""
+        cpus = available_cpus()
+        n = max(1, min(self.workers, self.episodes, cpus))
+        if n == self.workers:
+            return n, None
+        return n, (f"--workers {self.workers} clamped to {n} (at most one worker per episode and per CPU: "
+                   f"{self.episodes} episodes, {cpus} CPUs)")
 
     def randomization(self) -> RandomizationSpec | None:
         """The scene changes drawn at every reset: the variant's, the task's (``randomize``) or none."""

@@ -1,0 +1,74 @@
+"""Output paths checked before any work: a file or a folder hsim is about to write.
+
+Each check makes the folders it needs and proves it can create a file there
+(a probe file, removed at once), so an output under a file, under ``/proc``,
+in a read-only folder or with the wrong suffix fails in one line
+(:class:`~hsim.errors.OutputError`) before an episode, a training run or a
+render has been spent on it.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+from hsim.errors import OutputError
+
+
+def _nearest_file_above(path: Path) -> Path | None:
+    for p in path.parents:
+        if p.exists():
+            return None if p.is_dir() else p
+    return None
+
+
+def _probe(folder: Path, what: Path) -> None:
+    """Create and remove a file in ``folder``; OutputError if that is impossible."""
+    try:
+        fd, name = tempfile.mkstemp(prefix=".hsim-probe-", dir=folder)
+    except OSError as exc:
+        raise OutputError(f"cannot write {what}: {folder} is not writable ({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(name)
+
+
+def check_output_folder(path: str | Path, what: str = "output folder") -> Path:
+    """Make the folder ``path`` (and its parents) and prove a file can be created in it.
+
+    Raises:
+        OutputError: ``path`` is a file, lies under a file, or cannot be made or written.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{what} {path} is a file, not a folder; pick another path")
+    above = _nearest_file_above(path)
+    if above is not None:
+        raise OutputError(f"cannot write {what} {path}: {above} is a file, not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot make {what} {path}: {exc.strerror or exc}") from None
+    _probe(path, path)
+    return path
+
+
+def check_output_file(path: str | Path, suffixes: Sequence[str] = (), what: str = "output") -> Path:
+    """Make the folder of the file ``path`` and prove the file can be created there.
+
+    Args:
+        suffixes: the allowed suffixes (lower case, with the dot), e.g. ``(".png",)``; empty: any.
+    Raises:
+        OutputError: a wrong suffix, ``path`` is a folder, or its folder cannot be made or written.
+    """
+    path = Path(path)
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise OutputError(f"{what} {path} must end in {' or '.join(suffixes)}, got {path.suffix or 'no suffix'!r}")
+    if path.is_dir():
+        raise OutputError(f"cannot write {what} {path}: it is a folder")
+    check_output_folder(path.parent, what=f"the folder of {path}")
+    return path
+
+
+__all__ = ["check_output_file", "check_output_folder"]
