@@ -34,6 +34,7 @@ import numpy as np
 
 from controllers import IKConfig, IKSolver, bind
 from hsim.errors import CalibrationError, HsimError, InvalidConfig, MalformedScene
+from hsim.outputs import check_output_file
 from hsim.render import CameraRenderer
 from hsim.scene import Scene, load, load_spec
 from perception.calibration import (
@@ -52,6 +53,8 @@ from perception.calibration import (
     scale_intrinsics,
 )
 from perception.camera import CameraModel, invert_transform
+
+CALIBRATION_SUFFIXES = (".yaml", ".yml", ".xml", ".json")  # what cv2.FileStorage writes
 
 BOARD_BODY = "hsim_calibration_board"
 BOARD_MATERIALS = {"white": "hsim_calibration_white", "black": "hsim_calibration_black"}
@@ -503,6 +506,7 @@ def calibrate_scene(scene_path: str | Path, out_path: str | Path = "runs/calibra
             or OpenCV cannot estimate the camera.
     """
     config = config or CalibrationConfig()
+    check_output_file(out_path, CALIBRATION_SUFFIXES, what="calibration file")  # before any work
     try:
         scene = load(scene_path)
     except CalibrationError:

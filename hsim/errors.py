@@ -80,3 +80,7 @@ class RunFolderOccupied(OutputError):
 
 class ResumeMismatch(InvalidConfig):
     """``--resume`` was asked for a folder whose recorded run has another configuration."""
+
+
+class RenderError(HsimError):
+    """MuJoCo could not make the offscreen frame asked for (its size, the GL context)."""

@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 
 from hsim.errors import HsimError, McapReadError, OutputError
+from hsim.outputs import check_output_file, check_output_folder
 from hsim.log.messages import EventKind
 from hsim.log.reader import EpisodeLog, ImageRecord, read_episode, truncation_message
 from hsim.success.base import WorldPoints
@@ -188,9 +189,10 @@ def _read_summary(folder: Path) -> dict[str, Any] | None:
     if not p.is_file():
         return None
     try:
-        data = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise McapReadError(f"{p}: unreadable summary ({exc}); delete it or re-run the episodes") from None
+        data = json.loads(p.read_bytes())
+    except (OSError, ValueError, RecursionError) as exc:  # ValueError: bad JSON, or bytes that are not UTF-8
+        reason = "not UTF-8 text" if isinstance(exc, UnicodeDecodeError) else " ".join(str(exc).split())[:120]
+        raise McapReadError(f"{p}: unreadable summary ({reason}); delete it or re-run the episodes") from None
     if not isinstance(data, dict):
         raise McapReadError(f"{p}: summary is not a JSON object")
     return data
@@ -269,6 +271,14 @@ def inspect_run(folder: str | Path) -> dict[str, Any]:
         "truncated": [r["seed"] for r in rows if r.get("status") == "truncated"],
         "rows": rows,
     }
+
+
+def check_exports(req: InspectRequest) -> None:
+    """Fail before reading the log when --video or --frames cannot be written where asked."""
+    if req.video is not None:
+        check_output_file(req.video, (".mp4",), what="--video")
+    if req.frames is not None:
+        check_output_folder(req.frames, what="--frames folder")
 
 
 def inspect_path(path: str | Path) -> dict[str, Any]:
@@ -414,13 +424,12 @@ def write_video(path: str | Path, out_mp4: str | Path, camera: str | None = None
     Raises:
         OutputError: OpenCV cannot write the file, or reads back a different frame count.
     """
+    out = check_output_file(out_mp4, (".mp4",), what="--video")
     log = read_episode(path, decode_images=False)
     camera, frames = camera_frames(log, camera)
     fps = fps if fps is not None else _stream_fps(frames)
     first = frames[0].decode()
     h, w = first.shape[:2]
-    out = Path(out_mp4)
-    out.parent.mkdir(parents=True, exist_ok=True)
     writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
     if not writer.isOpened():
         raise OutputError(f"{out}: OpenCV cannot open an mp4v video writer here (check the folder and the .mp4 suffix)")
@@ -459,10 +468,9 @@ def write_frames(path: str | Path, out_dir: str | Path, camera: str | None = Non
     Returns:
         {"dir", "camera", "frames", "files"}.
     """
+    out = check_output_folder(out_dir, what="--frames folder")
     log = read_episode(path, decode_images=False)
     camera, frames = camera_frames(log, camera)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     files = []
     for i, rec in enumerate(frames):
         f = out / f"{rec.kind}_{i:05d}_{round(rec.t_s * 1000):08d}ms.png"

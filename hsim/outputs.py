@@ -67,7 +67,14 @@ def check_output_file(path: str | Path, suffixes: Sequence[str] = (), what: str 
         raise OutputError(f"{what} {path} must end in {' or '.join(suffixes)}, got {path.suffix or 'no suffix'!r}")
     if path.is_dir():
         raise OutputError(f"cannot write {what} {path}: it is a folder")
-    check_output_folder(path.parent, what=f"the folder of {path}")
+    above = path.parent if path.parent.exists() and not path.parent.is_dir() else _nearest_file_above(path.parent)
+    if above is not None:
+        raise OutputError(f"cannot write {what} {path}: {above} is a file, not a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot write {what} {path}: cannot make its folder ({exc.strerror or exc})") from None
+    _probe(path.parent, path)
     return path
 
 

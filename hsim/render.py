@@ -94,6 +94,11 @@ class CameraRenderer:
             model.vis.quality.offsamples = 0  # read once, when the GL context is made
         try:
             self._renderer = mujoco.Renderer(model, height=height_px, width=width_px)
+        except (mujoco.FatalError, RuntimeError, ValueError) as exc:
+            from hsim.errors import RenderError
+
+            line = " ".join(str(exc).split()) or type(exc).__name__
+            raise RenderError(f"cannot render {width_px}x{height_px} frames of camera {camera!r}: {line}") from None
         finally:
             model.vis.quality.offsamples = samples
         self.antialias = antialias

@@ -30,6 +30,7 @@ import mujoco
 import numpy as np
 
 from hsim.errors import InvalidConfig
+from hsim.outputs import check_output_folder
 from hsim.evaluation import format_rate, summary_rate
 from hsim.policies.registry import POLICIES
 
@@ -141,8 +142,7 @@ def run_robustness(req: RobustnessRequest, progress: bool = True,
     unknown = [n for n in names if n != DEFAULT_VARIANT and n not in raw]
     if unknown:
         raise InvalidConfig(f"{req.variants_path} has no variant {unknown[0]!r} (known: {', '.join(raw)})")
-    out = Path(req.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_output_folder(req.out_dir, what="robustness folder")  # before any work
     rows = []
     for name in names:
         spec = {} if name == DEFAULT_VARIANT else dict(raw[name])

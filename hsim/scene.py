@@ -80,7 +80,7 @@ def _first_line(msg: str) -> str:
 
 def _check_names(model: mujoco.MjModel, task: Task, scene_path: Path) -> None:
     def has(obj: mujoco.mjtObj, name: str) -> bool:
-        return mujoco.mj_name2id(model, obj, name) >= 0
+        return isinstance(name, str) and mujoco.mj_name2id(model, obj, name) >= 0
 
     if not has(mujoco.mjtObj.mjOBJ_CAMERA, task.camera.name):
         cams = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
@@ -102,6 +102,12 @@ def _check_names(model: mujoco.MjModel, task: Task, scene_path: Path) -> None:
         jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, o.joint)
         if model.jnt_type[jid] != mujoco.mjtJoint.mjJNT_FREE:
             raise InvalidTask(f"{task.source}: object {o.name!r} joint {o.joint!r} is not a free joint")
+    for name, q in zip(task.robot.arm_joints, task.robot.init_qpos):
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        lo, hi = model.jnt_range[jid]
+        if not math.isfinite(q) or (model.jnt_limited[jid] and not lo <= q <= hi):
+            raise InvalidTask(f"{task.source}: init_qpos {q!r} of joint {name!r} is outside its range "
+                              f"[{lo:.4g}, {hi:.4g}] rad")
 
 
 def yaw_quat_wxyz(yaw_rad: float) -> np.ndarray:

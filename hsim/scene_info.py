@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 
 from hsim.camera import perception_camera
+from hsim.outputs import check_output_file
 from hsim.render import CameraRenderer
 from hsim.truth import keypoint_body_ids, keypoint_visibility, keypoints_world
 from hsim.scene import load
@@ -98,6 +99,8 @@ def render_keypoints(path: str | Path, out_png: str | Path, seed: int = 0, calib
     keypoints are filled circles, occluded ones hollow.
     """
     import cv2
+
+    check_output_file(out_png, (".png",), what="--render image")  # before any work
 
     scene = load(path)
     data = mujoco.MjData(scene.model)

@@ -26,6 +26,8 @@ from perception.heightmap import HeightmapError, HeightmapSpec
 from perception.rigid_keypoints import RigidPair
 from hsim.success import SuccessRule, success_rule_from_dict
 
+MAX_CAMERA_PX = 2048  # the largest task camera side: an offscreen frame software GL always makes
+
 if TYPE_CHECKING:
     from controllers import RobotConfig
 
@@ -61,6 +63,9 @@ class CameraSpec:
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0 or self.width % 8 or self.height % 8:
             raise InvalidTask(f"camera {self.name!r}: resolution {self.width}x{self.height} must be positive multiples of 8")
+        if max(self.width, self.height) > MAX_CAMERA_PX:
+            raise InvalidTask(f"camera {self.name!r}: resolution {self.width}x{self.height} is over "
+                              f"{MAX_CAMERA_PX} px a side (the offscreen frame and the network would not fit)")
 
 
 @dataclass(frozen=True)
@@ -188,6 +193,8 @@ class Task:
 
 def _parse(raw: dict[str, Any], source: Path | None) -> Task:
     where = str(source) if source else "task"
+    if not isinstance(raw, dict):
+        raise InvalidTask(f"{where}: the task must be a JSON object, got {type(raw).__name__}")
     try:
         robot = _robot(_require(raw, "robot", where), where)
         c = _require(raw, "camera", where)
@@ -211,7 +218,7 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
                            grasp_offset_m=float(o.get("grasp_offset_m", 0.0)))
             )
         keypoints = tuple(
-            KeypointSpec(name=str(k["name"]), body=str(k["body"]), site=k.get("site"),
+            KeypointSpec(name=str(k["name"]), body=str(k["body"]), site=None if k.get("site") is None else str(k["site"]),
                          offset_m=tuple(float(v) for v in k.get("offset_m", (0.0, 0.0, 0.0))),  # type: ignore[arg-type]
                          plane_z_m=None if k.get("plane_z_m") is None else float(k["plane_z_m"]),
                          visibility_window_px=int(k.get("visibility_window_px", 1)),
@@ -220,7 +227,7 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
         )
         subtasks = tuple(
             SubtaskSpec(name=str(s["name"]), primitive=str(s["primitive"]), object=str(s["object"]),
-                        keypoints=tuple(s["keypoints"]))
+                        keypoints=tuple(str(k) for k in s["keypoints"]))
             for s in _require(raw, "subtasks", where)
         )
         success = success_rule_from_dict(_require(raw, "success", where), where)
@@ -239,9 +246,11 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
             time_limit_s=float(raw.get("time_limit_s", 60.0)),
             source=source,
         )
-    except InvalidTask:
-        raise
-    except (KeyError, TypeError, ValueError) as exc:
+    except InvalidTask as exc:
+        if str(exc).startswith(where):
+            raise
+        raise InvalidTask(f"{where}: {exc}") from None
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
         raise InvalidTask(f"{where}: malformed task data ({type(exc).__name__}: {exc})") from None
 
 
@@ -274,15 +283,46 @@ def task_path_for(scene_path: Path) -> Path:
     return scene_path.with_suffix(".task.json")
 
 
+class _NonFiniteNumber(ValueError):
+    pass
+
+
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise _NonFiniteNumber(text)
+    return value
+
+
+def _no_constant(text: str) -> float:
+    raise _NonFiniteNumber(text)
+
+
+def parse_task_json(text: bytes | str, where: str) -> Any:
+    """JSON of a task file: UTF-8, and every number finite (NaN, Infinity and 1e999 are refused)."""
+    try:
+        if isinstance(text, bytes):
+            text = text.decode("utf-8")
+        return json.loads(text, parse_float=_finite_float, parse_constant=_no_constant)
+    except UnicodeDecodeError:
+        raise InvalidTask(f"{where}: not a text file (not UTF-8)") from None
+    except _NonFiniteNumber as exc:
+        raise InvalidTask(f"{where}: the number {exc} is not finite; every number in a task must be") from None
+    except json.JSONDecodeError as exc:
+        raise InvalidTask(f"{where}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    except RecursionError:
+        raise InvalidTask(f"{where}: JSON nested too deeply") from None
+
+
 def load_task(path: str | Path) -> Task:
     path = Path(path)
     if not path.is_file():
         raise SceneNotFound(f"task file {path} does not exist (every scene needs a <scene>.task.json beside it)")
     try:
-        raw = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise InvalidTask(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
-    return _parse(raw, path)
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InvalidTask(f"{path}: cannot read the task file ({exc.strerror or exc})") from None
+    return _parse(parse_task_json(data, str(path)), path)
 
 
 def task_from_dict(raw: dict[str, Any]) -> Task:

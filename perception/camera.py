@@ -285,10 +285,14 @@ class CameraModel:
         path = Path(path)
         if not path.is_file():
             raise CameraModelError(f"calibration file {path} does not exist")
+        if path.stat().st_size == 0:
+            raise CameraModelError(f"calibration file {path} is empty (write one with hsim calibrate)")
         try:
             fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-        except cv2.error as exc:
-            raise CameraModelError(f"calibration file {path} is not an OpenCV FileStorage file: {exc.msg.strip()}") from None
+        except (cv2.error, SystemError, ValueError) as exc:  # OpenCV's parser raises SystemError on garbage
+            msg = " ".join((getattr(exc, "msg", None) or "").split())[:200]
+            raise CameraModelError(f"calibration file {path} is not an OpenCV FileStorage file (YAML, XML or JSON "
+                                   f"as hsim calibrate writes){': ' + msg if msg else ''}") from None
         if not fs.isOpened():
             raise CameraModelError(f"calibration file {path} could not be opened by cv2.FileStorage")
         try:
@@ -298,9 +302,14 @@ class CameraModel:
             w = int(fs.getNode("image_width").real())
             h = int(fs.getNode("image_height").real())
             name = fs.getNode("camera_name").string() or "camera"
+        except (cv2.error, SystemError, ValueError, OverflowError) as exc:
+            raise CameraModelError(f"calibration file {path} holds malformed values ({type(exc).__name__})") from None
         finally:
             fs.release()
         if K is None or T is None:
             raise CameraModelError(f"calibration file {path} lacks camera_matrix or T_world_cam")
+        if K.shape != (3, 3) or T.shape != (4, 4):
+            raise CameraModelError(f"calibration file {path}: camera_matrix must be 3x3 and T_world_cam 4x4 "
+                                   f"(got {K.shape} and {T.shape})")
         return cls(K=K, T_world_cam=T, width_px=w, height_px=h,
                    dist_coeffs=np.zeros(5) if dist is None else dist, name=name, source=str(path))

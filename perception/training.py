@@ -358,14 +358,24 @@ def load_checkpoint(path: Path) -> tuple[torch.nn.Module, dict]:
     try:
         blob = torch.load(Path(path), map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unreadable file
-        raise ValueError(f"cannot read checkpoint {path}: {exc}") from exc
+        detail = " ".join(str(exc).split())[:160]
+        raise ValueError(f"cannot read checkpoint {path}: not a torch checkpoint, or a damaged one "
+                         f"({type(exc).__name__}: {detail})") from None
     if not isinstance(blob, dict) or blob.get("format") != "hsim-pick-model-1":
         raise ValueError(f"{path} is not an hsim pick-model checkpoint")
-    cfg = dict(blob["config"])
-    for key in ("input_hw",):
-        if isinstance(cfg.get(key), list):
-            cfg[key] = tuple(cfg[key])
-    model = build_model(blob["kind"], cfg)
-    model.load_state_dict(blob["state_dict"])
+    try:
+        cfg = dict(blob["config"])
+        for key in ("input_hw",):
+            if isinstance(cfg.get(key), list):
+                cfg[key] = tuple(cfg[key])
+        model = build_model(blob["kind"], cfg)
+        model.load_state_dict(blob["state_dict"])
+        meta = dict(blob.get("meta", {}))
+    except KeyError as exc:
+        raise ValueError(f"{path} is an incomplete checkpoint: it lacks {exc}") from None
+    except (RuntimeError, TypeError, ValueError, AttributeError) as exc:  # load_state_dict: missing keys, shapes
+        detail = " ".join(str(exc).split())
+        raise ValueError(f"{path}: the weights do not fit the model they name "
+                         f"({type(exc).__name__}: {detail[:200]})") from None
     model.eval()
-    return model, dict(blob.get("meta", {}))
+    return model, meta

@@ -28,9 +28,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hsim.errors import InvalidConfig
-    from hsim.inspect_log import format_inspection, inspect_path, write_frames, write_video
+    from hsim.inspect_log import check_exports, format_inspection, inspect_path, write_frames, write_video
 
     req = config_from_args(InspectRequest, args)
+    check_exports(req)
     info = inspect_path(req.path)
     if req.video is not None or req.frames is not None:
         if info["kind"] != "episode":

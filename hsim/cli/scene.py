@@ -28,9 +28,11 @@ def run(args: argparse.Namespace) -> int:
     from hsim.scene_info import describe_scene, format_scene, render_keypoints
 
     req = config_from_args(SceneRequest, args)
+    rendered = None if req.render is None else render_keypoints(req.scene, req.render, seed=req.seed,
+                                                                calibration=req.calibration)
     info = describe_scene(req.scene, seed=req.seed, calibration=req.calibration)
-    if req.render is not None:
-        info["render"] = str(render_keypoints(req.scene, req.render, seed=req.seed, calibration=req.calibration))
+    if rendered is not None:
+        info["render"] = str(rendered)
     if args.json:
         sys.stdout.write(json.dumps(info, indent=2, default=str) + "\n")
     else:

@@ -12,6 +12,7 @@ import numpy as np
 
 from hsim import __version__
 from hsim.errors import HsimError
+from hsim.outputs import check_output_file
 from hsim.demos.labelling import DEFAULT_WINDOW_S, demo_files, label_demo, label_report
 from hsim.scene import load
 from hsim.policies.checkpoints import task_meta
@@ -178,7 +179,7 @@ def train_from_demos(request: TrainRequest, config: Any = None, progress: bool =
 
     config = config or TaskTrainConfig(progress=progress)
     out_path = request.out_path(config.model)
-    _check_writable(out_path)
+    check_output_file(out_path, what="checkpoint")  # before any work
     t0 = time.perf_counter()
     scene = load(request.scene)
     task = scene.task
@@ -251,18 +252,6 @@ def _succeeded(path: Path) -> bool:
 
     log = read_episode(path, topics=[TOPIC_EPISODE], decode_images=False)
     return bool(log.outcome and log.outcome.success)
-
-
-def _check_writable(out_path: Path) -> None:
-    """Fail before any work when the checkpoint cannot be written where asked."""
-    parent = out_path.parent
-    for p in [parent, *parent.parents]:
-        if p.exists():
-            if not p.is_dir():
-                raise HsimError(f"cannot write {out_path}: {p} is a file, not a folder")
-            break
-    if out_path.is_dir():
-        raise HsimError(f"cannot write {out_path}: it is a folder")
 
 
 def format_train_report(report: dict[str, Any]) -> str:

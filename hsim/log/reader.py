@@ -23,6 +23,7 @@ Times are simulation time in seconds (``log_time * 1e-9``).
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -388,6 +389,32 @@ class _Decoders:
 # -- reading -----------------------------------------------------------------------
 
 
+def _corrupt_errors() -> tuple[type[BaseException], ...]:
+    """What the MCAP, zstd, protobuf and JSON decoders raise on damaged bytes."""
+    from google.protobuf.message import DecodeError
+
+    errors: list[type[BaseException]] = [McapError, struct.error, DecodeError, ValueError, KeyError, IndexError,
+                                         TypeError, AttributeError, EOFError, OverflowError, RecursionError]
+    try:
+        import zstandard
+
+        errors.append(zstandard.ZstdError)
+    except ImportError:
+        pass
+    try:
+        import lz4.frame
+
+        errors.append(RuntimeError)  # lz4.frame reports corrupt frames as RuntimeError
+    except ImportError:
+        pass
+    return tuple(errors)
+
+
+def _corrupt(path: Path, exc: BaseException) -> McapReadError:
+    detail = " ".join(str(exc).split())[:160]
+    return McapReadError(f"{path}: corrupt MCAP file ({type(exc).__name__}: {detail}); it cannot be read")
+
+
 def _check_file(path: Path) -> int:
     if not path.exists():
         raise McapReadError(f"{path}: no such file")
@@ -431,7 +458,7 @@ def _stream_messages(path: Path, wanted: set[str] | None) -> Iterator[tuple[Sche
                     if ch is None or (wanted is not None and ch.topic not in wanted):
                         continue
                     yield schemas.get(ch.schema_id), ch, rec
-        except (McapError, EOFError, ValueError, OSError):
+        except (McapError, EOFError, ValueError, OSError, struct.error):
             return  # the cut (or garbage after it)
 
 
@@ -460,10 +487,15 @@ def iter_records(path: str | Path, topics: Iterable[str] | str | None = None, *,
     if not _is_complete(path, size):
         read_episode(path, topics, decode_images=False)  # raises TruncatedMcap with the count
     decoders = _Decoders(decode_images)
-    for schema, channel, message in _seeking_messages(path, _topic_filter(topics)):
-        rec = decoders.decode(schema, channel, message)
-        if rec is not None:
-            yield rec
+    try:
+        for schema, channel, message in _seeking_messages(path, _topic_filter(topics)):
+            rec = decoders.decode(schema, channel, message)
+            if rec is not None:
+                yield rec
+    except McapReadError:
+        raise
+    except _corrupt_errors() as exc:
+        raise _corrupt(path, exc) from None
 
 
 def _collect(path: Path, messages: Iterator[tuple[Schema | None, Channel, Message]],
@@ -520,9 +552,14 @@ def read_episode(path: str | Path, topics: Iterable[str] | str | None = None, *,
     path = Path(path)
     size = _check_file(path)
     wanted = _topic_filter(topics)
-    if _is_complete(path, size):
-        return _collect(path, _seeking_messages(path, wanted), decode_images)
-    log = _collect(path, _stream_messages(path, wanted), decode_images)
+    try:
+        if _is_complete(path, size):
+            return _collect(path, _seeking_messages(path, wanted), decode_images)
+        log = _collect(path, _stream_messages(path, wanted), decode_images)
+    except McapReadError:
+        raise
+    except _corrupt_errors() as exc:
+        raise _corrupt(path, exc) from None
     log.truncated = True
     if allow_truncated:
         return log
