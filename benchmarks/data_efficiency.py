@@ -51,7 +51,8 @@ def main() -> int:
     def evaluate(name: str, extra: list[str], setting: str | None) -> dict:
         out = args.work / (name + ("" if setting is None else f"_{setting}"))
         if not (out / "summary.json").is_file() or json.loads((out / "summary.json").read_text())["interrupted"]:
-            _run(hsim + ["run", str(args.scene), *extra, *common, "--out", str(out)]
+            resume = ["--resume"] if (out / "summary.json").is_file() else []  # finish an interrupted run
+            _run(hsim + ["run", str(args.scene), *extra, *common, "--out", str(out), *resume]
                  + ([] if setting is None else ["--variant", setting]))
         return json.loads((out / "summary.json").read_text())
 

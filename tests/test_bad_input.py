@@ -187,6 +187,8 @@ def corpus(tmp_path_factory) -> list[Case]:
         Case("run --out under a file", (*run, "--out", str(a_file / "run"))),
         Case("run --out under /proc", (*run, "--out", "/proc/hsim_cannot_be_here/run"), subprocess=True),
         Case("run --out a folder of another run", (*run[:-1], "--out", str(run_dir))),
+        Case("collect --out a folder of another run", ("collect", str(short), "--episodes", "1", "--out",
+                                                        str(run_dir))),
         Case("scene --render x.txt", ("scene", str(NUT_SCENE), "--render", str(root / "x.txt"))),
         Case("scene --render under a file", ("scene", str(NUT_SCENE), "--render", str(a_file / "x.png"))),
         Case("inspect --frames under a file", ("inspect", ep, "--frames", str(a_file / "frames"))),
