@@ -19,7 +19,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Run closed-loop episodes: render the perception camera, decide the next sub-task and its "
         "keypoints (SEA Net, the oracle or the Transporter baseline), back-project them with the depth image, pick "
         "or place with mink IK + ruckig trajectories, repeat until done or out of time. Episode i uses seed SEED+i. "
-        "Writes OUT/summary.json and OUT/episode_<seed>.mcap.",
+        "Writes OUT/summary.json and OUT/episode_<seed>.mcap. The run locks OUT for its life (a second run into it "
+        "is refused); without --out it writes runs/latest, which every run overwrites; an --out that holds another "
+        "run's episodes is refused unless --overwrite or --resume (finish that run's missing seeds).",
     )
     add_config_arguments(p, RunConfig)
     add_json_flag(p)
