@@ -35,6 +35,7 @@ class Case:
     name: str
     argv: tuple[str, ...]
     subprocess: bool = False
+    expect: str = ""  # a fragment of the one line: the error is the one meant, not another
 
 
 def _flip(data: bytes, rng: random.Random, n: int = 8, lo: int = 0, hi: int | None = None) -> bytes:
@@ -65,8 +66,16 @@ def _task_with(raw: dict, path: tuple, value) -> str:
     return json.dumps(d, allow_nan=True)
 
 
+@dataclass(frozen=True)
+class Corpus:
+    """The bad-input cases and the real files they were made from (by name)."""
+
+    cases: list[Case]
+    originals: dict[str, bytes]
+
+
 @pytest.fixture(scope="module")
-def corpus(tmp_path_factory) -> list[Case]:
+def corpus(tmp_path_factory) -> Corpus:
     from hsim.loop import RunConfig, run_episodes
     from hsim.scene import load
 
@@ -78,7 +87,8 @@ def corpus(tmp_path_factory) -> list[Case]:
 
     # -- task json ------------------------------------------------------------------
     def task_case(name: str, task: bytes | str, subprocess: bool = False) -> None:
-        cases.append(Case(f"task: {name}", ("scene", str(_scene_with_task(root, name, task))), subprocess))
+        cases.append(Case(f"task: {name}", ("scene", str(_scene_with_task(root, name, task))), subprocess,
+                          expect=f"{name}/nut_assembly.task.json: "))
 
     task_case("random bytes", rng.randbytes(2000), subprocess=True)
     task_case("empty", b"")
@@ -110,7 +120,7 @@ def corpus(tmp_path_factory) -> list[Case]:
         path = root / f"calibration_{name.replace(' ', '_')}.yaml"
         path.write_bytes(content)
         cases.append(Case(f"calibration: {name}", ("scene", str(NUT_SCENE), "--calibration", str(path)),
-                          subprocess=name == "random bytes"))
+                          subprocess=name == "random bytes", expect=f"calibration file {path}"))
 
     # -- checkpoint ----------------------------------------------------------------------
     blob = torch.load(CHECKPOINT, map_location="cpu", weights_only=True)
@@ -123,7 +133,8 @@ def corpus(tmp_path_factory) -> list[Case]:
         else:
             torch.save(content, path)
         cases.append(Case(f"checkpoint: {name}", ("run", str(NUT_SCENE), "--checkpoint", str(path), "--episodes", "1",
-                                                  "--no-log", "--out", str(root / f"run_{path.stem}")), subprocess))
+                                                  "--no-log", "--out", str(root / f"run_{path.stem}")), subprocess,
+                          expect=str(path)))
 
     ckpt_case("only a format key", {"format": blob["format"]}, subprocess=True)
     ckpt_case("missing state_dict", {k: v for k, v in blob.items() if k != "state_dict"})
@@ -144,18 +155,21 @@ def corpus(tmp_path_factory) -> list[Case]:
                  progress=False)
     mcap = (run_dir / "episode_0.mcap").read_bytes()
     summary = (run_dir / "summary.json").read_bytes()
+    originals = {"episode_0.mcap": mcap, "summary.json": summary, "calibration.yaml": cal_text,
+                 "checkpoint.pt": ckpt_bytes}
 
     def folder_case(name: str, files: dict[str, bytes], subprocess: bool = False, argv: tuple[str, ...] = ()) -> None:
         folder = root / f"folder_{name.replace(' ', '_')}"
         folder.mkdir()
         for fname, content in files.items():
             (folder / fname).write_bytes(content)
-        cases.append(Case(f"inspect: {name}", ("inspect", str(folder), *argv), subprocess))
+        cases.append(Case(f"inspect: {name}", ("inspect", str(folder), *argv), subprocess,
+                          expect="summary.json: "))
 
     def mcap_case(name: str, content: bytes, subprocess: bool = False) -> None:
         path = root / f"episode_{name.replace(' ', '_')}.mcap"
         path.write_bytes(content)
-        cases.append(Case(f"inspect: mcap {name}", ("inspect", str(path)), subprocess))
+        cases.append(Case(f"inspect: mcap {name}", ("inspect", str(path)), subprocess, expect=f"{path}: "))
 
     mcap_case("truncated", mcap[: len(mcap) // 2], subprocess=True)
     mcap_case("truncated to the magic", mcap[:8])
@@ -170,7 +184,7 @@ def corpus(tmp_path_factory) -> list[Case]:
     folder_case("summary.json a list", {"summary.json": b"[1, 2]"})
     cases.append(Case("run --resume: binary summary.json",
                       ("run", str(short), "--perception", "oracle", "--episodes", "1", "--seed", "0", "--resume",
-                       "--out", str(root / "folder_binary_summary.json"))))
+                       "--out", str(root / "folder_binary_summary.json")), expect="cannot resume"))
 
     # -- outputs that cannot be written (checked before any work) ---------------------------
     a_file = root / "a_file"
@@ -181,26 +195,31 @@ def corpus(tmp_path_factory) -> list[Case]:
     run = ("run", str(short), "--perception", "oracle", "--episodes", "1", "--no-log")
     cases += [
         Case("train --out under a file", ("train", str(NUT_SCENE), "--demos", str(demos), "--out",
-                                          str(a_file / "model.pt")), subprocess=True),
-        Case("train --out a folder", ("train", str(NUT_SCENE), "--demos", str(demos), "--out", str(root))),
-        Case("run --out an existing file", (*run, "--out", str(a_file))),
-        Case("run --out under a file", (*run, "--out", str(a_file / "run"))),
-        Case("run --out under /proc", (*run, "--out", "/proc/hsim_cannot_be_here/run"), subprocess=True),
-        Case("run --out a folder of another run", (*run[:-1], "--out", str(run_dir))),
+                                          str(a_file / "model.pt")), subprocess=True, expect="is a file, not a folder"),
+        Case("train --out a folder", ("train", str(NUT_SCENE), "--demos", str(demos), "--out", str(root)), expect="it is a folder"),
+        Case("run --out an existing file", (*run, "--out", str(a_file)), expect="is a file, not a folder"),
+        Case("run --out under a file", (*run, "--out", str(a_file / "run")), expect="is a file, not a folder"),
+        Case("run --out under /proc", (*run, "--out", "/proc/hsim_cannot_be_here/run"), subprocess=True,
+             expect="cannot make run folder /proc/"),
+        Case("run --out a folder of another run", (*run[:-1], "--out", str(run_dir)), expect="another run's episodes"),
         Case("collect --out a folder of another run", ("collect", str(short), "--episodes", "1", "--out",
-                                                        str(run_dir))),
-        Case("scene --render x.txt", ("scene", str(NUT_SCENE), "--render", str(root / "x.txt"))),
-        Case("scene --render under a file", ("scene", str(NUT_SCENE), "--render", str(a_file / "x.png"))),
-        Case("inspect --frames under a file", ("inspect", ep, "--frames", str(a_file / "frames"))),
-        Case("inspect --video x.avi", ("inspect", ep, "--video", str(root / "x.avi"))),
-        Case("calibrate --out under a file", ("calibrate", str(NUT_SCENE), "--out", str(a_file / "c.yaml"))),
+                                                        str(run_dir)), expect="another run's episodes"),
+        Case("scene --render x.txt", ("scene", str(NUT_SCENE), "--render", str(root / "x.txt")),
+             expect="must end in .png"),
+        Case("scene --render under a file", ("scene", str(NUT_SCENE), "--render", str(a_file / "x.png")),
+             expect="is a file, not a folder"),
+        Case("inspect --frames under a file", ("inspect", ep, "--frames", str(a_file / "frames")),
+             expect="is a file, not a folder"),
+        Case("inspect --video x.avi", ("inspect", ep, "--video", str(root / "x.avi")), expect="must end in .mp4"),
+        Case("calibrate --out under a file", ("calibrate", str(NUT_SCENE), "--out", str(a_file / "c.yaml")),
+             expect="is a file, not a folder"),
     ]
     if os.geteuid() != 0:  # root writes into read-only folders
         ro = root / "read_only"
         ro.mkdir()
         ro.chmod(0o555)
-        cases.append(Case("run --no-log into a read-only folder", (*run, "--out", str(ro))))
-    return cases
+        cases.append(Case("run --no-log into a read-only folder", (*run, "--out", str(ro)), expect="not writable"))
+    return Corpus(cases, originals)
 
 
 def _subprocess(argv: tuple[str, ...]) -> tuple[int, str]:
@@ -223,13 +242,15 @@ def _in_process(argv: tuple[str, ...], capsys) -> tuple[int, str]:
 
 
 def test_every_bad_input_is_one_line_and_exit_2(corpus, capsys) -> None:
-    assert sum(c.subprocess for c in corpus) >= 8
+    assert sum(c.subprocess for c in corpus.cases) >= 8
     wrong = []
-    for case in corpus:
+    for case in corpus.cases:
         code, err = _subprocess(case.argv) if case.subprocess else _in_process(case.argv, capsys)
         lines = [ln for ln in err.splitlines() if ln.strip() and "it/s]" not in ln]
         if code != 2 or len(lines) != 1 or "Traceback" in err or not lines[0].startswith("hsim "):
             wrong.append(f"{case.name}: exit {code}, stderr {err.strip()[-400:]!r}")
+        elif case.expect not in lines[0]:
+            wrong.append(f"{case.name}: {lines[0]!r} lacks {case.expect!r}")
     assert not wrong, "\n".join(wrong)
 
 
@@ -283,3 +304,42 @@ def test_fuzzed_task_json_never_ends_in_a_traceback(tmp_path) -> None:
             assert "\n" not in str(exc), f"mutation {i}: a multi-line message {exc!s:.200}"
             rejected += 1
     assert rejected >= 30  # most mutations break something the loader must notice
+
+
+def test_bit_flips_of_every_format_are_read_or_refused_in_one_line(corpus, tmp_path) -> None:
+    """Seeded bit flips of an MCAP file, a summary.json, a calibration file and a checkpoint: each is read
+    (a flip the format cannot notice) or refused as an HsimError of one line, never another exception."""
+    import mujoco
+
+    from hsim.camera import perception_camera
+    from hsim.errors import HsimError
+    from hsim.inspect_log import inspect_path
+    from hsim.policies.checkpoints import load_for_task
+    from hsim.scene import load
+
+    rng = random.Random(4141)
+    scene = load(NUT_SCENE)
+    data = mujoco.MjData(scene.model)
+    mujoco.mj_forward(scene.model, data)
+    folder = tmp_path / "flipped"
+    folder.mkdir()
+    readers = {
+        "episode_0.mcap": (60, lambda p: inspect_path(p)),
+        "summary.json": (30, lambda p: inspect_path(p.parent)),
+        "calibration.yaml": (40, lambda p: perception_camera(scene, data, p)),
+        "checkpoint.pt": (8, lambda p: load_for_task(p, scene.task, "sea_net", {})),
+    }
+    refused = {}
+    for name, (n, read) in readers.items():
+        original = corpus.originals[name]
+        path = folder / name
+        refused[name] = 0
+        for _ in range(n):
+            path.write_bytes(_flip(original, rng, n=rng.choice([1, 4, 16])))
+            try:
+                read(path)
+            except HsimError as exc:
+                assert "\n" not in str(exc), f"{name}: {exc!s:.300}"
+                refused[name] += 1
+        path.unlink()
+    assert refused["episode_0.mcap"] > 0 and refused["summary.json"] > 0 and refused["calibration.yaml"] > 0
