@@ -225,7 +225,7 @@ def corpus(tmp_path_factory) -> Corpus:
 def _subprocess(argv: tuple[str, ...]) -> tuple[int, str]:
     env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     p = subprocess.run([sys.executable, "-m", "hsim", *argv], cwd=REPO, capture_output=True, text=True, timeout=120,
-                       env=env)
+                       env=env, check=False)
     return p.returncode, p.stderr
 
 

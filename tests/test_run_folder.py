@@ -70,7 +70,7 @@ def test_a_second_run_into_a_busy_folder_is_refused_and_the_first_is_untouched(s
         assert first.poll() is None, first.communicate()[1][-2000:]
         assert time.time() < deadline, "10^9 episodes did not start promptly"
         second = subprocess.run([sys.executable, "-m", "hsim", *_run_argv(short_scene, out)], cwd=REPO, env=_env(),
-                                capture_output=True, text=True, timeout=120)
+                                capture_output=True, text=True, timeout=120, check=False)
         assert second.returncode == 2 and "Traceback" not in second.stderr
         assert second.stderr.count("\n") == 1 and f"another run (pid {first.pid}) is writing to" in second.stderr
     finally:
@@ -168,8 +168,8 @@ def test_workers_are_clamped_to_episodes_and_cpus(short_scene, tmp_path, capsys)
     argv.remove("--log-inline")
     assert main(argv) == 0
     err = [ln for ln in capsys.readouterr().err.splitlines() if "clamped" in ln]
-    assert err == ["hsim: note: --workers 64 clamped to 1 (at most one worker per episode and per CPU: 1 episodes, "
-                   f"{available_cpus()} CPUs)"]
+    assert err == [("hsim: note: --workers 64 clamped to 1 (at most one worker per episode and per CPU: 1 episodes, "
+                    f"{available_cpus()} CPUs)")]
 
 
 def test_no_log_run_into_an_unwritable_folder_fails_before_the_episode(short_scene, tmp_path, capsys) -> None:

@@ -401,12 +401,6 @@ def _corrupt_errors() -> tuple[type[BaseException], ...]:
         errors.append(zstandard.ZstdError)
     except ImportError:
         pass
-    try:
-        import lz4.frame
-
-        errors.append(RuntimeError)  # lz4.frame reports corrupt frames as RuntimeError
-    except ImportError:
-        pass
     return tuple(errors)
 
 
