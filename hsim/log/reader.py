@@ -389,12 +389,37 @@ class _Decoders:
 # -- reading -----------------------------------------------------------------------
 
 
+class _Bounded:
+    """A binary file whose reads never ask for more than the file holds: a damaged length field in a
+    record then reads short (a cut, which the MCAP reader reports) instead of allocating gigabytes."""
+
+    def __init__(self, f: Any) -> None:
+        self._f = f
+        f.seek(0, 2)
+        self._size = f.tell()
+        f.seek(0)
+
+    def read(self, n: int = -1) -> bytes:
+        left = max(0, self._size - self._f.tell())
+        return self._f.read(left if n is None or n < 0 else min(n, left))
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._f.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._f, name)
+
+
 def _corrupt_errors() -> tuple[type[BaseException], ...]:
     """What the MCAP, zstd, protobuf and JSON decoders raise on damaged bytes."""
     from google.protobuf.message import DecodeError
 
     errors: list[type[BaseException]] = [McapError, struct.error, DecodeError, ValueError, KeyError, IndexError,
-                                         TypeError, AttributeError, EOFError, OverflowError, RecursionError]
+                                         TypeError, AttributeError, EOFError, OverflowError, RecursionError,
+                                         MemoryError, OSError]  # OSError: a seek to a damaged offset
     try:
         import zstandard
 
@@ -442,7 +467,7 @@ def _stream_messages(path: Path, wanted: set[str] | None) -> Iterator[tuple[Sche
     channels: dict[int, Channel] = {}
     with path.open("rb") as f:
         try:
-            for rec in StreamReader(f, skip_magic=False).records:
+            for rec in StreamReader(_Bounded(f), skip_magic=False).records:
                 if isinstance(rec, Schema):
                     schemas[rec.id] = rec
                 elif isinstance(rec, Channel):
@@ -459,7 +484,7 @@ def _stream_messages(path: Path, wanted: set[str] | None) -> Iterator[tuple[Sche
 def _seeking_messages(path: Path, wanted: set[str] | None) -> Iterator[tuple[Schema | None, Channel, Message]]:
     with path.open("rb") as f:
         try:
-            reader = SeekingReader(f)
+            reader = SeekingReader(_Bounded(f))
             yield from reader.iter_messages(topics=None if wanted is None else sorted(wanted), log_time_order=True)
         except McapError as exc:
             raise McapReadError(f"{path}: corrupt MCAP file ({type(exc).__name__}: {exc})") from None
