@@ -350,11 +350,30 @@ def save_checkpoint(path: Path, model: torch.nn.Module, meta: dict | None = None
     return path
 
 
+def _check_archive(path: Path) -> None:
+    """Raise ValueError unless ``path`` is an intact zip archive (what torch.save writes), every member's
+    CRC-32 checked: torch's own reader can crash the process on a damaged archive, or load flipped weights."""
+    import struct
+    import zipfile
+    import zlib
+
+    try:
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+    except (zipfile.BadZipFile, zlib.error, struct.error, OSError, ValueError, EOFError, NotImplementedError,
+            RuntimeError, OverflowError) as exc:
+        raise ValueError(f"cannot read checkpoint {path}: not a torch checkpoint, or a damaged one "
+                         f"({type(exc).__name__}: {' '.join(str(exc).split())[:120]})") from None
+    if bad is not None:
+        raise ValueError(f"cannot read checkpoint {path}: damaged (the CRC of its member {bad!r} does not match)")
+
+
 def load_checkpoint(path: Path) -> tuple[torch.nn.Module, dict]:
     """Read a checkpoint written by :func:`save_checkpoint`; returns (model in eval mode, meta).
 
     Raises ValueError when the file is not such a checkpoint.
     """
+    _check_archive(Path(path))
     try:
         blob = torch.load(Path(path), map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unreadable file

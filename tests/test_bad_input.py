@@ -343,3 +343,4 @@ def test_bit_flips_of_every_format_are_read_or_refused_in_one_line(corpus, tmp_p
                 refused[name] += 1
         path.unlink()
     assert refused["episode_0.mcap"] > 0 and refused["summary.json"] > 0 and refused["calibration.yaml"] > 0
+    assert refused["checkpoint.pt"] >= 6  # a flipped weight breaks a CRC-32 of the archive: refused, not loaded

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import struct
+import zlib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -455,6 +456,33 @@ def _is_complete(path: Path, size: int) -> bool:
         return f.read() == MCAP_MAGIC
 
 
+_FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary_start, summary_offset_start, summary_crc
+_FOOTER_OPCODE = 0x02
+
+
+def _check_summary(path: Path, size: int) -> None:
+    """Check a complete file's footer and summary section against the footer's CRC.
+
+    The seeking reader takes the schemas from the summary section, and the protobuf decoders are built
+    from those bytes; a damaged schema there can corrupt the protobuf library's memory, so it must be
+    refused before any decoder sees it (the chunks are checked against their own CRCs as they are read).
+    """
+    if size < 2 * len(MCAP_MAGIC) + _FOOTER.size:
+        raise McapReadError(f"{path}: corrupt MCAP file (too short for its footer)")
+    with path.open("rb") as f:
+        f.seek(size - len(MCAP_MAGIC) - _FOOTER.size)
+        footer = f.read(_FOOTER.size)
+        opcode, length, summary_start, _offsets, crc = _FOOTER.unpack(footer)
+        if opcode != _FOOTER_OPCODE or length != _FOOTER.size - 9 or summary_start >= size:
+            raise McapReadError(f"{path}: corrupt MCAP file (its footer is damaged)")
+        if summary_start == 0 or crc == 0:
+            return  # no summary section, or a writer that left its CRC out
+        f.seek(summary_start)
+        covered = f.read(size - len(MCAP_MAGIC) - 4 - summary_start)
+    if zlib.crc32(covered) != crc:
+        raise McapReadError(f"{path}: corrupt MCAP file (its summary section fails its CRC); it cannot be read")
+
+
 def _topic_filter(topics: Iterable[str] | str | None) -> set[str] | None:
     if topics is None:
         return None
@@ -467,7 +495,7 @@ def _stream_messages(path: Path, wanted: set[str] | None) -> Iterator[tuple[Sche
     channels: dict[int, Channel] = {}
     with path.open("rb") as f:
         try:
-            for rec in StreamReader(_Bounded(f), skip_magic=False).records:
+            for rec in StreamReader(_Bounded(f), skip_magic=False, validate_crcs=True).records:
                 if isinstance(rec, Schema):
                     schemas[rec.id] = rec
                 elif isinstance(rec, Channel):
@@ -484,7 +512,7 @@ def _stream_messages(path: Path, wanted: set[str] | None) -> Iterator[tuple[Sche
 def _seeking_messages(path: Path, wanted: set[str] | None) -> Iterator[tuple[Schema | None, Channel, Message]]:
     with path.open("rb") as f:
         try:
-            reader = SeekingReader(_Bounded(f))
+            reader = SeekingReader(_Bounded(f), validate_crcs=True)
             yield from reader.iter_messages(topics=None if wanted is None else sorted(wanted), log_time_order=True)
         except McapError as exc:
             raise McapReadError(f"{path}: corrupt MCAP file ({type(exc).__name__}: {exc})") from None
@@ -505,6 +533,7 @@ def iter_records(path: str | Path, topics: Iterable[str] | str | None = None, *,
     size = _check_file(path)
     if not _is_complete(path, size):
         read_episode(path, topics, decode_images=False)  # raises TruncatedMcap with the count
+    _check_summary(path, size)
     decoders = _Decoders(decode_images)
     try:
         for schema, channel, message in _seeking_messages(path, _topic_filter(topics)):
@@ -573,6 +602,7 @@ def read_episode(path: str | Path, topics: Iterable[str] | str | None = None, *,
     wanted = _topic_filter(topics)
     try:
         if _is_complete(path, size):
+            _check_summary(path, size)
             return _collect(path, _seeking_messages(path, wanted), decode_images)
         log = _collect(path, _stream_messages(path, wanted), decode_images)
     except McapReadError:
