@@ -17,6 +17,12 @@ one-line message says so and how many messages were recovered; the recovered
 records ride along on the exception (``exc.recovered``), or are returned with
 ``allow_truncated=True``.
 
+A damaged file (a flipped bit, a bad length) is refused as a
+:class:`~hsim.errors.McapReadError`: every chunk is checked against its CRC as
+it is read and a complete file's summary section against the footer's CRC
+before a protobuf decoder is built from its schemas; reads never ask for more
+bytes than the file holds.
+
 Times are simulation time in seconds (``log_time * 1e-9``).
 """
 
