@@ -30,6 +30,7 @@ import mujoco
 import numpy as np
 
 from hsim.errors import InvalidConfig
+from hsim.outputs import check_output_folder
 from hsim.evaluation import format_rate, summary_rate
 from hsim.policies.registry import POLICIES
 
@@ -141,8 +142,7 @@ def run_robustness(req: RobustnessRequest, progress: bool = True,
     unknown = [n for n in names if n != DEFAULT_VARIANT and n not in raw]
     if unknown:
         raise InvalidConfig(f"{req.variants_path} has no variant {unknown[0]!r} (known: {', '.join(raw)})")
-    out = Path(req.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_output_folder(req.out_dir, what="robustness folder")  # before any work
     rows = []
     for name in names:
         spec = {} if name == DEFAULT_VARIANT else dict(raw[name])
@@ -172,7 +172,8 @@ def run_robustness(req: RobustnessRequest, progress: bool = True,
                                checkpoint=checkpoint if perception != "oracle" else None, episodes=req.episodes,
                                seed=req.seed, out_dir=out / name / perception,
                                workers=req.workers or min(2, req.episodes), log=False, calibration=calibration,
-                               variant=name if variants_file else None, variants=variants_file)
+                               variant=name if variants_file else None, variants=variants_file,
+                               overwrite=True)  # the study's own folders: a new study replaces the last
             summary = run_episodes(config, progress=progress)
             row[perception] = {**summary_rate(summary), "failures_by_kind": summary["failures_by_kind"]}
         rows.append(row)

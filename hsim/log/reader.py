@@ -17,12 +17,20 @@ one-line message says so and how many messages were recovered; the recovered
 records ride along on the exception (``exc.recovered``), or are returned with
 ``allow_truncated=True``.
 
+A damaged file (a flipped bit, a bad length) is refused as a
+:class:`~hsim.errors.McapReadError`: every chunk is checked against its CRC as
+it is read and a complete file's summary section against the footer's CRC
+before a protobuf decoder is built from its schemas; reads never ask for more
+bytes than the file holds.
+
 Times are simulation time in seconds (``log_time * 1e-9``).
 """
 
 from __future__ import annotations
 
 import json
+import struct
+import zlib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -388,6 +396,51 @@ class _Decoders:
 # -- reading -----------------------------------------------------------------------
 
 
+class _Bounded:
+    """A binary file whose reads never ask for more than the file holds: a damaged length field in a
+    record then reads short (a cut, which the MCAP reader reports) instead of allocating gigabytes."""
+
+    def __init__(self, f: Any) -> None:
+        self._f = f
+        f.seek(0, 2)
+        self._size = f.tell()
+        f.seek(0)
+
+    def read(self, n: int = -1) -> bytes:
+        left = max(0, self._size - self._f.tell())
+        return self._f.read(left if n is None or n < 0 else min(n, left))
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._f.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._f, name)
+
+
+def _corrupt_errors() -> tuple[type[BaseException], ...]:
+    """What the MCAP, zstd, protobuf and JSON decoders raise on damaged bytes."""
+    from google.protobuf.message import DecodeError
+
+    errors: list[type[BaseException]] = [McapError, struct.error, DecodeError, ValueError, KeyError, IndexError,
+                                         TypeError, AttributeError, EOFError, OverflowError, RecursionError,
+                                         MemoryError, OSError]  # OSError: a seek to a damaged offset
+    try:
+        import zstandard
+
+        errors.append(zstandard.ZstdError)
+    except ImportError:
+        pass
+    return tuple(errors)
+
+
+def _corrupt(path: Path, exc: BaseException) -> McapReadError:
+    detail = " ".join(str(exc).split())[:160]
+    return McapReadError(f"{path}: corrupt MCAP file ({type(exc).__name__}: {detail}); it cannot be read")
+
+
 def _check_file(path: Path) -> int:
     if not path.exists():
         raise McapReadError(f"{path}: no such file")
@@ -409,6 +462,33 @@ def _is_complete(path: Path, size: int) -> bool:
         return f.read() == MCAP_MAGIC
 
 
+_FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary_start, summary_offset_start, summary_crc
+_FOOTER_OPCODE = 0x02
+
+
+def _check_summary(path: Path, size: int) -> None:
+    """Check a complete file's footer and summary section against the footer's CRC.
+
+    The seeking reader takes the schemas from the summary section, and the protobuf decoders are built
+    from those bytes; a damaged schema there can corrupt the protobuf library's memory, so it must be
+    refused before any decoder sees it (the chunks are checked against their own CRCs as they are read).
+    """
+    if size < 2 * len(MCAP_MAGIC) + _FOOTER.size:
+        raise McapReadError(f"{path}: corrupt MCAP file (too short for its footer)")
+    with path.open("rb") as f:
+        f.seek(size - len(MCAP_MAGIC) - _FOOTER.size)
+        footer = f.read(_FOOTER.size)
+        opcode, length, summary_start, _offsets, crc = _FOOTER.unpack(footer)
+        if opcode != _FOOTER_OPCODE or length != _FOOTER.size - 9 or summary_start >= size:
+            raise McapReadError(f"{path}: corrupt MCAP file (its footer is damaged)")
+        if summary_start == 0 or crc == 0:
+            return  # no summary section, or a writer that left its CRC out
+        f.seek(summary_start)
+        covered = f.read(size - len(MCAP_MAGIC) - 4 - summary_start)
+    if zlib.crc32(covered) != crc:
+        raise McapReadError(f"{path}: corrupt MCAP file (its summary section fails its CRC); it cannot be read")
+
+
 def _topic_filter(topics: Iterable[str] | str | None) -> set[str] | None:
     if topics is None:
         return None
@@ -421,7 +501,7 @@ def _stream_messages(path: Path, wanted: set[str] | None) -> Iterator[tuple[Sche
     channels: dict[int, Channel] = {}
     with path.open("rb") as f:
         try:
-            for rec in StreamReader(f, skip_magic=False).records:
+            for rec in StreamReader(_Bounded(f), skip_magic=False, validate_crcs=True).records:
                 if isinstance(rec, Schema):
                     schemas[rec.id] = rec
                 elif isinstance(rec, Channel):
@@ -431,14 +511,14 @@ def _stream_messages(path: Path, wanted: set[str] | None) -> Iterator[tuple[Sche
                     if ch is None or (wanted is not None and ch.topic not in wanted):
                         continue
                     yield schemas.get(ch.schema_id), ch, rec
-        except (McapError, EOFError, ValueError, OSError):
+        except (McapError, EOFError, ValueError, OSError, struct.error):
             return  # the cut (or garbage after it)
 
 
 def _seeking_messages(path: Path, wanted: set[str] | None) -> Iterator[tuple[Schema | None, Channel, Message]]:
     with path.open("rb") as f:
         try:
-            reader = SeekingReader(f)
+            reader = SeekingReader(_Bounded(f), validate_crcs=True)
             yield from reader.iter_messages(topics=None if wanted is None else sorted(wanted), log_time_order=True)
         except McapError as exc:
             raise McapReadError(f"{path}: corrupt MCAP file ({type(exc).__name__}: {exc})") from None
@@ -459,11 +539,17 @@ def iter_records(path: str | Path, topics: Iterable[str] | str | None = None, *,
     size = _check_file(path)
     if not _is_complete(path, size):
         read_episode(path, topics, decode_images=False)  # raises TruncatedMcap with the count
+    _check_summary(path, size)
     decoders = _Decoders(decode_images)
-    for schema, channel, message in _seeking_messages(path, _topic_filter(topics)):
-        rec = decoders.decode(schema, channel, message)
-        if rec is not None:
-            yield rec
+    try:
+        for schema, channel, message in _seeking_messages(path, _topic_filter(topics)):
+            rec = decoders.decode(schema, channel, message)
+            if rec is not None:
+                yield rec
+    except McapReadError:
+        raise
+    except _corrupt_errors() as exc:
+        raise _corrupt(path, exc) from None
 
 
 def _collect(path: Path, messages: Iterator[tuple[Schema | None, Channel, Message]],
@@ -520,9 +606,15 @@ def read_episode(path: str | Path, topics: Iterable[str] | str | None = None, *,
     path = Path(path)
     size = _check_file(path)
     wanted = _topic_filter(topics)
-    if _is_complete(path, size):
-        return _collect(path, _seeking_messages(path, wanted), decode_images)
-    log = _collect(path, _stream_messages(path, wanted), decode_images)
+    try:
+        if _is_complete(path, size):
+            _check_summary(path, size)
+            return _collect(path, _seeking_messages(path, wanted), decode_images)
+        log = _collect(path, _stream_messages(path, wanted), decode_images)
+    except McapReadError:
+        raise
+    except _corrupt_errors() as exc:
+        raise _corrupt(path, exc) from None
     log.truncated = True
     if allow_truncated:
         return log
