@@ -22,6 +22,7 @@ from __future__ import annotations
 import copy
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,6 +32,7 @@ import torch.nn.functional as F
 from perception.keypoint_data import KeypointDataset
 from perception.metrics import SIGMA_LENIENT_PX, SIGMA_STRICT_PX, keypoint_similarity
 from perception.sea_net import Batch, SeaNet, SeaNetConfig, argmax_uv
+from perception.train_state import TrainState
 from perception.training import _to_tensor
 from perception.views import ViewSpec
 
@@ -381,7 +383,8 @@ class TaskTrainResult:
         history: one entry per validation: step, training loss, score and each set's metrics.
         best_step: the step of the kept weights.
         best: the kept weights' metrics on the first validation set; best_by_set: on each.
-        wall_s: training wall time, seconds.
+        wall_s: training wall time, seconds (a resumed training's includes the time before its stop).
+        resumed_from_step: the step of the state it was resumed from (0: it was not).
     """
 
     model: torch.nn.Module
@@ -390,6 +393,7 @@ class TaskTrainResult:
     best: TaskMetrics | None = None
     best_by_set: dict[str, TaskMetrics] = field(default_factory=dict)
     wall_s: float = 0.0
+    resumed_from_step: int = 0
 
 
 def _evaluate(model: torch.nn.Module, data: KeypointDataset, subtask_keypoints: list[list[int]],
@@ -412,7 +416,9 @@ def _evaluate(model: torch.nn.Module, data: KeypointDataset, subtask_keypoints: 
 
 def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, KeypointDataset] | None,
                   subtask_keypoints: list[list[int]], config: TaskTrainConfig = TaskTrainConfig(),
-                  subtask_roles: list[list[int]] | None = None, view: ViewSpec | None = None) -> TaskTrainResult:
+                  subtask_roles: list[list[int]] | None = None, view: ViewSpec | None = None,
+                  resume: TrainState | None = None,
+                  on_state: Callable[[TrainState], None] | None = None) -> TaskTrainResult:
     """Train for ``config.steps`` optimiser steps, validating every ``eval_every``; keep the best weights.
 
     Args:
@@ -421,6 +427,13 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
             ones); the kept weights maximise the mean strict overall accuracy over them.
         view: the perception view the images are in (default: the camera's RGB); metrics are
             computed in the camera's pixels either way.
+        resume: a state ``on_state`` was given by an earlier call with the same data and
+            config: the training goes on from its step to the same end, with the same batches,
+            augmentations and updates (bit-identical weights on CPU with the same thread count).
+        on_state: called after every periodic validation but the last with the loop's state
+            (:class:`~perception.train_state.TrainState`, copies), e.g. to save it
+            (:func:`~perception.train_state.save_train_state`). An exception it raises stops
+            the training (a test's stand-in for Ctrl-C).
 
     SEA Net trains on every frame; the Transporter baseline on the frames
     that have a role (:func:`role_targets`; ``subtask_roles`` is then required).
@@ -458,66 +471,98 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, config.steps)
     result = TaskTrainResult(model=model)
     best_score, best_state = -1.0, None
+    order: np.ndarray = np.empty(0, np.int64)
+    total, seen = 0.0, 0
+    first, wall_before = 1, 0.0
+    if resume is not None:
+        if not 1 <= resume.step < config.steps or resume.steps != config.steps:
+            raise ValueError(f"the training state is of step {resume.step} of {resume.steps}, this training has "
+                             f"{config.steps} steps")
+        model.load_state_dict(resume.model)
+        opt.load_state_dict(resume.optimizer)
+        sched.load_state_dict(resume.scheduler)
+        torch.set_rng_state(resume.torch_rng)
+        rng.bit_generator.state = resume.numpy_rng
+        order = np.asarray(resume.order, np.int64)
+        total, seen = resume.loss_total, resume.loss_seen
+        best_score, best_state = resume.best_score, resume.best_weights
+        result.history = [dict(h) for h in resume.history]
+        result.best_step = resume.best_step
+        result.best = None if resume.best is None else TaskMetrics(**resume.best)
+        result.best_by_set = {name: TaskMetrics(**m) for name, m in resume.best_by_set.items()}
+        result.resumed_from_step = resume.step
+        first, wall_before = resume.step + 1, resume.wall_s
     t0 = time.perf_counter()
     bar = None
     if config.progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=config.steps, desc="train " + ("Transporter" if headless else "SEA Net"), unit="step",
-                   dynamic_ncols=True)
-    order: np.ndarray = np.empty(0, np.int64)
-    total, seen = 0.0, 0
-    for step in range(1, config.steps + 1):
-        if len(order) < config.batch_size:
-            order = np.concatenate([order, frames[rng.permutation(len(frames))]])
-        idx, order = np.sort(order[:config.batch_size]), order[config.batch_size:]
-        images, kps, vis = train.images_rgb[idx], train.keypoints_uv[idx], train.visible[idx]
-        if config.augment:
-            images, kps, vis = augment_batch(images, kps, vis, rng, view, config.max_shift_px, config.max_rotation_deg)
-        model.train()
-        x = _to_tensor(images, False)
-        if headless:
-            role_uv, role_vis = role_targets(train.labels[idx], kps, vis, subtask_keypoints, subtask_roles,
-                                             model.config.channels)
-            loss = model.role_loss(x, torch.from_numpy(role_uv), torch.from_numpy(role_vis))
-        else:
-            grip = torch.from_numpy(train.gripper_opening[idx].astype(np.float32)) if uses_gripper else None
-            batch = Batch(x, torch.from_numpy(kps.astype(np.float32)), torch.from_numpy(train.labels[idx]),
-                          torch.from_numpy(vis), grip)
-            loss, _parts = model.loss(batch)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        sched.step()
-        total += float(loss.detach()) * len(idx)
-        seen += len(idx)
+        bar = tqdm(total=config.steps, initial=first - 1, desc="train " + ("Transporter" if headless else "SEA Net"),
+                   unit="step", dynamic_ncols=True)
+    try:
+        for step in range(first, config.steps + 1):
+            if len(order) < config.batch_size:
+                order = np.concatenate([order, frames[rng.permutation(len(frames))]])
+            idx, order = np.sort(order[:config.batch_size]), order[config.batch_size:]
+            images, kps, vis = train.images_rgb[idx], train.keypoints_uv[idx], train.visible[idx]
+            if config.augment:
+                images, kps, vis = augment_batch(images, kps, vis, rng, view, config.max_shift_px,
+                                                 config.max_rotation_deg)
+            model.train()
+            x = _to_tensor(images, False)
+            if headless:
+                role_uv, role_vis = role_targets(train.labels[idx], kps, vis, subtask_keypoints, subtask_roles,
+                                                 model.config.channels)
+                loss = model.role_loss(x, torch.from_numpy(role_uv), torch.from_numpy(role_vis))
+            else:
+                grip = torch.from_numpy(train.gripper_opening[idx].astype(np.float32)) if uses_gripper else None
+                batch = Batch(x, torch.from_numpy(kps.astype(np.float32)), torch.from_numpy(train.labels[idx]),
+                              torch.from_numpy(vis), grip)
+                loss, _parts = model.loss(batch)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            total += float(loss.detach()) * len(idx)
+            seen += len(idx)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
+            if step % config.eval_every and step != config.steps:
+                continue
+            metrics = {name: _evaluate(model, v, subtask_keypoints, subtask_roles if headless else None, view)
+                       for name, v in vals.items()}
+            score = float(np.mean([m.overall_strict for m in metrics.values()])) if metrics else float("nan")
+            entry: dict = {"step": step, "train_loss": total / max(seen, 1), "score": score}
+            for name, m in metrics.items():
+                entry.update({f"{name}_{key}" if len(vals) > 1 else key: v for key, v in m.as_dict().items()})
+            result.history.append(entry)
+            total, seen = 0.0, 0
+            if bar is not None:
+                bar.write(f"step {step}: loss {entry['train_loss']:.3f}  " + "  ".join(
+                    f"{name} overall@2px {100 * m.overall_strict:.1f}%"
+                    + ("" if headless else f" class {100 * m.classification:.1f}%") for name, m in metrics.items()))
+            if not metrics:  # nothing held out: the weights after the last step are kept
+                result.best_step = step
+            elif score > best_score:
+                best_score, best_state = score, copy.deepcopy(model.state_dict())
+                result.best_step, result.best = step, metrics[next(iter(vals))]
+                result.best_by_set = metrics
+            if on_state is not None and step != config.steps:
+                on_state(TrainState(
+                    step=step, steps=config.steps, model=copy.deepcopy(model.state_dict()),
+                    optimizer=copy.deepcopy(opt.state_dict()), scheduler=copy.deepcopy(sched.state_dict()),
+                    torch_rng=torch.get_rng_state(), numpy_rng=copy.deepcopy(rng.bit_generator.state),
+                    order=order.copy(), loss_total=total, loss_seen=seen, best_score=best_score,
+                    best_weights=copy.deepcopy(best_state), best_step=result.best_step,
+                    best=None if result.best is None else result.best.as_dict(),
+                    best_by_set={name: m.as_dict() for name, m in result.best_by_set.items()},
+                    history=copy.deepcopy(result.history), wall_s=wall_before + time.perf_counter() - t0))
+    finally:
         if bar is not None:
-            bar.update(1)
-            bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
-        if step % config.eval_every and step != config.steps:
-            continue
-        metrics = {name: _evaluate(model, v, subtask_keypoints, subtask_roles if headless else None, view)
-                   for name, v in vals.items()}
-        score = float(np.mean([m.overall_strict for m in metrics.values()])) if metrics else float("nan")
-        entry: dict = {"step": step, "train_loss": total / max(seen, 1), "score": score}
-        for name, m in metrics.items():
-            entry.update({f"{name}_{key}" if len(vals) > 1 else key: v for key, v in m.as_dict().items()})
-        result.history.append(entry)
-        total, seen = 0.0, 0
-        if bar is not None:
-            bar.write(f"step {step}: loss {entry['train_loss']:.3f}  " + "  ".join(
-                f"{name} overall@2px {100 * m.overall_strict:.1f}%"
-                + ("" if headless else f" class {100 * m.classification:.1f}%") for name, m in metrics.items()))
-        if not metrics:  # nothing held out: the weights after the last step are kept
-            result.best_step = step
-        elif score > best_score:
-            best_score, best_state = score, copy.deepcopy(model.state_dict())
-            result.best_step, result.best = step, metrics[next(iter(vals))]
-            result.best_by_set = metrics
-    if bar is not None:
-        bar.close()
+            bar.close()
     if best_state is not None:
         model.load_state_dict(best_state)
     model.eval()
-    result.wall_s = time.perf_counter() - t0
+    result.wall_s = wall_before + time.perf_counter() - t0
     return result
