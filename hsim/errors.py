@@ -84,3 +84,12 @@ class ResumeMismatch(InvalidConfig):
 
 class RenderError(HsimError):
     """MuJoCo could not make the offscreen frame asked for (its size, the GL context)."""
+
+
+class DiskFull(OutputError):
+    """A write failed because the disk (or the user's quota) is full (ENOSPC, EDQUOT)."""
+
+
+class TrainStateError(HsimError):
+    """``hsim train``'s resumable state is missing, unreadable, in the way of a fresh training, or was made
+    by another training (other settings, demonstrations or scene)."""

@@ -9,12 +9,16 @@ render has been spent on it.
 
 from __future__ import annotations
 
+import errno
 import os
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from hsim.errors import OutputError
+from hsim.errors import DiskFull, OutputError
+
+#: errno values that mean "no space left": the disk is full, or the user's quota is.
+DISK_FULL_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT})
 
 
 def _nearest_file_above(path: Path) -> Path | None:
@@ -78,4 +82,23 @@ def check_output_file(path: str | Path, suffixes: Sequence[str] = (), what: str 
     return path
 
 
-__all__ = ["check_output_file", "check_output_folder"]
+def is_disk_full(exc: BaseException | None) -> bool:
+    """Whether ``exc`` (or an exception it was raised from) is an OSError of a full disk or quota."""
+    seen = 0
+    while exc is not None and seen < 8:
+        if isinstance(exc, DiskFull) or (isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS):
+            return True
+        exc, seen = exc.__cause__ or exc.__context__, seen + 1
+    return False
+
+
+def write_error(path: str | Path, exc: OSError, what: str = "") -> OutputError:
+    """The one-line error of a write of ``what`` to ``path`` that failed with ``exc``:
+    :class:`~hsim.errors.DiskFull` when the disk or quota is full, else :class:`~hsim.errors.OutputError`."""
+    name = f"{what} {path}" if what else str(path)
+    if is_disk_full(exc):
+        return DiskFull(f"disk full: cannot write {name} ({exc.strerror or exc})")
+    return OutputError(f"cannot write {name}: {exc.strerror or exc}")
+
+
+__all__ = ["DISK_FULL_ERRNOS", "check_output_file", "check_output_folder", "is_disk_full", "write_error"]

@@ -22,7 +22,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "with the thesis's Algorithms 1 and 2), re-render every frame under drawn scene appearances (the resting "
         "nuts turned too), hold out the last 20% of demonstrations for validation (from 20 demonstrations on), "
         "train SEA Net (its class head also reads the robot's finger opening) and write a checkpoint that records "
-        "what it was made for. --model transporter trains the data-efficiency study's baseline on the same frames "
+        "what it was made for. Every --eval-every steps the training's state is kept beside --out (OUT.train-state.pt "
+        "with OUT's suffix replaced); after a stop, the same command with --resume goes on from it to the same end. --model transporter trains the data-efficiency study's baseline on the same frames "
         "instead: the Transporter pick net with role channels and no class head.",
     )
     add_config_arguments(p, TrainRequest)
@@ -32,7 +33,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hsim.demos.train import format_train_report, train_from_demos
+    from hsim.demos.train import TrainInterrupted, format_train_report, train_from_demos
     from hsim.errors import InvalidConfig
 
     request = config_from_args(TrainRequest, args)
@@ -40,7 +41,11 @@ def run(args: argparse.Namespace) -> int:
         config = config_from_args(TaskTrainConfig, args, progress=not args.json)
     except ValueError as exc:
         raise InvalidConfig(str(exc)) from None
-    report = train_from_demos(request, config, progress=not args.json)
+    try:
+        report = train_from_demos(request, config, progress=not args.json)
+    except TrainInterrupted as exc:
+        sys.stderr.write(f"hsim train: {exc}\n")
+        return 130
     if args.json:
         sys.stdout.write(json.dumps(report, indent=2, default=float) + "\n")
     else:

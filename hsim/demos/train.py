@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 
 from hsim import __version__
-from hsim.errors import HsimError
-from hsim.outputs import check_output_file
+from hsim.errors import HsimError, TrainStateError
+from hsim.outputs import check_output_file, write_error
 from hsim.demos.labelling import DEFAULT_WINDOW_S, demo_files, label_demo, label_report
 from hsim.scene import load
 from hsim.policies.checkpoints import task_meta
@@ -41,6 +41,9 @@ class TrainRequest:
             bar (docs/results/data_efficiency.md).
         workers: render processes (default: one per CPU).
         window_s: gripper actuations shorter than this are noise when segmenting (Algorithm 2's window).
+        resume: continue the interrupted training whose state lies beside --out (OUT with the suffix
+            .train-state.pt, written every --eval-every steps) to the same end; it must have had the same
+            flags, demonstrations and scene. Without --resume such a state is refused, not overwritten.
     """
 
     scene: Path = field(metadata={"positional": True})
@@ -53,6 +56,7 @@ class TrainRequest:
     turn_objects: bool = field(default=True, metadata={"flag": "--no-turn-objects"})
     workers: int | None = None
     window_s: float = field(default=DEFAULT_WINDOW_S, metadata={"cli": False})
+    resume: bool = False
 
     def __post_init__(self) -> None:
         if self.frame_stride < 1:
@@ -170,41 +174,107 @@ def render_training_sets(scene_path: Path, files: list[Path], n_val: int, reques
     return demos, train, vals
 
 
+class TrainInterrupted(KeyboardInterrupt):
+    """``hsim train`` stopped by Ctrl-C; the message says what was kept and how to go on."""
+
+
+def _prepare_state(request: TrainRequest, state_path: Path) -> Any:
+    """The state to resume (``--resume``), or None for a fresh training; refusals in one line, before any work."""
+    from hsim.demos.train_state import read_train_state
+
+    if request.resume:
+        if not state_path.exists():
+            raise TrainStateError(f"no training state {state_path} to resume (an interrupted hsim train leaves one "
+                                  f"every --eval-every steps; a finished one removes it): drop --resume")
+        return read_train_state(state_path)
+    if state_path.exists():
+        raise TrainStateError(f"{state_path} holds an unfinished training's state: continue it with --resume (the "
+                              f"same command), or delete it to start again")
+    return None
+
+
+def _interrupted(kept_step: int, config: Any, state_path: Path) -> TrainInterrupted:
+    if kept_step:
+        return TrainInterrupted(f"interrupted; the training state of step {kept_step} of {config.steps} is kept in "
+                                f"{state_path}: run the same command with --resume to go on")
+    return TrainInterrupted(f"interrupted before the first training state (one is written every {config.eval_every} "
+                            f"steps): nothing to resume")
+
+
 def train_from_demos(request: TrainRequest, config: Any = None, progress: bool = True) -> dict[str, Any]:
     """Label and re-render the demonstrations, hold some out (from 20 on), train, write the checkpoint.
+
+    Every ``eval_every`` steps the training's state is written beside the checkpoint
+    (:mod:`hsim.demos.train_state`); ``request.resume`` goes on from it (refused, before any work where
+    it can be, when it was made by other settings, demonstrations or scene); it is removed once the
+    checkpoint is written. Ctrl-C raises :class:`TrainInterrupted`, whose message says what was kept.
 
     Returns a report: label agreement, frame counts, validation metrics per
     evaluation and of the kept model (the scene's own appearance and drawn ones apart), wall times.
     """
+    from hsim.demos.train_state import check_fingerprint, image_fingerprint, input_fingerprint, train_state_path
     from perception.task_training import TaskTrainConfig, train_on_task
+    from perception.train_state import TrainState, save_train_state
     from perception.training import save_checkpoint
 
     config = config or TaskTrainConfig(progress=progress)
     out_path = request.out_path(config.model)
     check_output_file(out_path, what="checkpoint")  # before any work
+    state_path = train_state_path(out_path)
+    state = _prepare_state(request, state_path)
+    kept_step = 0 if state is None else state.step
     t0 = time.perf_counter()
-    scene = load(request.scene)
-    task = scene.task
-    view = view_for(task, config)
-    files = demo_files(request.demos)
-    ok = [f for f in files if _succeeded(f)]
-    if request.max_demos is not None:
-        ok = ok[:request.max_demos]
-    if not ok:
-        raise HsimError(f"{request.demos}: no successful demonstration to train on (record some with `hsim collect`)")
-    n_val = int(round(request.val_fraction * len(ok))) if len(ok) >= MIN_DEMOS_FOR_VALIDATION else 0
-    demos, train_set, val_sets = render_training_sets(request.scene, ok, n_val, request, view, progress)
-    labelling_s = time.perf_counter() - t0
-    subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
-    subtask_roles = None
-    if config.model == "transporter":
-        from perception.baselines import transporter_roles
+    try:
+        scene = load(request.scene)
+        task = scene.task
+        view = view_for(task, config)
+        files = demo_files(request.demos)
+        ok = [f for f in files if _succeeded(f)]
+        if request.max_demos is not None:
+            ok = ok[:request.max_demos]
+        if not ok:
+            raise HsimError(f"{request.demos}: no successful demonstration to train on (record some with "
+                            f"`hsim collect`)")
+        fingerprint = input_fingerprint(request, config, ok)
+        if state is not None:
+            check_fingerprint(state_path, state.fingerprint, fingerprint)
+        n_val = int(round(request.val_fraction * len(ok))) if len(ok) >= MIN_DEMOS_FOR_VALIDATION else 0
+        demos, train_set, val_sets = render_training_sets(request.scene, ok, n_val, request, view, progress)
+        fingerprint["images"] = image_fingerprint(train_set, val_sets)
+        if state is not None:
+            check_fingerprint(state_path, state.fingerprint, fingerprint)
+        labelling_s = time.perf_counter() - t0
+        subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
+        subtask_roles = None
+        if config.model == "transporter":
+            from perception.baselines import transporter_roles
+
+            try:
+                subtask_roles = [list(transporter_roles(st.primitive, len(st.keypoints))) for st in task.subtasks]
+            except ValueError as exc:
+                raise HsimError(str(exc)) from None
+
+        def keep(s: TrainState) -> None:
+            nonlocal kept_step
+            s.fingerprint = dict(fingerprint)
+            try:
+                save_train_state(state_path, s)
+            except OSError as exc:
+                err = write_error(state_path, exc, "training state")
+                kept = f"the state of step {kept_step} stays" if kept_step else "no earlier state was kept"
+                raise type(err)(f"{err}; {kept}: free space, then run the same command"
+                                f"{' with --resume' if kept_step else ''}") from None
+            kept_step = s.step
 
         try:
-            subtask_roles = [list(transporter_roles(st.primitive, len(st.keypoints))) for st in task.subtasks]
+            result = train_on_task(train_set, val_sets, subtask_keypoints, config, subtask_roles, view=view,
+                                   resume=state, on_state=keep)
         except ValueError as exc:
-            raise HsimError(str(exc)) from None
-    result = train_on_task(train_set, val_sets, subtask_keypoints, config, subtask_roles, view=view)
+            if state is None:
+                raise
+            raise TrainStateError(f"cannot resume from {state_path}: {exc}; delete it to start again") from None
+    except KeyboardInterrupt:
+        raise _interrupted(kept_step, config, state_path) from None
     train_seeds = sorted({int(g) for g in train_set.groups})
     meta = {
         **task_meta(task),
@@ -224,7 +294,13 @@ def train_from_demos(request: TrainRequest, config: Any = None, progress: bool =
         "best_step": result.best_step,
         "labelling": label_report(demos),
     }
-    save_checkpoint(out_path, result.model, meta)
+    try:
+        save_checkpoint(out_path, result.model, meta)
+    except OSError as exc:
+        out_path.with_suffix(out_path.suffix + ".tmp").unlink(missing_ok=True)
+        err = write_error(out_path, exc, "checkpoint")
+        raise type(err)(f"{err}; the training state of step {kept_step} stays in {state_path}: free space, then "
+                        f"run the same command with --resume") from None
     report = {
         "checkpoint": str(out_path),
         "checkpoint_mb": round(out_path.stat().st_size / 1e6, 2),
@@ -236,6 +312,7 @@ def train_from_demos(request: TrainRequest, config: Any = None, progress: bool =
         "labelling": meta["labelling"],
         "history": result.history,
         "best_step": result.best_step,
+        "resumed_from_step": result.resumed_from_step,
         "val_metrics": meta["val_metrics"],
         "val_metrics_by_set": meta["val_metrics_by_set"],
         "labelling_s": round(labelling_s, 1),
@@ -244,6 +321,7 @@ def train_from_demos(request: TrainRequest, config: Any = None, progress: bool =
     }
     report_path = out_path.with_suffix(".report.json")
     report_path.write_text(json.dumps(report, indent=2, default=float))
+    state_path.unlink(missing_ok=True)  # the checkpoint is written: nothing left to resume
     return report
 
 
@@ -264,7 +342,8 @@ def format_train_report(report: dict[str, Any]) -> str:
     cls_text = "no class head (the task's order picks the sub-task)" if cls is None or np.isnan(cls) \
         else f"classification {100 * cls:.1f}%"
     return "\n".join([
-        f"wrote {report['checkpoint']} ({report['checkpoint_mb']} MB), weights of step {report['best_step']}",
+        f"wrote {report['checkpoint']} ({report['checkpoint_mb']} MB), weights of step {report['best_step']}"
+        + (f" (resumed from step {report['resumed_from_step']})" if report.get("resumed_from_step") else ""),
         f"demonstrations: {report['train_demos']} train, {report['val_demos']} validation; "
         f"{lab['frames']} frames, {report['train_frames']} training images; segmentation agrees with the expert "
         f"on {100 * lab['segmentation_agreement']:.2f}% of frames",
