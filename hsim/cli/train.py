@@ -22,8 +22,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "with the thesis's Algorithms 1 and 2), re-render every frame under drawn scene appearances (the resting "
         "nuts turned too), hold out the last 20% of demonstrations for validation (from 20 demonstrations on), "
         "train SEA Net (its class head also reads the robot's finger opening) and write a checkpoint that records "
-        "what it was made for. Every --eval-every steps the training's state is kept beside --out (OUT.train-state.pt "
-        "with OUT's suffix replaced); after a stop, the same command with --resume goes on from it to the same end. --model transporter trains the data-efficiency study's baseline on the same frames "
+        "what it was made for. Every --eval-every steps the training's state is kept beside --out (its suffix "
+        "replaced by .train-state.pt); after a stop, the same command with --resume goes on from it to the same end. "
+        "--model transporter trains the data-efficiency study's baseline on the same frames "
         "instead: the Transporter pick net with role channels and no class head.",
     )
     add_config_arguments(p, TrainRequest)

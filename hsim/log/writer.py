@@ -41,6 +41,14 @@ file properly, so it reads as complete and says what happened.
 
 The logger owns a private ``foxglove.Context``: two loggers (or a live
 Foxglove server on the default context) never see each other's channels.
+
+A failed write (a full disk above all) ends the episode's logging at once:
+the first ``OSError`` under foxglove-sdk's writer (:mod:`hsim.log.logfile`)
+is raised by the logging call that met it as one
+:class:`~hsim.errors.DiskFull` (ENOSPC, EDQUOT) or
+:class:`~hsim.errors.OutputError`, nothing more is written, and ``close``
+closes the file quietly: what reached the disk reads back as a truncated log.
+
 """
 
 from __future__ import annotations
@@ -86,8 +94,9 @@ from foxglove.messages import (
     Vector3,
 )
 
-from hsim.errors import InvalidConfig
+from hsim.errors import HsimError, InvalidConfig
 from hsim.failures import Failure, FailureKind, Outcome, interrupted_outcome
+from hsim.log.logfile import LogFile, quiet_failed_writes
 from hsim.log.messages import (
     EPISODE_SCHEMA_VERSION,
     MESSAGE_OF_TOPIC,
@@ -100,6 +109,7 @@ from hsim.log.messages import (
     EventMessage,
     LabelMessage,
 )
+from hsim.outputs import write_error
 from hsim.schema import json_schema, to_jsonable
 
 WORLD_FRAME = "world"
@@ -331,8 +341,19 @@ class EpisodeLogger:
             profile="",
             compression_threads=0,  # no compressor threads: the machine's cores belong to the physics
         )
-        self._writer = foxglove.open_mcap(self.path, allow_overwrite=overwrite, context=self._ctx,
-                                          writer_options=options)
+        quiet_failed_writes()
+        try:
+            self._file = LogFile(self.path, overwrite=overwrite)
+        except OSError as exc:
+            raise write_error(self.path, exc, "episode log") from None
+        self._failure: HsimError | None = None  # the write error met, once raised to the caller
+        try:
+            self._writer = foxglove.open_mcap(self._file, context=self._ctx, writer_options=options)
+        except Exception:
+            self._file.close()
+            if self._file.error is not None:
+                raise write_error(self.path, self._file.error, "episode log") from None
+            raise
         self._tf = FrameTransformsChannel(TOPIC_TF, context=self._ctx)
         self._joints = JointStatesChannel(TOPIC_JOINT_STATES, context=self._ctx)
         self._json_channels: dict[str, foxglove.Channel] = {}  # created on first use
@@ -359,8 +380,17 @@ class EpisodeLogger:
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError(f"{self.path}: the episode logger is closed")
+        if self._failure is not None:  # nothing more is written after a failed write
+            raise type(self._failure)(str(self._failure))
+
+    def _check_written(self) -> None:
+        """Raise the write error foxglove-sdk's writer met (it logs rather than raises), once."""
+        if self._file.error is not None and self._failure is None:
+            self._failure = write_error(self.path, self._file.error, "episode log")
+            raise type(self._failure)(str(self._failure)) from None
 
     def _logged(self, topic: str, t_ns: int) -> None:
+        self._check_written()
         self.counts[topic] = self.counts.get(topic, 0) + 1
         self._last_t_ns = max(self._last_t_ns, t_ns)
         if is_due(t_ns * 1e-9, self._next_flush_t_s):
@@ -370,7 +400,12 @@ class EpisodeLogger:
     def flush(self) -> None:
         """Finish the current chunk and flush it to disk."""
         self._check_open()
-        self._writer.flush()
+        try:
+            self._writer.flush()
+        except Exception:
+            self._check_written()
+            raise
+        self._check_written()
 
     def _camera(self, camera: str, kind: str) -> Any:
         key = camera_topic(camera, kind)
@@ -589,9 +624,16 @@ class EpisodeLogger:
                 interrupted). Seed, scene, perception, checkpoint, times, counts and package
                 versions are added.
         Returns:
-            The episode message as written; None when already closed (closing twice is a no-op).
+            The episode message as written; None when already closed (closing twice is a no-op)
+            or when a write had failed (the file is closed as it is, without one).
+        Raises:
+            DiskFull / OutputError: a write failed while closing, or earlier without having been
+                raised yet.
         """
         if self._closed:
+            return None
+        if self._failure is not None:  # already raised to the caller: close quietly
+            self._close_files()
             return None
         if outcome is None:
             outcome = Outcome(False, Failure(FailureKind.CRASHED, "the episode ended without an outcome"))
@@ -607,10 +649,25 @@ class EpisodeLogger:
         try:
             # Last message: at the last logged time, so it sorts last in log-time order too.
             self._log_json(TOPIC_EPISODE, self.last_t_s, record)
-        finally:
-            self._closed = True
-            self._writer.close()
+        except BaseException:
+            self._close_files()
+            raise
+        self._close_files()
+        if self._file.error is not None:
+            self._failure = write_error(self.path, self._file.error, "episode log")
+            raise type(self._failure)(str(self._failure))
         return record
+
+    def _close_files(self) -> None:
+        """Close foxglove-sdk's writer (finishing the file) and the file under it."""
+        self._closed = True
+        try:
+            self._writer.close()
+        except Exception:
+            if self._file.error is None:
+                self._file.close()
+                raise
+        self._file.close()
 
     def __enter__(self) -> "EpisodeLogger":
         return self
