@@ -21,7 +21,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "or place with mink IK + ruckig trajectories, repeat until done or out of time. Episode i uses seed SEED+i. "
         "Writes OUT/summary.json and OUT/episode_<seed>.mcap. The run locks OUT for its life (a second run into it "
         "is refused); without --out it writes runs/latest, which every run overwrites; an --out that holds another "
-        "run's episodes is refused unless --overwrite or --resume (finish that run's missing seeds).",
+        "run's episodes is refused unless --overwrite or --resume (finish that run's missing seeds). A full disk "
+        "stops the run in one line (exit 2), summary.json listing the finished episodes; --resume goes on once there is "
+        "space.",
     )
     add_config_arguments(p, RunConfig)
     add_json_flag(p)
@@ -29,11 +31,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hsim.errors import DiskFull
     from hsim.loop import format_episode_line, run_episodes
+    from hsim.loop.stopped import stopped_by_disk_full
+    from hsim.outputs import is_disk_full
 
     config = config_from_args(RunConfig, args)
-    summary = run_episodes(config, progress=not args.json,
-                           on_episode=None if args.json else (lambda ep: print(format_episode_line(ep), flush=True)))
+    try:
+        summary = run_episodes(config, progress=not args.json,
+                               on_episode=None if args.json else (lambda ep: print(format_episode_line(ep),
+                                                                                   flush=True)))
+    except DiskFull as exc:
+        raise stopped_by_disk_full(config, exc) from None
+    except OSError as exc:
+        if not is_disk_full(exc):
+            raise
+        raise stopped_by_disk_full(config, exc) from None
     if args.json:
         sys.stdout.write(json.dumps(summary, indent=2) + "\n")
     else:

@@ -48,10 +48,11 @@ from typing import Any, Mapping, Sequence
 import mujoco
 import numpy as np
 
-from hsim.errors import HsimError
+from hsim.errors import DiskFull, HsimError, OutputError
 from hsim.failures import Failure, FailureKind, Outcome, interrupted_outcome
 from hsim.log.messages import DecisionMessage, EpisodeMessage, EventMessage, LabelMessage
 from hsim.log.writer import EpisodeLogger, LogRates, encode_rgb, episode_path, is_due, next_on_grid
+from hsim.outputs import is_disk_full
 
 #: The MjData fields ``mjv_updateScene`` reads to draw a frame: what a stream
 #: frame carries from the physics process to the writer.
@@ -67,6 +68,18 @@ _prof: dict[str, float] = {}
 
 class LogWriterError(HsimError):
     """The log writer process failed or died; the message says what it reported."""
+
+
+def _failure_kind(exc: BaseException) -> str:
+    """How the child names a failed call to the physics side: "disk_full", "output" or "error"."""
+    if is_disk_full(exc):
+        return "disk_full"
+    return "output" if isinstance(exc, OutputError) else "error"
+
+
+def _failure_error(kind: str, message: str) -> HsimError:
+    """The physics side's exception for a failure the child reported."""
+    return {"disk_full": DiskFull, "output": OutputError}.get(kind, LogWriterError)(message)
 
 
 def kinematic_state(data: mujoco.MjData) -> dict[str, np.ndarray]:
@@ -113,7 +126,16 @@ def _serve(conn: Any, scene_path: str, camera: str, width_px: int, height_px: in
                 _t0 = time.perf_counter()
                 try:
                     if op == "open":
-                        logger, error = EpisodeLogger(*args, **kwargs), None
+                        logger, error = None, None
+                        logger = EpisodeLogger(*args, **kwargs)
+                    elif op == "close":
+                        record = logger.close(*args) if logger is not None else None
+                        conn.send(("closed", record, error))
+                        logger = None
+                    elif op == "exit":
+                        return
+                    elif error is not None or logger is None:
+                        pass  # after a failure nothing more is written (the physics side has been told)
                     elif op == "frame":
                         t_s, cam, state = args
                         apply_kinematic_state(data, state)
@@ -122,17 +144,12 @@ def _serve(conn: Any, scene_path: str, camera: str, width_px: int, height_px: in
                         t_s, names, pose_rows, schedule = args
                         logger.log_transforms(t_s, {n: (r[:3], r[3:]) for n, r in zip(names, pose_rows)},
                                               _schedule=schedule)
-                    elif op == "close":
-                        record = logger.close(*args) if logger is not None else None
-                        conn.send(("closed", record, error))
-                        logger = None
-                    elif op == "exit":
-                        return
-                    elif error is None:
+                    else:
                         getattr(logger, op)(*args, **kwargs)
-                except Exception as exc:  # reported at close; the episode goes on
+                except Exception as exc:  # told to the physics side at once; the episode's file stops there
                     if error is None:
                         error = f"{op}: {type(exc).__name__}: {exc}"
+                        conn.send(("failed", _failure_kind(exc), str(exc) if isinstance(exc, HsimError) else error))
                     if op == "close":
                         conn.send(("closed", None, error))
                         logger = None
@@ -200,6 +217,13 @@ class LogWriterProcess:
         except EOFError as exc:
             raise LogWriterError(f"the log writer process died (code {self._proc.exitcode})") from exc
 
+    def _poll(self) -> Any:
+        """A message the child sent unasked (a failure report), or None; never blocks."""
+        try:
+            return self._conn.recv() if self._conn.poll(0) else None
+        except (EOFError, OSError) as exc:
+            raise LogWriterError(f"the log writer process died (code {self._proc.exitcode})") from exc
+
     def close(self) -> None:
         """Stop the child (it finishes nothing more: close episodes first)."""
         if self._proc.is_alive():
@@ -234,6 +258,7 @@ class ProcessEpisodeLogger:
         self._writer = writer
         self._batch: list[bytes] = []
         self._closed = False
+        self._failure: HsimError | None = None  # what the child reported, once raised here
         self._next_image_t_s = 0.0
         self._next_state_t_s = 0.0
         self._call("open", out_dir, seed, rates=self.rates, **kwargs)
@@ -243,14 +268,30 @@ class ProcessEpisodeLogger:
     def _call(self, op: str, *args: Any, **kwargs: Any) -> None:
         if self._closed:
             raise RuntimeError(f"{self.path}: the episode logger is closed")
+        if self._failure is not None and op != "close":  # nothing more is written after a failed write
+            raise type(self._failure)(str(self._failure))
         self._batch.append(pickle.dumps((op, args, kwargs), protocol=pickle.HIGHEST_PROTOCOL))
-        if len(self._batch) >= _BATCH_CALLS:
+        if len(self._batch) >= _BATCH_CALLS and op != "close":  # close's reply is read by close()
             self._send()
 
-    def _send(self) -> None:
+    def _send_batch(self) -> None:
         if self._batch:
             batch, self._batch = self._batch, []
             self._writer._send(batch)
+
+    def _send(self) -> None:
+        """Send the buffered calls, then raise a failure the child has reported meanwhile (a full disk)."""
+        self._send_batch()
+        reply = self._writer._poll()
+        if reply is not None:
+            self._failed(reply)
+
+    def _failed(self, reply: Any) -> None:
+        if not (isinstance(reply, tuple) and len(reply) == 3 and reply[0] == "failed"):
+            raise LogWriterError(f"the log writer process sent {reply!r} unasked")
+        if self._failure is None:
+            self._failure = _failure_error(reply[1], reply[2])
+            raise type(self._failure)(str(self._failure))
 
     # -- scheduling (the same grid as EpisodeLogger's) -----------------------------
     def due_image(self, t_s: float) -> bool:
@@ -321,15 +362,31 @@ class ProcessEpisodeLogger:
     def close(self, outcome: Outcome | None = None) -> EpisodeMessage | None:
         """Finish the file in the child and wait for it; returns the episode message.
 
+        Returns None when already closed, or when a failure the child reported was already raised.
+
         Raises:
-            LogWriterError: the child reported an error during the episode or died.
+            DiskFull / OutputError: a write of the episode failed and had not been raised yet.
+            LogWriterError: the child reported another error during the episode, or died.
         """
         if self._closed:
             return None
         self._call("close", outcome)
         self._closed = True
-        self._send()
-        tag, record, error = self._writer._recv(_CLOSE_TIMEOUT_S)
+        self._send_batch()
+        raised = self._failure is not None
+        reported: HsimError | None = None
+        while True:
+            reply = self._writer._recv(_CLOSE_TIMEOUT_S)
+            if isinstance(reply, tuple) and reply and reply[0] == "failed":
+                reported = reported or _failure_error(reply[1], reply[2])
+                continue
+            break
+        tag, record, error = reply
+        if raised:
+            return None
+        if reported is not None:
+            self._failure = reported
+            raise reported
         if error is not None:
             raise LogWriterError(f"{self.path}: the log writer failed: {error}")
         return record
