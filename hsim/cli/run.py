@@ -22,8 +22,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "Writes OUT/summary.json and OUT/episode_<seed>.mcap. The run locks OUT for its life (a second run into it "
         "is refused); without --out it writes runs/latest, which every run overwrites; an --out that holds another "
         "run's episodes is refused unless --overwrite or --resume (finish that run's missing seeds). A full disk "
-        "stops the run in one line (exit 2), summary.json listing the finished episodes; --resume goes on once there is "
-        "space.",
+        "stops the run in one line (exit 2), summary.json listing the finished episodes; --resume goes on once "
+        "there is space.",
     )
     add_config_arguments(p, RunConfig)
     add_json_flag(p)
