@@ -52,6 +52,9 @@ _LAZY: dict[str, str] = {
     "build_model": "perception.training",
     "save_checkpoint": "perception.training",
     "load_checkpoint": "perception.training",
+    "TrainState": "perception.train_state",
+    "save_train_state": "perception.train_state",
+    "load_train_state": "perception.train_state",
     # study
     "run_study": "perception.study",
 }
