@@ -25,6 +25,12 @@ without closing, the child sees the pipe close, finishes the file as
 interrupted and exits. So even a hard kill of the physics process leaves a
 complete file; a hard kill of both leaves what reached the disk, as before.
 
+A call that fails in the child (a full disk above all) is reported to the
+physics side at once: its next send raises the error
+(:class:`~hsim.errors.DiskFull`, :class:`~hsim.errors.OutputError` or
+:class:`LogWriterError`), the child writes nothing more of that episode and
+closes its file as it is; the next episode starts a new file as always.
+
 ``HSIM_LOG_PROFILE=1`` makes the child print its seconds per kind of call at
 each close (where the writer's time goes).
 
@@ -77,9 +83,13 @@ def _failure_kind(exc: BaseException) -> str:
     return "output" if isinstance(exc, OutputError) else "error"
 
 
-def _failure_error(kind: str, message: str) -> HsimError:
-    """The physics side's exception for a failure the child reported."""
-    return {"disk_full": DiskFull, "output": OutputError}.get(kind, LogWriterError)(message)
+def _failure_error(kind: str, message: str, path: Path) -> HsimError:
+    """The physics side's exception for a failure the child reported while writing ``path``."""
+    if kind == "disk_full":
+        return DiskFull(message)
+    if kind == "output":
+        return OutputError(message)
+    return LogWriterError(f"{path}: the log writer failed: {message}")
 
 
 def kinematic_state(data: mujoco.MjData) -> dict[str, np.ndarray]:
@@ -290,7 +300,7 @@ class ProcessEpisodeLogger:
         if not (isinstance(reply, tuple) and len(reply) == 3 and reply[0] == "failed"):
             raise LogWriterError(f"the log writer process sent {reply!r} unasked")
         if self._failure is None:
-            self._failure = _failure_error(reply[1], reply[2])
+            self._failure = _failure_error(reply[1], reply[2], self.path)
             raise type(self._failure)(str(self._failure))
 
     # -- scheduling (the same grid as EpisodeLogger's) -----------------------------
@@ -378,7 +388,7 @@ class ProcessEpisodeLogger:
         while True:
             reply = self._writer._recv(_CLOSE_TIMEOUT_S)
             if isinstance(reply, tuple) and reply and reply[0] == "failed":
-                reported = reported or _failure_error(reply[1], reply[2])
+                reported = reported or _failure_error(reply[1], reply[2], self.path)
                 continue
             break
         tag, record, error = reply

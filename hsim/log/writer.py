@@ -48,7 +48,6 @@ is raised by the logging call that met it as one
 :class:`~hsim.errors.DiskFull` (ENOSPC, EDQUOT) or
 :class:`~hsim.errors.OutputError`, nothing more is written, and ``close``
 closes the file quietly: what reached the disk reads back as a truncated log.
-
 """
 
 from __future__ import annotations
