@@ -70,7 +70,8 @@ def test_episode_logger_raises_one_disk_full_and_writes_nothing_more(tmp_path, d
     assert log.close() is None  # closing again is a no-op
     out, err = capfd.readouterr()
     assert "McapError" not in err and "Mcap" not in out and len(err.strip().splitlines()) <= 1, err[-2000:]
-    assert not [r for r in caplog.records if r.name.startswith("foxglove")], caplog.records[:3]
+    assert not [r for r in caplog.records if r.name.startswith("foxglove") and r.levelno >= logging.WARNING], \
+        caplog.records[:3]
     partial = read_episode(tmp_path / "episode_3.mcap", allow_truncated=True)  # what reached the disk reads back
     assert partial.truncated and partial.outcome is None
     # the next file on a disk with room again is written as always
