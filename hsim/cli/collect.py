@@ -26,11 +26,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hsim.demos.collect import collect_demos
+    from hsim.errors import DiskFull
     from hsim.loop import format_episode_line
+    from hsim.loop.stopped import stopped_by_disk_full
+    from hsim.outputs import is_disk_full
 
     config = config_from_args(CollectConfig, args)
-    summary = collect_demos(config, progress=not args.json,
-                            on_episode=None if args.json else (lambda e: print(format_episode_line(e), flush=True)))
+    try:
+        summary = collect_demos(config, progress=not args.json,
+                                on_episode=None if args.json else (lambda e: print(format_episode_line(e),
+                                                                                   flush=True)))
+    except (DiskFull, OSError) as exc:
+        if not is_disk_full(exc):
+            raise
+        raise stopped_by_disk_full(config.run_config(), exc) from None
     if args.json:
         sys.stdout.write(json.dumps(summary, indent=2) + "\n")
     else:

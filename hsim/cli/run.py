@@ -41,9 +41,7 @@ def run(args: argparse.Namespace) -> int:
         summary = run_episodes(config, progress=not args.json,
                                on_episode=None if args.json else (lambda ep: print(format_episode_line(ep),
                                                                                    flush=True)))
-    except DiskFull as exc:
-        raise stopped_by_disk_full(config, exc) from None
-    except OSError as exc:
+    except (DiskFull, OSError) as exc:  # a full disk: summary.json says what finished, one line how to go on
         if not is_disk_full(exc):
             raise
         raise stopped_by_disk_full(config, exc) from None
