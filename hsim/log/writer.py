@@ -388,6 +388,14 @@ class EpisodeLogger:
             self._failure = write_error(self.path, self._file.error, "episode log")
             raise type(self._failure)(str(self._failure)) from None
 
+    def _emit(self, channel: Any, message: Any, t_ns: int) -> None:
+        """Log ``message`` on ``channel``; a write that failed under it raises as DiskFull / OutputError."""
+        try:
+            channel.log(message, log_time=t_ns)
+        except Exception:
+            self._check_written()
+            raise
+
     def _logged(self, topic: str, t_ns: int) -> None:
         self._check_written()
         self.counts[topic] = self.counts.get(topic, 0) + 1
@@ -421,7 +429,7 @@ class EpisodeLogger:
         t_ns = seconds_to_ns(t_s)
         data = encode_rgb(rgb, self.image_format, self.jpeg_quality)
         msg = CompressedImage(timestamp=_stamp(t_ns), frame_id=camera, data=data, format=self.image_format)
-        self._camera(camera, kind).log(msg, log_time=t_ns)
+        self._emit(self._camera(camera, kind), msg, t_ns)
         self._logged(camera_topic(camera, kind), t_ns)
 
     def log_image(self, t_s: float, camera: str, rgb: np.ndarray) -> None:
@@ -459,7 +467,7 @@ class EpisodeLogger:
         data = depth.astype("<f4", copy=False).tobytes()
         msg = RawImage(timestamp=_stamp(t_ns), frame_id=camera, width=w, height=h, encoding="32FC1",
                        step=4 * w, data=data)
-        self._camera(camera, "depth").log(msg, log_time=t_ns)
+        self._emit(self._camera(camera, "depth"), msg, t_ns)
         self._logged(camera_topic(camera, "depth"), t_ns)
 
     def log_calibration(self, t_s: float, camera: str, K: np.ndarray, width: int, height: int,
@@ -487,7 +495,7 @@ class EpisodeLogger:
             distortion_model="plumb_bob", D=[0.0] * 5, K=K.reshape(9).tolist(),
             R=np.eye(3).reshape(9).tolist(), P=P.reshape(12).tolist(),
         )
-        self._camera(camera, "calibration").log(msg, log_time=t_ns)
+        self._emit(self._camera(camera, "calibration"), msg, t_ns)
         self._logged(camera_topic(camera, "calibration"), t_ns)
         self.log_transforms(t_s, {camera: (T[:3, 3], quat_wxyz_from_matrix(T[:3, :3]))}, _schedule=False)
 
@@ -513,7 +521,7 @@ class EpisodeLogger:
                 translation=Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
                 rotation=Quaternion(x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0])),
             ))
-        self._tf.log(FrameTransforms(transforms=transforms), log_time=t_ns)
+        self._emit(self._tf, FrameTransforms(transforms=transforms), t_ns)
         self._logged(TOPIC_TF, t_ns)
         if _schedule:
             self._next_state_t_s = next_on_grid(t_s, self.rates.state_rate_hz)
@@ -543,7 +551,7 @@ class EpisodeLogger:
         t_ns = seconds_to_ns(t_s)
         joints = [JointState(name=str(nm), position=p, velocity=v, effort=e)
                   for nm, p, v, e in zip(names, *cols)]
-        self._joints.log(JointStates(timestamp=_stamp(t_ns), joints=joints), log_time=t_ns)
+        self._emit(self._joints, JointStates(timestamp=_stamp(t_ns), joints=joints), t_ns)
         self._logged(TOPIC_JOINT_STATES, t_ns)
         self._next_state_t_s = next_on_grid(t_s, self.rates.state_rate_hz)
 
@@ -558,7 +566,7 @@ class EpisodeLogger:
             channel = self._json_channels[topic] = foxglove.Channel(topic, schema=json_schema(cls), context=self._ctx)
         t_ns = seconds_to_ns(t_s)
         data = json.dumps(to_jsonable(message), allow_nan=False).encode("utf-8")
-        channel.log(data, log_time=t_ns)
+        self._emit(channel, data, t_ns)
         self._logged(topic, t_ns)
 
     def log_decision(self, t_s: float, decision: DecisionMessage) -> None:
@@ -594,7 +602,7 @@ class EpisodeLogger:
             texts.append(TextAnnotation(timestamp=stamp, position=Point2(x=x + 6.0, y=y - 6.0),
                                         text=str(name), font_size=10.0, text_color=colour,
                                         background_color=Color(r=0.0, g=0.0, b=0.0, a=0.5)))
-        self._camera(camera, "keypoints").log(ImageAnnotations(circles=circles, texts=texts), log_time=t_ns)
+        self._emit(self._camera(camera, "keypoints"), ImageAnnotations(circles=circles, texts=texts), t_ns)
         self._logged(camera_topic(camera, "keypoints"), t_ns)
 
     def log_label(self, t_s: float, label: LabelMessage) -> None:
