@@ -194,6 +194,15 @@ def _prepare_state(request: TrainRequest, state_path: Path) -> Any:
 
 
 def _interrupted(kept_step: int, config: Any, state_path: Path) -> TrainInterrupted:
+    """The Ctrl-C message; the step is read back from the state file (a stop can fall between its save and the
+    bookkeeping), else the last one saved."""
+    if state_path.exists():
+        from perception.train_state import load_train_state
+
+        try:
+            kept_step = load_train_state(state_path).step
+        except (ValueError, OSError):
+            pass
     if kept_step:
         return TrainInterrupted(f"interrupted; the training state of step {kept_step} of {config.steps} is kept in "
                                 f"{state_path}: run the same command with --resume to go on")
