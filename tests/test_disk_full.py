@@ -55,7 +55,7 @@ def _poses() -> dict:
 
 def test_episode_logger_raises_one_disk_full_and_writes_nothing_more(tmp_path, disk, caplog, capfd) -> None:
     disk(30_000)
-    noise = np.random.default_rng(0).integers(0, 256, (64, 64, 3), dtype=np.uint8)  # ~12 kB as PNG
+    rng = np.random.default_rng(0)
     caplog.set_level(logging.DEBUG)
     calls = 0
     log = EpisodeLogger(tmp_path, 3, scene="s.xml", perception="oracle")
@@ -63,7 +63,7 @@ def test_episode_logger_raises_one_disk_full_and_writes_nothing_more(tmp_path, d
         with log:
             for i in range(400):  # 20 s of sim time: a flush each second
                 log.log_transforms(i * 0.05, _poses())
-                log.log_image(i * 0.05, "cam", noise)
+                log.log_image(i * 0.05, "cam", rng.integers(0, 256, (64, 64, 3), dtype=np.uint8))  # ~12 kB each
                 calls += 1
     assert calls < 40  # stopped at the first flush that met the full disk, not at the end
     assert log.closed and logfile._failed_open == 0

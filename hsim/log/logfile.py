@@ -1,7 +1,7 @@
 """The file an episode's MCAP is written through: its first write error kept, a full disk injectable in tests.
 
 foxglove-sdk's MCAP writer does not raise when a message's write fails: it logs
-the error (Python logger ``foxglove.mcap_writer``) and, its writer now failed,
+the error (a warning on the Python logger ``foxglove.log_sink_set``) and, its writer now failed,
 logs one more for every later message. On a full disk that was hundreds of
 ``McapError`` lines per episode and nothing the loop could act on.
 :class:`~hsim.log.writer.EpisodeLogger` therefore hands foxglove-sdk this
@@ -30,7 +30,7 @@ from pathlib import Path
 ENOSPC_AFTER_ENV = "HSIM_TEST_ENOSPC_AFTER_BYTES"
 
 #: foxglove-sdk's loggers that report a failed MCAP write (pyo3-log maps Rust's ``::`` to ``.``).
-FOXGLOVE_WRITE_LOGGERS = ("foxglove", "foxglove.mcap_writer", "foxglove.mcap_writer.mcap_sink")
+FOXGLOVE_WRITE_LOGGERS = ("foxglove.log_sink_set", "foxglove.mcap_writer", "foxglove.mcap_writer.mcap_sink", "foxglove")
 
 _written_total = 0  # bytes this process wrote through LogFiles (the hook's disk)
 _failed_open = 0  # LogFiles of this process that failed and are still open
