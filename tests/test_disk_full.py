@@ -129,7 +129,7 @@ def test_run_on_a_full_disk_ends_in_one_line_with_a_summary(tmp_path, flags) -> 
 @pytest.mark.slow
 def test_episodes_finished_before_the_disk_filled_are_listed_and_resumable(tmp_path) -> None:
     out = tmp_path / "run"
-    line = _one_error_line(_run(out, 2_500_000, "--log-inline"))  # episode 0 fits (~1.5 MB), episode 1 does not
+    line = _one_error_line(_run(out, 2_500_000, "--log-inline"))  # episode 0 fits (~1.7 MB), episode 1 does not
     summary = json.loads((out / "summary.json").read_text())
     assert [e["seed"] for e in summary["episodes_list"]] == [0] and summary["interrupted"] is True
     assert "1 finished episodes are listed" in line and "episode_1.mcap" in line
