@@ -84,3 +84,30 @@ class ResumeMismatch(InvalidConfig):
 
 class RenderError(HsimError):
     """MuJoCo could not make the offscreen frame asked for (its size, the GL context)."""
+
+
+class WorkerFailed(HsimError):
+    """A run's worker process ended while starting, before it could run an episode (more often than it has workers)."""
+
+
+class SignalInterrupt(KeyboardInterrupt):
+    """A signal stopped the process: SIGINT (Ctrl-C), SIGTERM, or the death of the process that started it.
+
+    Not an :class:`HsimError`: a stop, not an error. It is a ``KeyboardInterrupt``, so it unwinds every
+    ``with`` block as Ctrl-C does and each open episode log is closed as interrupted, with :attr:`reason`
+    in its outcome (see :func:`hsim.failures.interrupted_outcome`). Raised by :mod:`hsim.signals`.
+
+    Attributes:
+        signum: the signal's number.
+        reason: what stopped the process, as recorded: the signal's name (``"SIGTERM"``) or a phrase.
+    """
+
+    def __init__(self, signum: int, reason: str | None = None) -> None:
+        import signal
+
+        self.signum = int(signum)
+        self.reason = reason or signal.Signals(self.signum).name
+        super().__init__(self.reason)
+
+    def __reduce__(self) -> tuple[type, tuple[int, str]]:
+        return type(self), (self.signum, self.reason)

@@ -38,7 +38,12 @@ class FailureKind(str, Enum):
     SIMULATION_NAN = "simulation_nan"
     """The simulated state became non-finite."""
     INTERRUPTED = "interrupted"
-    """Ctrl-C or SIGTERM stopped the episode before its end."""
+    """Ctrl-C, SIGTERM or the death of the run's main process stopped the episode before its end (the detail
+    names the signal)."""
+    WORKER_DIED = "worker_died"
+    """The process running the episode died in it (killed, a segfault, out of memory), on its first try and
+    again on its one retry in a fresh process; the episode has no outcome of its own. A run of several worker
+    processes records it (:mod:`hsim.loop.workers`), and so does any other executor of episodes (Ray, ...)."""
     CRASHED = "crashed"
     """An unexpected error ended the episode (a bug; the detail names the error)."""
 
@@ -85,7 +90,9 @@ def interrupted_outcome(exc_type: type[BaseException] | None, exc: BaseException
     if exc_type is None:
         return None
     if issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
-        return Outcome(False, Failure(FailureKind.INTERRUPTED, f"interrupted ({exc_type.__name__})"), interrupted=True)
+        # a signal names itself (SignalInterrupt.reason: "SIGTERM", ...); a bare Ctrl-C is KeyboardInterrupt
+        reason = getattr(exc, "reason", None) or exc_type.__name__
+        return Outcome(False, Failure(FailureKind.INTERRUPTED, f"interrupted ({reason})"), interrupted=True)
     first = str(exc).strip().splitlines()[0] if exc is not None and str(exc).strip() else ""
     return Outcome(False, Failure(FailureKind.CRASHED, f"{exc_type.__name__}: {first}".rstrip(": ")), interrupted=True)
 

@@ -20,8 +20,9 @@ Order and durability are unchanged: the child executes the calls in the order
 they were made, so the file's message order is the same as with in-process
 logging; ``close`` waits for the child to finish the file. The child ignores
 SIGINT and SIGTERM (a Ctrl-C reaches the whole process group; the physics
-process handles it and closes the episode), and if the physics process dies
-without closing, the child sees the pipe close, finishes the file as
+process handles it and closes the episode; SIGINT from its first instruction,
+:func:`hsim.signals.start_quietly`, so a Ctrl-C while it boots prints
+nothing), and if the physics process dies without closing, the child sees the pipe close, finishes the file as
 interrupted and exits. So even a hard kill of the physics process leaves a
 complete file; a hard kill of both leaves what reached the disk, as before.
 
@@ -38,7 +39,6 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import pickle
-import signal
 import sys
 import time
 from pathlib import Path
@@ -52,6 +52,7 @@ from hsim.errors import HsimError
 from hsim.failures import Failure, FailureKind, Outcome, interrupted_outcome
 from hsim.log.messages import DecisionMessage, EpisodeMessage, EventMessage, LabelMessage
 from hsim.log.writer import EpisodeLogger, LogRates, encode_rgb, episode_path, is_due, next_on_grid
+from hsim.signals import STOP_SIGNALS, ignore_stop_signals, start_quietly
 
 #: The MjData fields ``mjv_updateScene`` reads to draw a frame: what a stream
 #: frame carries from the physics process to the writer.
@@ -85,8 +86,7 @@ def apply_kinematic_state(data: mujoco.MjData, state: Mapping[str, np.ndarray]) 
 
 def _serve(conn: Any, scene_path: str, camera: str, width_px: int, height_px: int, antialias: bool) -> None:
     """The writer's main loop: execute batches of logger calls until told to exit."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    ignore_stop_signals(STOP_SIGNALS)  # (it started with SIGINT ignored: start_quietly)
     # (importing hsim set MUJOCO_GL and LP_NUM_THREADS=1: llvmpipe on one thread,
     # so the child never takes the physics process's core for its rasteriser)
     from hsim.render import CameraRenderer
@@ -166,7 +166,7 @@ class LogWriterProcess:
         self._proc = ctx.Process(target=_serve, args=(child_conn, str(scene_path), camera, width_px, height_px,
                                                       antialias),
                                  name="hsim-log-writer", daemon=True)
-        self._proc.start()
+        start_quietly(self._proc)  # deaf to a Ctrl-C from its first instruction: no traceback while it boots
         child_conn.close()
         self.camera = camera
         self._ready = False
@@ -202,6 +202,9 @@ class LogWriterProcess:
 
     def close(self) -> None:
         """Stop the child (it finishes nothing more: close episodes first)."""
+        if not self._ready and self._proc.is_alive():  # still booting (a Ctrl-C at start-up): it holds no file
+            self._proc.kill()
+            self._proc.join(5.0)
         if self._proc.is_alive():
             try:
                 self._conn.send([pickle.dumps(("exit", (), {}))])

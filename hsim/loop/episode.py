@@ -104,8 +104,12 @@ class Resources:
         self._config = config
         self._log_writer = None
         if config.log and uses_log_process(config):
-            # boot it now (imports, scene, GL context), not inside the first episode's wall time
-            self.log_writer().wait_ready()
+            try:
+                # boot it now (imports, scene, GL context), not inside the first episode's wall time
+                self.log_writer().wait_ready()
+            except BaseException:  # Ctrl-C while it boots: stop it, or the exit would wait for it
+                self.close()
+                raise
 
     def log_writer(self):  # noqa: ANN201
         """The run's :class:`hsim.log.process.LogWriterProcess` (started on first use)."""
