@@ -52,8 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     except HsimError as exc:
         sys.stderr.write(f"hsim {args.command}: error: {exc}\n")
         return 2
-    except KeyboardInterrupt:
-        sys.stderr.write(f"hsim {args.command}: interrupted\n")
+    except KeyboardInterrupt as exc:  # (a SignalInterrupt or a RunInterrupted names its signal)
+        reason = getattr(exc, "reason", None)
+        sys.stderr.write(f"hsim {args.command}: interrupted" + (f" ({reason})" if reason else "") + "\n")
         return 130
 
 

@@ -1,7 +1,8 @@
-"""Runs of many episodes: serially or on a pool of worker processes; summary.json after each.
+"""Runs of many episodes: serially or on worker processes; summary.json after each.
 
 :func:`run_episodes` runs ``config.episodes`` seeded episodes
-(:func:`hsim.loop.episode.run_episode`), streams each finished entry to a
+(:func:`hsim.loop.episode.run_episode`; with workers, on a
+:class:`hsim.loop.workers.WorkerPool`), streams each finished entry to a
 callback, rewrites ``summary.json`` after every episode, and on Ctrl-C or
 SIGTERM keeps the finished episodes (:class:`RunInterrupted`).
 """
@@ -9,46 +10,22 @@ SIGTERM keeps the finished episodes (:class:`RunInterrupted`).
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import json
-import multiprocessing as mp
-import os
 import signal
 import sys
-from collections import deque
 from collections.abc import Callable, Collection, Iterator
 from typing import Any
 
 import numpy as np
 
+from hsim.errors import SignalInterrupt
 from hsim.failures import count_by_kind
 from hsim.loop.config import RunConfig, available_cpus
 from hsim.loop.episode import Resources, run_episode
-from hsim.loop.folder import claim_run_folder, recorded_config
+from hsim.loop.folder import RunFolder, claim_run_folder, recorded_config
+from hsim.loop.workers import WorkerPool
 from hsim.policies.registry import load_policy
-
-
-def _sigterm_to_interrupt(_signum: int, _frame: Any) -> None:
-    raise KeyboardInterrupt("SIGTERM")
-
-
-_WORKER_RESOURCES: Resources | None = None
-
-
-def _worker_init() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-
-def _worker(args: tuple[RunConfig, int]) -> dict[str, Any]:
-    global _WORKER_RESOURCES
-    config, seed = args
-    if _WORKER_RESOURCES is None:
-        import atexit
-
-        _WORKER_RESOURCES = Resources(config)
-        atexit.register(_WORKER_RESOURCES.close)
-    return run_episode(config, seed, _WORKER_RESOURCES)
+from hsim.signals import restore_handlers, stop_on_signals
 
 
 def format_episode_line(entry: dict[str, Any]) -> str:
@@ -57,7 +34,9 @@ def format_episode_line(entry: dict[str, Any]) -> str:
     return line + (f"  {entry['failure']}" if entry["failure"] else "")
 
 
-def summarize(config: RunConfig, entries: list[dict[str, Any]], interrupted: bool = False) -> dict[str, Any]:
+def summarize(config: RunConfig, entries: list[dict[str, Any]], interrupted: bool = False,
+              interrupted_by: str | None = None) -> dict[str, Any]:
+    """summary.json of ``entries`` (sorted by seed); ``interrupted_by``: the stop's signal, e.g. ``"SIGTERM"``."""
     entries = sorted(entries, key=lambda e: e["seed"])
     n = len(entries)
     successes = sum(int(e["success"]) for e in entries)
@@ -77,6 +56,7 @@ def summarize(config: RunConfig, entries: list[dict[str, Any]], interrupted: boo
         "successes": successes,
         "success_rate": successes / n if n else 0.0,
         "interrupted": interrupted,
+        "interrupted_by": interrupted_by if interrupted else None,
         "failures_by_kind": count_by_kind([e["failure_kind"] for e in entries]),
         "ik_time_mean_ms": round(float(np.mean(ik)), 3) if ik else None,
         "ruckig_time_mean_ms": round(float(np.mean(rk)), 3) if rk else None,
@@ -90,8 +70,9 @@ def summarize(config: RunConfig, entries: list[dict[str, Any]], interrupted: boo
     }
 
 
-def _write_summary(config: RunConfig, entries: list[dict[str, Any]], interrupted: bool) -> dict[str, Any]:
-    summary = summarize(config, entries, interrupted)
+def _write_summary(config: RunConfig, entries: list[dict[str, Any]], interrupted: bool,
+                   interrupted_by: str | None = None) -> dict[str, Any]:
+    summary = summarize(config, entries, interrupted, interrupted_by)
     path = config.out_dir / "summary.json"
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(summary, indent=2))
@@ -104,19 +85,16 @@ def seed_stream(config: RunConfig, skip: Collection[int] = ()) -> Iterator[int]:
     return (s for s in range(config.seed, config.seed + config.episodes) if s not in skip)
 
 
-def _pooled(pool: Any, config: RunConfig, seeds: Iterator[int], window: int) -> Iterator[dict[str, Any]]:
-    """Episodes on the pool in seed order, with at most ``window`` submitted ahead (the seeds stay lazy)."""
-    pending: deque[Any] = deque()
-    for seed in itertools.chain(seeds, [None]):
-        if seed is not None:
-            pending.append(pool.apply_async(_worker, ((config, seed),)))
-        while pending and (seed is None or len(pending) >= window):
-            yield pending.popleft().get()
-
-
 def _stderr_note(line: str) -> None:
     sys.stderr.write(f"hsim: note: {line}\n")
     sys.stderr.flush()
+
+
+def _stop_signal(exc: KeyboardInterrupt) -> tuple[int, str]:
+    """(the signal to pass on to workers, the reason summary.json records) of an interrupt."""
+    if isinstance(exc, SignalInterrupt):
+        return exc.signum, exc.reason
+    return signal.SIGINT, "SIGINT"  # a bare KeyboardInterrupt: Python's own Ctrl-C handler
 
 
 def run_episodes(config: RunConfig, progress: bool = True,
@@ -127,69 +105,81 @@ def run_episodes(config: RunConfig, progress: bool = True,
     The run holds its folder for its whole life (:func:`hsim.loop.folder.claim_run_folder`: a lock, the
     refusal of another run's files, ``resume``). Workers are clamped to min(workers, episodes, CPUs),
     with a line to ``on_note`` saying so. Seeds are made one at a time, so the number of episodes is
-    unbounded.
+    unbounded. With several workers the episodes run on a :class:`hsim.loop.workers.WorkerPool` (a
+    worker that dies has its episode run again once, then recorded as ``worker_died``).
 
-    An interrupt (Ctrl-C, SIGTERM) stops the run: finished episodes stay in
-    summary.json (marked ``interrupted``) and their MCAP files are complete;
-    the episode in progress closes its MCAP file as interrupted.
+    An interrupt (Ctrl-C, SIGTERM; from the moment the folder is claimed, start-up included) stops the
+    run: finished episodes stay in summary.json (marked ``interrupted``, with ``interrupted_by`` the
+    signal's name) and their MCAP files are complete; each episode in progress, serial or on a worker,
+    closes its MCAP file as interrupted with the signal's name. Raises :class:`RunInterrupted`.
     """
-    from tqdm import tqdm
-
     workers, note = config.worker_count()
     if note and on_note:
         on_note(note)
     if workers != config.workers:
         config = dataclasses.replace(config, workers=workers)
-    with claim_run_folder(config) as folder:
-        scene = config.load_scene()  # fail fast on a bad scene, variant or checkpoint, before any worker starts
-        policy = load_policy(config.perception, config.checkpoint, scene.task,
-                             num_threads=max(1, available_cpus() // config.workers), rigid_pairs=config.rigid_pairs)
-        entries: list[dict[str, Any]] = list(folder.kept)
-        if folder.kept and on_note:
-            on_note(f"resuming {config.out_dir}: {len(folder.kept)} of {config.episodes} episodes already finished")
-        seeds = seed_stream(config, skip=folder.done_seeds)
-        previous = signal.getsignal(signal.SIGTERM)
-        previous_int = signal.getsignal(signal.SIGINT)
-        signal.signal(signal.SIGTERM, _sigterm_to_interrupt)
-        # Ctrl-C must stop a run even when the parent process left SIGINT ignored
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        bar = tqdm(total=config.episodes, initial=len(entries), desc=f"{config.perception} episodes", unit="ep",
-                   disable=not progress, leave=False)
-        resources = Resources(config, scene, policy) if config.workers == 1 else None
-        try:
-            if resources is not None:
-                results = (run_episode(config, seed, resources) for seed in seeds)
-                pool = None
-            else:
-                pool = mp.get_context("spawn").Pool(config.workers, initializer=_worker_init)
-                results = _pooled(pool, config, seeds, window=2 * config.workers)
+    # Ctrl-C and SIGTERM raise SignalInterrupt from here on, once (later ones are ignored while the run stops);
+    # this also makes Ctrl-C stop a run whose parent process left SIGINT ignored
+    previous = stop_on_signals()
+    try:
+        with claim_run_folder(config) as folder:
+            entries: list[dict[str, Any]] = list(folder.kept)
             try:
-                for entry in results:
-                    entries.append(entry)
-                    _write_summary(config, entries, interrupted=False)
-                    bar.update(1)
-                    if on_episode:
-                        bar.clear()
-                        on_episode(entry)
-            finally:
-                if pool is not None:
-                    pool.terminate()
-        except KeyboardInterrupt:
-            bar.close()
-            summary = _write_summary(config, entries, interrupted=True)
-            raise RunInterrupted(summary) from None
+                _run(config, folder, entries, progress, on_episode, on_note)
+            except KeyboardInterrupt as exc:
+                summary = _write_summary(config, entries, interrupted=True, interrupted_by=_stop_signal(exc)[1])
+                raise RunInterrupted(summary) from None
+            return _write_summary(config, entries, interrupted=False)
+    finally:
+        restore_handlers(previous)
+
+
+def _run(config: RunConfig, folder: RunFolder, entries: list[dict[str, Any]], progress: bool,
+         on_episode: Callable[[dict[str, Any]], None] | None, on_note: Callable[[str], None] | None) -> None:
+    """The episodes of a claimed folder, appended to ``entries`` as they finish (an interrupt propagates)."""
+    from tqdm import tqdm
+
+    scene = config.load_scene()  # fail fast on a bad scene, variant or checkpoint, before any worker starts
+    policy = load_policy(config.perception, config.checkpoint, scene.task,
+                         num_threads=max(1, available_cpus() // config.workers), rigid_pairs=config.rigid_pairs)
+    if folder.kept and on_note:
+        on_note(f"resuming {config.out_dir}: {len(folder.kept)} of {config.episodes} episodes already finished")
+    seeds = seed_stream(config, skip=folder.done_seeds)
+    bar = tqdm(total=config.episodes, initial=len(entries), desc=f"{config.perception} episodes", unit="ep",
+               disable=not progress, leave=False)
+
+    def finished(entry: dict[str, Any]) -> None:
+        entries.append(entry)
+        _write_summary(config, entries, interrupted=False)
+        bar.update(1)
+        if on_episode:
+            bar.clear()
+            on_episode(entry)
+
+    try:
+        if config.workers == 1:
+            with Resources(config, scene, policy) as resources:
+                for seed in seeds:
+                    finished(run_episode(config, seed, resources))
+            return
+        pool = WorkerPool(config, config.workers, on_note=on_note)
+        try:
+            for entry in pool.run(seeds):
+                finished(entry)
+        except KeyboardInterrupt as exc:
+            for entry in pool.stop(_stop_signal(exc)[0]):  # the workers' episodes close as interrupted
+                entries.append(entry)  # (finished while the others stopped)
+            raise
         finally:
-            bar.close()
-            if resources is not None:
-                resources.close()
-            signal.signal(signal.SIGTERM, previous)
-            signal.signal(signal.SIGINT, previous_int)
-        return _write_summary(config, entries, interrupted=False)
+            pool.close()
+    finally:
+        bar.close()
 
 
 class RunInterrupted(KeyboardInterrupt):
-    """A run stopped by Ctrl-C or SIGTERM; ``summary`` holds the finished episodes."""
+    """A run stopped by Ctrl-C or SIGTERM; ``summary`` holds the finished episodes, ``reason`` the signal's name."""
 
     def __init__(self, summary: dict[str, Any]) -> None:
         super().__init__("interrupted")
         self.summary = summary
+        self.reason: str | None = summary.get("interrupted_by")

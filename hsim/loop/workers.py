@@ -1,0 +1,342 @@
+"""A run's worker processes: episodes on N processes that keep their resources, outlive a worker's death and stop
+cleanly however the run stops.
+
+Each worker (a ``spawn`` process, started deaf to Ctrl-C by
+:func:`hsim.signals.start_quietly`) builds its :class:`~hsim.loop.episode.Resources`
+once (scene, renderer, controllers, policy), says it is ready, then runs the
+seeds the parent hands it one at a time through its own pipe and sends back
+each summary.json entry. Per-seed outcomes are those of a serial run. The
+parent (:class:`WorkerPool`) waits on every pipe and every process at once:
+
+- an entry: it is the run's; that worker gets the next seed (seeds are taken
+  from the stream only when a worker is free, so they stay lazy);
+- a worker's death in an episode (killed, a segfault, out of memory): a fresh
+  worker replaces it and runs that seed again, once; a second death records
+  the episode as :attr:`~hsim.failures.FailureKind.WORKER_DIED` (its MCAP file,
+  if one was started, is what reached the disk: ``hsim inspect`` reports it
+  truncated). The other seeds go on;
+- an error a worker reports (an :class:`~hsim.errors.HsimError`, a bug): raised
+  in the parent, as a serial run raises it;
+- :meth:`WorkerPool.stop` (the parent's SIGINT or SIGTERM, an error): every
+  worker in an episode gets the parent's signal and unwinds as a serial run
+  does, closing its MCAP file as interrupted with the signal's name; idle and
+  booting workers get SIGTERM; entries that arrive meanwhile are still
+  returned; a worker left after ``timeout_s`` is killed;
+- the parent's death, even by SIGKILL: every worker gets
+  :data:`hsim.signals.PARENT_DIED` (:func:`hsim.signals.die_with_parent`),
+  closes its episode as interrupted and exits; it sends nothing more.
+
+A worker prints nothing of its own: a stop is no error, and an error goes to
+the parent.
+
+Test hook: ``HSIM_TEST_CRASH_SEEDS="SEED[:N],..."`` makes a worker
+``os._exit(1)`` at the start of the first N tries of SEED (of every try
+without ``:N``), as a worker that dies would. Only the tests set it.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import pickle
+import signal
+import time
+import traceback
+from collections.abc import Callable, Iterator
+from contextlib import suppress
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection, wait
+from typing import Any
+
+from hsim.errors import HsimError, WorkerFailed
+from hsim.failures import FailureKind
+from hsim.loop.config import RunConfig
+from hsim.loop.stats import EpisodeStats
+from hsim.signals import PARENT_DIED, STOP_SIGNALS, die_with_parent, ignore_stop_signals, start_quietly, stop_on_signals
+
+#: The test hook's environment variable (see the module's docstring).
+CRASH_ENV = "HSIM_TEST_CRASH_SEEDS"
+#: Tries of one episode before it is recorded as ``worker_died``.
+MAX_TRIES = 2
+STOP_TIMEOUT_S = 30.0
+
+
+# -- the worker ---------------------------------------------------------------------------
+
+
+def _crash_for_test(seed: int, attempt: int) -> None:
+    for item in os.environ.get(CRASH_ENV, "").split(","):
+        s, _, n = item.strip().partition(":")
+        with suppress(ValueError):
+            if s and int(s) == seed and (not n or attempt <= int(n)):
+                os._exit(1)
+
+
+def _report(conn: Connection, seed: int | None, exc: BaseException) -> None:
+    """Send an error to the parent, picklable or not."""
+    tb = traceback.format_exc()
+    try:
+        blob = pickle.dumps(exc)
+        pickle.loads(blob)
+    except Exception:
+        blob = pickle.dumps(RuntimeError(f"{type(exc).__name__}: {exc}"))
+    with suppress(OSError):
+        conn.send(("error", seed, blob, tb))
+
+
+def _serve(config: RunConfig, conn: Connection, parent_pid: int) -> None:
+    """A worker's life: resources, then seeds until told to stop (``None``), stopped by a signal or orphaned."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    resources = None
+    seed: int | None = None
+    try:
+        stop_on_signals((*STOP_SIGNALS, PARENT_DIED))
+        die_with_parent(parent_pid)  # (raises at once if the parent is already gone)
+        from hsim.loop.episode import Resources, run_episode
+
+        resources = Resources(config)
+        conn.send(("ready",))
+        while (task := conn.recv()) is not None:
+            seed, attempt = task
+            _crash_for_test(seed, attempt)
+            entry = run_episode(config, seed, resources)
+            conn.send(("done", seed, entry))
+            seed = None
+    except (KeyboardInterrupt, EOFError, BrokenPipeError, ConnectionResetError):
+        pass  # a stop, or the parent is gone: the episode's log was closed as interrupted on the way out
+    except Exception as exc:
+        _report(conn, seed, exc)
+    finally:
+        ignore_stop_signals()  # nothing may interrupt the way out (and print a traceback there)
+        if resources is not None:
+            with suppress(Exception):
+                resources.close()
+
+
+# -- the parent -----------------------------------------------------------------------------
+
+
+def _drain(conn: Connection) -> tuple[list[tuple], bool]:
+    """The messages ``conn`` holds now, and whether it is still open (False: the worker's end closed or broke)."""
+    messages: list[tuple] = []
+    try:
+        while conn.poll():
+            messages.append(conn.recv())
+    except (EOFError, OSError, pickle.UnpicklingError):
+        return messages, False
+    return messages, True
+
+
+class _RemoteTraceback(Exception):
+    """A worker's traceback, chained to the error it reported."""
+
+    def __str__(self) -> str:
+        return "\n" + str(self.args[0])
+
+
+def _describe_exit(code: int | None) -> str:
+    if code is not None and code < 0:
+        with suppress(ValueError):
+            return f"killed by {signal.Signals(-code).name}"
+    return f"exit code {code}"
+
+
+@dataclass
+class _Worker:
+    process: Any
+    conn: Connection
+    ready: bool = False
+    task: tuple[int, int] | None = None  # (seed, try) it runs
+    reserved: tuple[int, int] | None = None  # the retry it runs once ready
+    started_s: float = 0.0
+
+
+@dataclass
+class _Tries:
+    exits: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+
+
+class WorkerPool:
+    """The worker processes of one run (see the module's docstring).
+
+    Args:
+        config: the run (each worker builds its resources from it).
+        workers: how many processes.
+        on_note: where a line goes when a worker dies (None: nowhere).
+    """
+
+    def __init__(self, config: RunConfig, workers: int, on_note: Callable[[str], None] | None = None) -> None:
+        self._config = config
+        self._size = workers
+        self._on_note = on_note
+        self._ctx = mp.get_context("spawn")
+        self._workers: list[_Worker] = []
+        self._tries: dict[int, _Tries] = {}
+        self._boot_deaths = 0
+        for _ in range(workers):
+            self._start()
+
+    def _start(self, reserved: tuple[int, int] | None = None) -> None:
+        parent_conn, child_conn = self._ctx.Pipe(duplex=True)
+        proc = self._ctx.Process(target=_serve, args=(self._config, child_conn, os.getpid()), name="hsim-worker",
+                                 daemon=True)
+        self._workers.append(_Worker(proc, parent_conn, reserved=reserved))  # listed first: stop() finds it
+        try:
+            start_quietly(proc)
+        finally:
+            child_conn.close()
+
+    def _note(self, line: str) -> None:
+        if self._on_note:
+            self._on_note(line)
+
+    # -- running ------------------------------------------------------------------
+    def run(self, seeds: Iterator[int]) -> Iterator[dict[str, Any]]:
+        """Each episode's summary.json entry as it finishes (in the order they finish)."""
+        seeds = iter(seeds)
+        more = True
+        while True:
+            for w in self._workers:
+                if w.ready and w.task is None and (w.reserved is not None or more):
+                    task = w.reserved
+                    if task is None:
+                        seed = next(seeds, None)
+                        if seed is None:
+                            more = False
+                            continue
+                        task = (seed, 1)
+                    self._dispatch(w, task)
+            if not more and not any(w.task or w.reserved for w in self._workers):
+                return
+            objects = [w.conn for w in self._workers] + [w.process.sentinel for w in self._workers]
+            ready = set(wait(objects))
+            for w in list(self._workers):
+                if w.conn in ready or w.process.sentinel in ready:
+                    yield from self._service(w, more)
+
+    def _dispatch(self, w: _Worker, task: tuple[int, int]) -> None:
+        w.task, w.reserved, w.started_s = task, None, time.perf_counter()
+        with suppress(OSError):  # it just died: its sentinel says so next
+            w.conn.send(task)
+
+    def _service(self, w: _Worker, more: bool) -> Iterator[dict[str, Any]]:
+        """Read what ``w`` sent; if it died, retry or record its episode."""
+        messages, alive = _drain(w.conn)
+        for msg in messages:
+            entry = self._message(w, msg)
+            if entry is not None:
+                yield entry
+        if alive and w.process.is_alive():
+            return
+        w.process.join(5.0)
+        if w.process.is_alive():  # its pipe broke but it lives on: it is of no use
+            w.process.kill()
+            w.process.join(5.0)
+        w.conn.close()
+        self._workers.remove(w)
+        yield from self._died(w, _describe_exit(w.process.exitcode), more)
+
+    def _message(self, w: _Worker, msg: tuple) -> dict[str, Any] | None:
+        kind = msg[0]
+        if kind == "ready":
+            w.ready = True
+        elif kind == "done":
+            w.task = None
+            self._tries.pop(msg[1], None)
+            return msg[2]
+        elif kind == "error":
+            _, _seed, blob, tb = msg
+            w.task = None
+            exc = pickle.loads(blob)
+            if isinstance(exc, HsimError):
+                raise exc
+            raise exc from _RemoteTraceback(tb)
+        return None
+
+    def _died(self, w: _Worker, how: str, more: bool) -> Iterator[dict[str, Any]]:
+        if not w.ready:
+            self._boot_deaths += 1
+            if self._boot_deaths > self._size:
+                raise WorkerFailed(f"worker processes keep ending while they start ({how}); run with --workers 1 "
+                                   f"to see why")
+        if w.task is None:  # idle or booting: its place is taken, with the retry it was to run, if any
+            if w.reserved is not None or more:
+                self._start(reserved=w.reserved)
+            return
+        seed, attempt = w.task
+        tries = self._tries.setdefault(seed, _Tries())
+        tries.exits.append(how)
+        tries.wall_s += time.perf_counter() - w.started_s
+        if attempt < MAX_TRIES:
+            self._note(f"the worker running seed {seed} died ({how}); running it again in a fresh worker")
+            self._start(reserved=(seed, attempt + 1))
+            return
+        del self._tries[seed]
+        self._note(f"the worker running seed {seed} died again ({how}); seed {seed} is recorded as "
+                   f"{FailureKind.WORKER_DIED.value}")
+        if more:
+            self._start()
+        yield self._worker_died_entry(seed, tries)
+
+    def _worker_died_entry(self, seed: int, tries: _Tries) -> dict[str, Any]:
+        mcap = self._config.out_dir / f"episode_{seed}.mcap"
+        return {
+            "seed": seed,
+            "success": False,
+            "wall_s": round(tries.wall_s, 3),
+            "sim_s": 0.0,
+            "mcap": str(mcap) if self._config.log and mcap.exists() else None,
+            "failure": f"the worker process running the episode died on each of its {MAX_TRIES} tries "
+                       f"({', '.join(tries.exits)})",
+            "failure_kind": FailureKind.WORKER_DIED.value,
+            "stats": EpisodeStats().as_dict(),
+        }
+
+    # -- stopping -----------------------------------------------------------------
+    def stop(self, signum: int = signal.SIGTERM, timeout_s: float = STOP_TIMEOUT_S) -> list[dict[str, Any]]:
+        """Stop every worker: those in an episode with ``signum`` (it closes its file as interrupted), the others
+        with SIGTERM; returns the entries of episodes that finished meanwhile. Idempotent."""
+        late: list[dict[str, Any]] = []
+        started = [w for w in self._workers if w.process.pid is not None]
+        for w in started:
+            if w.process.is_alive():
+                with suppress(OSError):
+                    w.conn.send(None)  # a worker still booting exits when it reads this
+                with suppress(ProcessLookupError):
+                    os.kill(w.process.pid, signum if w.task is not None else signal.SIGTERM)
+        deadline = time.monotonic() + timeout_s
+        live = {w.process.sentinel: w for w in started}
+        readable = {w.conn: w for w in started}
+        while live and time.monotonic() < deadline:
+            ready = wait([*readable, *live], timeout=max(0.0, deadline - time.monotonic()))
+            for obj in ready:
+                if obj in live:
+                    del live[obj]
+                elif obj in readable:
+                    messages, open_ = _drain(obj)
+                    late += [m[2] for m in messages if m[0] == "done"]
+                    if not open_:
+                        del readable[obj]
+        for w in started:
+            if w.process.is_alive():
+                w.process.kill()
+            w.process.join(5.0)
+        for w in self._workers:
+            w.conn.close()
+        self._workers = []
+        return late
+
+    def close(self) -> None:
+        """Stop whatever still runs (SIGTERM)."""
+        if self._workers:
+            self.stop()
+
+    def __enter__(self) -> WorkerPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+__all__ = ["CRASH_ENV", "MAX_TRIES", "WorkerPool"]
