@@ -1,0 +1,274 @@
+"""Every stop of a run with workers: SIGINT, SIGTERM, SIGKILL of the parent, a worker's death, Ctrl-C at start-up.
+
+Real runs of ``python -m hsim run ... --workers 2`` in subprocesses; signals
+are sent with ``os.kill`` once summary.json lists a finished episode. After
+each stop: the finished episodes are listed, every other episode file is
+finished and marked interrupted (naming the signal), stderr has no traceback
+and no process of the run is left (checked in ``/proc``). The oracle's
+outcomes of seeds 0-99 are in tests/data/golden_outcomes.json: the listed
+episodes, a retried one included, must match them exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from hsim.errors import SignalInterrupt
+from hsim.failures import FailureKind, interrupted_outcome
+from hsim.log.reader import read_episode
+from hsim.loop.workers import CRASH_ENV
+
+from .conftest import NUT_SCENE, REPO
+
+GOLDEN = json.loads((REPO / "tests" / "data" / "golden_outcomes.json").read_text())["runs"]["oracle"]["episodes"]
+
+
+# -- processes, from /proc ---------------------------------------------------------------
+
+
+def _stat(pid: int) -> tuple[str, int, int] | None:
+    """(state, parent pid, start time) of a process, None if there is none."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = text[text.rindex(")") + 2:].split()
+    return fields[0], int(fields[1]), int(fields[19])
+
+
+def _descendants(pid: int) -> dict[int, int]:
+    """{pid: start time} of every live descendant of ``pid``."""
+    parents: dict[int, list[tuple[int, int]]] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit() and (st := _stat(int(d.name))) is not None and st[0] != "Z":
+            parents.setdefault(st[1], []).append((int(d.name), st[2]))
+    out, todo = {}, [pid]
+    while todo:
+        for child, start in parents.get(todo.pop(), []):
+            out[child] = start
+            todo.append(child)
+    return out
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def _workers_of(pid: int) -> list[int]:
+    return [p for p in _descendants(pid) if "spawn_main" in _cmdline(p)]
+
+
+def _still_alive(procs: dict[int, int], within_s: float) -> list[int]:
+    """The processes of ``procs`` (pid: start time) still running (not zombies) after up to ``within_s``."""
+    deadline = time.time() + within_s
+    while True:
+        alive = [p for p, start in procs.items() if (st := _stat(p)) is not None and st[0] != "Z" and st[2] == start]
+        if not alive or time.time() > deadline:
+            return alive
+        time.sleep(0.1)
+
+
+# -- running ---------------------------------------------------------------------------------
+
+
+def _env(**extra: str) -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""), **extra}
+
+
+def _start(out: Path, *extra: str, scene: Path = NUT_SCENE, episodes: int = 6, workers: int = 2,
+           env: dict[str, str] | None = None) -> subprocess.Popen:
+    argv = [sys.executable, "-m", "hsim", "run", str(scene), "--perception", "oracle", "--episodes", str(episodes),
+            "--seed", "0", "--workers", str(workers), "--out", str(out), "--json", *extra]
+    return subprocess.Popen(argv, cwd=REPO, env=env or _env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)  # its own process group, as a terminal's job
+
+
+def _wait_for(proc: subprocess.Popen, ready, timeout_s: float = 240.0) -> None:
+    deadline = time.time() + timeout_s
+    while time.time() < deadline and proc.poll() is None:
+        if ready():
+            return
+        time.sleep(0.05)
+    out, err = proc.communicate(timeout=60) if proc.poll() is not None else ("", "")
+    proc.kill()
+    pytest.fail(f"the run ended or stalled before the moment to stop it (rc {proc.returncode}): {err[-2000:]}")
+
+
+def _listed(out: Path) -> int:
+    try:
+        return len(json.loads((out / "summary.json").read_text())["episodes_list"])
+    except (OSError, ValueError, KeyError):
+        return 0
+
+
+def _check_listed(summary: dict) -> set[int]:
+    """Every listed episode is complete, not interrupted and the golden outcome; returns their seeds."""
+    for e in summary["episodes_list"]:
+        assert (e["success"], e["failure_kind"], e["sim_s"]) == tuple(GOLDEN[str(e["seed"])].values()), e["seed"]
+        log = read_episode(Path(e["mcap"]), decode_images=False)
+        assert log.outcome.interrupted is False and log.outcome.seed == e["seed"]
+    return {e["seed"] for e in summary["episodes_list"]}
+
+
+def _interrupted_files(out: Path, listed: set[int], reason: str) -> list[int]:
+    """Seeds of the episode files summary.json does not list; each must be complete and interrupted for ``reason``."""
+    seeds = []
+    for f in sorted(out.glob("episode_*.mcap")):
+        seed = int(f.stem.split("_")[1])
+        if seed in listed:
+            continue
+        log = read_episode(f, decode_images=False)  # complete: a truncated file raises
+        assert log.outcome.interrupted is True and log.outcome.failure_kind is FailureKind.INTERRUPTED, seed
+        assert log.outcome.failure == f"interrupted ({reason})"
+        seeds.append(seed)
+    return seeds
+
+
+# -- the tests -----------------------------------------------------------------------------------
+
+
+def test_a_signal_names_itself_in_the_outcome() -> None:
+    import pickle
+
+    exc = SignalInterrupt(signal.SIGTERM)
+    assert isinstance(exc, KeyboardInterrupt) and exc.reason == "SIGTERM"
+    again = pickle.loads(pickle.dumps(exc))
+    assert (again.signum, again.reason) == (signal.SIGTERM, "SIGTERM")
+    out = interrupted_outcome(SignalInterrupt, exc)
+    assert out.interrupted and out.failure.kind is FailureKind.INTERRUPTED and out.failure.detail == "interrupted (SIGTERM)"
+    assert interrupted_outcome(KeyboardInterrupt, KeyboardInterrupt()).failure.detail == "interrupted (KeyboardInterrupt)"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signame, to_group", [("SIGINT", True), ("SIGTERM", False)])
+def test_sigint_and_sigterm_with_workers_keep_finished_episodes_and_close_the_others(tmp_path, signame,
+                                                                                  to_group) -> None:
+    """SIGINT as a terminal's Ctrl-C sends it (to the whole process group), SIGTERM as ``kill`` does (to the parent)."""
+    out = tmp_path / "run"
+    proc = _start(out)
+    _wait_for(proc, lambda: _listed(out) >= 1)
+    time.sleep(1.0)  # both workers in an episode
+    procs = _descendants(proc.pid)
+    sig = getattr(signal, signame)
+    os.killpg(proc.pid, sig) if to_group else os.kill(proc.pid, sig)
+    _stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "Traceback" not in stderr, stderr[-3000:]
+    assert stderr.strip().splitlines()[-1] == f"hsim run: interrupted ({signame})"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True and summary["interrupted_by"] == signame
+    listed = _check_listed(summary)
+    assert listed and _interrupted_files(out, listed, signame)
+    assert not _still_alive(procs, within_s=5.0)
+
+
+@pytest.mark.slow
+def test_sigkill_of_the_parent_leaves_no_process_and_finished_files(tmp_path) -> None:
+    out = tmp_path / "run"
+    proc = _start(out)
+    _wait_for(proc, lambda: _listed(out) >= 1)
+    time.sleep(1.0)
+    procs = _descendants(proc.pid)
+    assert len(_workers_of(proc.pid)) == 2
+    os.kill(proc.pid, signal.SIGKILL)
+    _stdout, stderr = proc.communicate(timeout=60)  # (returns once the workers, which share its stderr, are gone)
+    assert proc.returncode == -signal.SIGKILL
+    assert not _still_alive(procs, within_s=5.0)
+    assert "Traceback" not in stderr and "BrokenPipeError" not in stderr, stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    listed = _check_listed(summary)
+    assert listed and _interrupted_files(out, listed, "the run's main process died")
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_episode_has_its_episode_run_again(tmp_path) -> None:
+    out = tmp_path / "run"
+    proc = _start(out, episodes=3)
+    _wait_for(proc, lambda: _listed(out) >= 1)
+    time.sleep(1.0)
+    victim = _workers_of(proc.pid)[0]
+    os.kill(victim, signal.SIGKILL)
+    _stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0 and "Traceback" not in stderr, stderr[-3000:]
+    assert "died (killed by SIGKILL); running it again in a fresh worker" in stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert _check_listed(summary) == {0, 1, 2} and summary["interrupted"] is False
+
+
+@pytest.fixture(scope="module")
+def short_scene(tmp_path_factory) -> Path:
+    """The nut assembly scene with a 0.3 s time limit: each episode a timeout after a fraction of a second."""
+    folder = tmp_path_factory.mktemp("short_scene")
+    scene = folder / "nut_assembly.xml"
+    shutil.copyfile(NUT_SCENE, scene)
+    task = json.loads((REPO / "scenes" / "nut_assembly.task.json").read_text())
+    task["time_limit_s"] = 0.3
+    (folder / "nut_assembly.task.json").write_text(json.dumps(task))
+    return scene
+
+
+@pytest.mark.slow
+def test_a_worker_that_dies_twice_records_worker_died_and_the_run_goes_on(tmp_path, short_scene) -> None:
+    """Seed 1 kills its worker on every try, seed 2 on its first only (the test hook ``HSIM_TEST_CRASH_SEEDS``)."""
+    out = tmp_path / "run"
+    proc = _start(out, scene=short_scene, episodes=4, env=_env(**{CRASH_ENV: "1,2:1"}))
+    _stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0 and "Traceback" not in stderr, stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    by_seed = {e["seed"]: e for e in summary["episodes_list"]}
+    assert sorted(by_seed) == [0, 1, 2, 3] and summary["interrupted"] is False
+    died = by_seed[1]
+    assert died["failure_kind"] == FailureKind.WORKER_DIED.value and died["success"] is False
+    assert "(exit code 1, exit code 1)" in died["failure"] and died["mcap"] is None
+    assert summary["failures_by_kind"] == {"worker_died": 1, "timeout": 3}
+    for seed in (0, 2, 3):  # seed 2's second try is an ordinary episode, like the others
+        e = by_seed[seed]
+        assert e["failure_kind"] == "timeout" and e["sim_s"] == by_seed[0]["sim_s"]
+        log = read_episode(Path(e["mcap"]), decode_images=False)
+        assert log.outcome.interrupted is False and log.outcome.seed == seed
+    assert "the worker running seed 2 died (exit code 1); running it again in a fresh worker" in stderr
+    assert "seed 1 is recorded as worker_died" in stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", [1, 2])
+def test_ctrl_c_during_start_up_prints_no_traceback_and_leaves_a_summary(tmp_path, workers) -> None:
+    """Ctrl-C while the log writer (one worker) or the workers are still starting."""
+    out = tmp_path / "run"
+    proc = _start(out, episodes=2, workers=workers)
+    _wait_for(proc, lambda: (out / ".hsim.lock").exists() and len(_workers_of(proc.pid)) >= 1)
+    procs = _descendants(proc.pid)
+    os.killpg(proc.pid, signal.SIGINT)
+    _stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "Traceback" not in stderr, stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True and summary["interrupted_by"] == "SIGINT" and summary["episodes"] == 0
+    assert not _still_alive(procs, within_s=5.0)
+
+
+@pytest.mark.slow
+def test_sigterm_of_a_serial_run_is_recorded_as_sigterm(tmp_path) -> None:
+    out = tmp_path / "run"
+    proc = _start(out, episodes=2, workers=1)
+    _wait_for(proc, lambda: (out / "episode_0.mcap").exists())
+    time.sleep(1.0)  # into the episode
+    procs = _descendants(proc.pid)
+    os.kill(proc.pid, signal.SIGTERM)
+    _stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "Traceback" not in stderr, stderr[-3000:]
+    assert stderr.strip().splitlines()[-1] == "hsim run: interrupted (SIGTERM)"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True and summary["interrupted_by"] == "SIGTERM"
+    assert _interrupted_files(out, _check_listed(summary), "SIGTERM")
+    assert not _still_alive(procs, within_s=5.0)
