@@ -123,16 +123,24 @@ def _check_listed(summary: dict) -> set[int]:
 
 
 def _interrupted_files(out: Path, listed: set[int], reason: str) -> list[int]:
-    """Seeds of the episode files summary.json does not list; each must be complete and interrupted for ``reason``."""
+    """Seeds of the episode files summary.json does not list and that say they were interrupted for ``reason``.
+
+    Every unlisted file must be complete (a truncated one raises) and interrupted for ``reason``, or else
+    finished whole: an episode that ended in the instant of the stop, after its file was closed and before
+    the run listed it.
+    """
     seeds = []
     for f in sorted(out.glob("episode_*.mcap")):
         seed = int(f.stem.split("_")[1])
         if seed in listed:
             continue
-        log = read_episode(f, decode_images=False)  # complete: a truncated file raises
-        assert log.outcome.interrupted is True and log.outcome.failure_kind is FailureKind.INTERRUPTED, seed
-        assert log.outcome.failure == f"interrupted ({reason})"
-        seeds.append(seed)
+        outcome = read_episode(f, decode_images=False).outcome
+        assert outcome is not None and outcome.seed == seed
+        if outcome.interrupted:
+            assert outcome.failure_kind is FailureKind.INTERRUPTED and outcome.failure == f"interrupted ({reason})"
+            seeds.append(seed)
+        else:
+            assert (outcome.success, outcome.failure_kind) == tuple(GOLDEN[str(seed)].values())[:2]
     return seeds
 
 

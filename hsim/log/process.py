@@ -166,10 +166,18 @@ class LogWriterProcess:
         self._proc = ctx.Process(target=_serve, args=(child_conn, str(scene_path), camera, width_px, height_px,
                                                       antialias),
                                  name="hsim-log-writer", daemon=True)
-        start_quietly(self._proc)  # deaf to a Ctrl-C from its first instruction: no traceback while it boots
-        child_conn.close()
         self.camera = camera
         self._ready = False
+        try:
+            start_quietly(self._proc)  # deaf to a Ctrl-C from its first instruction: no traceback while it boots
+        except BaseException:  # (a Ctrl-C held back during the start arrives right after it)
+            if self._proc.pid is not None:
+                self._proc.kill()
+                self._proc.join(5.0)
+            self._conn.close()
+            raise
+        finally:
+            child_conn.close()
 
     def wait_ready(self, timeout_s: float = _CLOSE_TIMEOUT_S) -> None:
         """Block until the child has booted (imports, scene, GL context: a few seconds)."""

@@ -174,8 +174,12 @@ class WorkerPool:
         self._workers: list[_Worker] = []
         self._tries: dict[int, _Tries] = {}
         self._boot_deaths = 0
-        for _ in range(workers):
-            self._start()
+        try:
+            for _ in range(workers):
+                self._start()
+        except BaseException:  # (a Ctrl-C while they start): none may be left behind
+            self.stop()
+            raise
 
     def _start(self, reserved: tuple[int, int] | None = None) -> None:
         parent_conn, child_conn = self._ctx.Pipe(duplex=True)
