@@ -40,7 +40,8 @@ class RunConfig:
             overwrites; a folder given here that holds another run's episodes is refused unless --resume
             or --overwrite; a folder another live run is writing to is always refused).
         workers: parallel worker processes (results identical to a serial run); at most one per episode
-            and per CPU.
+            and per CPU. A worker that dies has its episode run again once in a fresh worker, then recorded
+            as worker_died.
         checkpoint: SEA Net or Transporter checkpoint (default: the SEA Net one shipped beside the scene).
         calibration: camera calibration file from hsim calibrate (default: the scene's own camera).
         log: write one MCAP file per episode.
