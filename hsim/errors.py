@@ -7,6 +7,8 @@ and, where there is one, the fix.
 
 from __future__ import annotations
 
+import signal
+
 
 class HsimError(Exception):
     """Root of every error hsim reports to a user."""
@@ -103,8 +105,6 @@ class SignalInterrupt(KeyboardInterrupt):
     """
 
     def __init__(self, signum: int, reason: str | None = None) -> None:
-        import signal
-
         self.signum = int(signum)
         self.reason = reason or signal.Signals(self.signum).name
         super().__init__(self.reason)
