@@ -56,6 +56,10 @@ def _unblock(signums: Iterable[int]) -> None:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, set(signums))
 
 
+def _swallow(_signum: int, _frame: Any) -> None:
+    """A stop signal after the first: nothing to do, the stop is under way."""
+
+
 def stop_on_signals(signums: Iterable[int] = STOP_SIGNALS) -> dict[int, Any]:
     """Make each of ``signums`` raise :class:`SignalInterrupt`, once: the first one ignores them all from then on.
 
@@ -66,8 +70,8 @@ def stop_on_signals(signums: Iterable[int] = STOP_SIGNALS) -> dict[int, Any]:
     previous = {s: signal.getsignal(s) for s in signums}
 
     def handler(signum: int, _frame: Any) -> None:
-        for s in signums:
-            signal.signal(s, signal.SIG_IGN)
+        for s in signums:  # (not SIG_IGN: a second signal already caught would be reported as a "race")
+            signal.signal(s, _swallow)
         raise SignalInterrupt(signum, REASONS.get(signum))
 
     for s in signums:

@@ -84,16 +84,13 @@ def _report(conn: Connection, seed: int | None, exc: BaseException) -> None:
         conn.send(("error", seed, blob, tb))
 
 
-def _serve(config: RunConfig, conn: Connection, parent_pid: int) -> None:
-    """A worker's life: resources, then seeds until told to stop (``None``), stopped by a signal or orphaned."""
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
+def _work(config: RunConfig, conn: Connection) -> None:
+    """Resources, then seeds until told to stop (``None``); an error goes to the parent."""
+    from hsim.loop.episode import Resources, run_episode
+
     resources = None
     seed: int | None = None
     try:
-        stop_on_signals((*STOP_SIGNALS, PARENT_DIED))
-        die_with_parent(parent_pid)  # (raises at once if the parent is already gone)
-        from hsim.loop.episode import Resources, run_episode
-
         resources = Resources(config)
         conn.send(("ready",))
         while (task := conn.recv()) is not None:
@@ -102,15 +99,32 @@ def _serve(config: RunConfig, conn: Connection, parent_pid: int) -> None:
             entry = run_episode(config, seed, resources)
             conn.send(("done", seed, entry))
             seed = None
-    except (KeyboardInterrupt, EOFError, BrokenPipeError, ConnectionResetError):
-        pass  # a stop, or the parent is gone: the episode's log was closed as interrupted on the way out
+    except (EOFError, BrokenPipeError, ConnectionResetError):
+        pass  # the parent is gone
     except Exception as exc:
         _report(conn, seed, exc)
     finally:
-        ignore_stop_signals()  # nothing may interrupt the way out (and print a traceback there)
         if resources is not None:
             with suppress(Exception):
                 resources.close()
+
+
+def _serve(config: RunConfig, conn: Connection, parent_pid: int) -> None:
+    """A worker's life: :func:`_work` until told to stop, stopped by a signal or orphaned; it prints nothing."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        stop_on_signals((*STOP_SIGNALS, PARENT_DIED))
+        die_with_parent(parent_pid)  # (raises at once if the parent is already gone)
+        _work(config, conn)
+    except KeyboardInterrupt:
+        pass  # a stop: the episode's log was closed as interrupted on the way out
+    finally:
+        while True:  # nothing may interrupt the way out (and print a traceback there)
+            try:
+                ignore_stop_signals()
+                break
+            except KeyboardInterrupt:  # (the stop arrived on the way out: e.g. SIGTERM just after a None)
+                continue
 
 
 # -- the parent -----------------------------------------------------------------------------
@@ -306,9 +320,10 @@ class WorkerPool:
         for w in started:
             if w.process.is_alive():
                 with suppress(OSError):
-                    w.conn.send(None)  # a worker still booting exits when it reads this
-                with suppress(ProcessLookupError):
-                    os.kill(w.process.pid, signum if w.task is not None else signal.SIGTERM)
+                    w.conn.send(None)  # an idle worker exits when it reads this, a booting one once it boots
+                if w.task is not None or not w.ready:
+                    with suppress(ProcessLookupError):
+                        os.kill(w.process.pid, signum if w.task is not None else signal.SIGTERM)
         deadline = time.monotonic() + timeout_s
         live = {w.process.sentinel: w for w in started}
         readable = {w.conn: w for w in started}
