@@ -70,6 +70,18 @@ def _workers_of(pid: int) -> list[int]:
     return [p for p in _descendants(pid) if "spawn_main" in _cmdline(p)]
 
 
+def _open_episode(pid: int) -> int | None:
+    """The seed of the episode file process ``pid`` is writing, if any (from its open files)."""
+    try:
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            name = os.path.basename(os.readlink(fd))
+            if name.startswith("episode_") and name.endswith(".mcap"):
+                return int(name[len("episode_"):-len(".mcap")])
+    except (OSError, ValueError):
+        pass
+    return None
+
+
 def _still_alive(procs: dict[int, int], within_s: float) -> list[int]:
     """The processes of ``procs`` (pid: start time) still running (not zombies) after up to ``within_s``."""
     deadline = time.time() + within_s
@@ -202,16 +214,21 @@ def test_sigkill_of_the_parent_leaves_no_process_and_finished_files(tmp_path) ->
 @pytest.mark.slow
 def test_a_worker_killed_mid_episode_has_its_episode_run_again(tmp_path) -> None:
     out = tmp_path / "run"
-    proc = _start(out, episodes=3)
-    _wait_for(proc, lambda: _listed(out) >= 1)
-    time.sleep(1.0)
-    victim = _workers_of(proc.pid)[0]
+    proc = _start(out, episodes=4)
+    busy: list[tuple[int, int]] = []  # (worker, the seed whose file it writes)
+
+    def a_worker_in_an_episode() -> bool:
+        busy[:] = [(w, s) for w in _workers_of(proc.pid) if (s := _open_episode(w)) is not None]
+        return _listed(out) >= 1 and bool(busy)
+
+    _wait_for(proc, a_worker_in_an_episode)
+    victim, seed = busy[0]
     os.kill(victim, signal.SIGKILL)
     _stdout, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0 and "Traceback" not in stderr, stderr[-3000:]
-    assert "died (killed by SIGKILL); running it again in a fresh worker" in stderr
+    assert f"the worker running seed {seed} died (killed by SIGKILL); running it again in a fresh worker" in stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert _check_listed(summary) == {0, 1, 2} and summary["interrupted"] is False
+    assert _check_listed(summary) == {0, 1, 2, 3} and summary["interrupted"] is False
 
 
 @pytest.fixture(scope="module")
