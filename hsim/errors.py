@@ -7,6 +7,8 @@ and, where there is one, the fix.
 
 from __future__ import annotations
 
+import signal
+
 
 class HsimError(Exception):
     """Root of every error hsim reports to a user."""
@@ -93,3 +95,28 @@ class DiskFull(OutputError):
 class TrainStateError(HsimError):
     """``hsim train``'s resumable state is missing, unreadable, in the way of a fresh training, or was made
     by another training (other settings, demonstrations or scene)."""
+
+
+class WorkerFailed(HsimError):
+    """A run's worker process ended while starting, before it could run an episode (more often than it has workers)."""
+
+
+class SignalInterrupt(KeyboardInterrupt):
+    """A signal stopped the process: SIGINT (Ctrl-C), SIGTERM, or the death of the process that started it.
+
+    Not an :class:`HsimError`: a stop, not an error. It is a ``KeyboardInterrupt``, so it unwinds every
+    ``with`` block as Ctrl-C does and each open episode log is closed as interrupted, with :attr:`reason`
+    in its outcome (see :func:`hsim.failures.interrupted_outcome`). Raised by :mod:`hsim.signals`.
+
+    Attributes:
+        signum: the signal's number.
+        reason: what stopped the process, as recorded: the signal's name (``"SIGTERM"``) or a phrase.
+    """
+
+    def __init__(self, signum: int, reason: str | None = None) -> None:
+        self.signum = int(signum)
+        self.reason = reason or signal.Signals(self.signum).name
+        super().__init__(self.reason)
+
+    def __reduce__(self) -> tuple[type, tuple[int, str]]:
+        return type(self), (self.signum, self.reason)
