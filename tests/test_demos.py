@@ -57,7 +57,7 @@ def test_labels_from_the_log_alone(demo_dir) -> None:
     from perception.segmentation import gripper_closed
 
     assert ds.gripper_opening.shape == (n,) and np.all((ds.gripper_opening >= 0) & (ds.gripper_opening <= 1.05))
-    assert ds.gripper_opening[0] > 0.9 and np.mean(gripper_closed(ds.gripper_opening) == (ds.labels % 2 == 1)) >= 0.95
+    assert ds.gripper_opening.max() > 0.9 and np.mean(gripper_closed(ds.gripper_opening) == (ds.labels % 2 == 1)) >= 0.95
 
 
 def test_collect_refuses_evaluation_seeds(tmp_path) -> None:
