@@ -1,6 +1,8 @@
 from __future__ import annotations
 
+import json
 import os
+import shutil
 from pathlib import Path
 
 import pytest
@@ -16,3 +18,15 @@ def nut_scene():
     from hsim.scene import load
 
     return load(NUT_SCENE)
+
+
+@pytest.fixture(scope="module")
+def short_scene(tmp_path_factory) -> Path:
+    """The nut assembly scene with a 0.3 s time limit: each episode a timeout after a fraction of a second."""
+    folder = tmp_path_factory.mktemp("short_scene")
+    scene = folder / "nut_assembly.xml"
+    shutil.copyfile(NUT_SCENE, scene)
+    task = json.loads((REPO / "scenes" / "nut_assembly.task.json").read_text())
+    task["time_limit_s"] = 0.3
+    (folder / "nut_assembly.task.json").write_text(json.dumps(task))
+    return scene

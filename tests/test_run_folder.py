@@ -11,7 +11,6 @@ from __future__ import annotations
 import itertools
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -27,17 +26,6 @@ from hsim.loop.folder import LOCK_FILE
 from hsim.loop.runner import seed_stream
 
 from .conftest import NUT_SCENE, REPO
-
-
-@pytest.fixture(scope="module")
-def short_scene(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("short_scene")
-    scene = folder / "nut_assembly.xml"
-    shutil.copyfile(NUT_SCENE, scene)
-    task = json.loads((REPO / "scenes" / "nut_assembly.task.json").read_text())
-    task["time_limit_s"] = 0.3
-    (folder / "nut_assembly.task.json").write_text(json.dumps(task))
-    return scene
 
 
 def _run_argv(scene: Path, out: Path | None, *extra: str, episodes: int = 3) -> list[str]:

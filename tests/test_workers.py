@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -229,18 +228,6 @@ def test_a_worker_killed_mid_episode_has_its_episode_run_again(tmp_path) -> None
     assert f"the worker running seed {seed} died (killed by SIGKILL); running it again in a fresh worker" in stderr
     summary = json.loads((out / "summary.json").read_text())
     assert _check_listed(summary) == {0, 1, 2, 3} and summary["interrupted"] is False
-
-
-@pytest.fixture(scope="module")
-def short_scene(tmp_path_factory) -> Path:
-    """The nut assembly scene with a 0.3 s time limit: each episode a timeout after a fraction of a second."""
-    folder = tmp_path_factory.mktemp("short_scene")
-    scene = folder / "nut_assembly.xml"
-    shutil.copyfile(NUT_SCENE, scene)
-    task = json.loads((REPO / "scenes" / "nut_assembly.task.json").read_text())
-    task["time_limit_s"] = 0.3
-    (folder / "nut_assembly.task.json").write_text(json.dumps(task))
-    return scene
 
 
 @pytest.mark.slow
