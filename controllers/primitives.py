@@ -453,6 +453,9 @@ class MotionPrimitives:
               object_body_id: int | None = None, hook: StepHook | None = None) -> PrimitiveResult:
         """Put the held object's centre over the peg, lower it down the peg, release, retreat.
 
+        Above the peg the grip is checked again: an object that slipped out on the way raises
+        :class:`GraspFailed` (the hand still closed, ready for a fresh pick).
+
         Args:
             data: live simulation state.
             peg_top_world_m: (3,) perceived peg-top keypoint, world, m.
@@ -489,6 +492,11 @@ class MotionPrimitives:
             q_retreat = self._chain(p_retreat, R, q_release, res)
 
             self._move(data, q_above, r.closed_ctrl, hook, res)
+            # Still holding it? An object that slipped out on the way is picked again, not placed blind.
+            state = check_grasp(r, data, None, self.grasp_config)
+            if not state.grasped:
+                res.grasp_state = state
+                raise GraspFailed(f"object lost on the way to the place: {state.reason}")
             self._move(data, q_release, r.closed_ctrl, hook, res)
             self._hold(data, q_release, cfg.open_s, r.open_ctrl, hook, res)
             self._move(data, q_retreat, r.open_ctrl, hook, res)

@@ -140,6 +140,10 @@ class Tracker:
         dof = robot.arm_dof_adr
         self._ix = np.ix_(dof, dof)
         self._lim = np.maximum(np.abs(robot.arm_ctrl_min), np.abs(robot.arm_ctrl_max))
+        self.actuation: Callable[[np.ndarray], np.ndarray] | None = None
+        """The motors between command and joint (None: the commanded torques are applied): called with each
+        control step's commanded torques (n_arm,), returns the torques applied in it (clipped to the range
+        after). A fault model (:class:`hsim.faults.Actuation`) sets it for an episode."""
 
     # -- one control step --------------------------------------------------------------
     def _step(self, data: mujoco.MjData, q_des: np.ndarray, qd_des: np.ndarray, qdd_des: np.ndarray,
@@ -156,6 +160,8 @@ class Tracker:
         if ratio > 1.0:
             res.clipped_steps += 1
             tau = np.clip(tau, r.arm_ctrl_min, r.arm_ctrl_max)
+        if self.actuation is not None:
+            tau = np.clip(self.actuation(tau), r.arm_ctrl_min, r.arm_ctrl_max)
         data.ctrl[r.arm_actuator_ids] = tau
         data.ctrl[r.gripper_actuator_ids] = gripper_ctrl
         for _ in range(self.substeps):

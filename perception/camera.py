@@ -142,7 +142,8 @@ def ray_plane_point(pixels_uv: np.ndarray, plane_z_world_m: float, K: np.ndarray
     return origin + dirs_world * s[:, None]
 
 
-def sample_depth(depth_m: np.ndarray, pixels_uv: np.ndarray, edge_tolerance_m: float = 0.01) -> np.ndarray:
+def sample_depth(depth_m: np.ndarray, pixels_uv: np.ndarray, edge_tolerance_m: float = 0.01,
+                 hole_radius_px: int = 3) -> np.ndarray:
     """Depth at sub-pixel locations; NaN outside the image.
 
     Interpolates *inverse* depth bilinearly between the four surrounding pixel
@@ -151,9 +152,14 @@ def sample_depth(depth_m: np.ndarray, pixels_uv: np.ndarray, edge_tolerance_m: f
     ``edge_tolerance_m`` (an object edge), interpolation would invent a
     surface in between, so the nearest pixel's depth is used instead.
 
+    A pixel without a return (depth <= 0 or not finite: a sensor's hole) is never read as a depth: a
+    location with one among its four pixels takes the depth of the nearest valid pixel within
+    ``hole_radius_px``, and NaN when there is none.
+
     Args:
         depth_m: (H, W) depth image, metres (z in the camera frame).
         pixels_uv: (N, 2) pixel coordinates, u right, v down.
+        hole_radius_px: how far (Chebyshev, px) a location next to a hole looks for a valid pixel.
     Returns:
         (N,) depth in metres.
     """
@@ -174,11 +180,30 @@ def sample_depth(depth_m: np.ndarray, pixels_uv: np.ndarray, edge_tolerance_m: f
     d = np.asarray(depth_m, dtype=np.float64)
     d00, d01, d10, d11 = d[r0, c0], d[r0, c1], d[r1, c0], d[r1, c1]
     corners = np.stack([d00, d01, d10, d11])
-    inv = (1 - a) * (1 - b) / d00 + a * (1 - b) / d01 + (1 - a) * b / d10 + a * b / d11
-    smooth = (corners.max(axis=0) - corners.min(axis=0)) <= edge_tolerance_m
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = (1 - a) * (1 - b) / d00 + a * (1 - b) / d01 + (1 - a) * b / d10 + a * b / d11
+        smooth = (corners.max(axis=0) - corners.min(axis=0)) <= edge_tolerance_m
     nearest = d[np.rint(v).astype(np.int64), np.rint(u).astype(np.int64)]
-    out[inside] = np.where(smooth, 1.0 / inv, nearest)
+    got = np.where(smooth, 1.0 / inv, nearest)
+    holed = ~(np.isfinite(corners) & (corners > 0)).all(axis=0)
+    for i in np.flatnonzero(holed):
+        got[i] = _nearest_valid_depth(d, u[i], v[i], hole_radius_px)
+    out[inside] = got
     return out
+
+
+def _nearest_valid_depth(depth_m: np.ndarray, u: float, v: float, radius_px: int) -> float:
+    """The depth of the valid pixel (> 0, finite) nearest to (u, v) within ``radius_px``; NaN if none."""
+    h, w = depth_m.shape
+    c, r = int(np.rint(u)), int(np.rint(v))
+    r0, r1, c0, c1 = max(0, r - radius_px), min(h, r + radius_px + 1), max(0, c - radius_px), min(w, c + radius_px + 1)
+    win = depth_m[r0:r1, c0:c1]
+    ok = np.isfinite(win) & (win > 0)
+    if not ok.any():
+        return float("nan")
+    rr, cc = np.nonzero(ok)
+    k = int(np.argmin((rr + r0 - v) ** 2 + (cc + c0 - u) ** 2))
+    return float(win[rr[k], cc[k]])
 
 
 def zbuffer_to_depth_m(zbuffer: np.ndarray, near_m: float, far_m: float) -> np.ndarray:

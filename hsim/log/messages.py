@@ -72,6 +72,8 @@ class EventKind(str, Enum):
     GRASP = "grasp"
     LOOK_AGAIN = "look_again"
     EXPERT_PHASE = "expert_phase"
+    FRAME_DROPPED = "frame_dropped"
+    PUSH = "push"
 
 
 @dataclass(frozen=True)
@@ -89,6 +91,9 @@ class EventMessage:
         wall_s: wall time, seconds (primitive_end).
         confidence: the decision's confidence (look_again).
         phase: the expert's sub-task count so far (expert_phase; demonstrations' self-check).
+
+    A fault of ``hsim run --faults`` (:mod:`hsim.faults`) reports itself too: ``frame_dropped`` (a camera frame
+    that did not arrive) and ``push`` (its ``object`` and ``reason``, the impulse).
     """
 
     SCHEMA_NAME: ClassVar[str] = "hsim.Event"

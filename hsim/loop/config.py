@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from hsim.errors import InvalidConfig
+from hsim.faults import FAULTS, FaultSpec, fault_spec
 from hsim.policies.registry import POLICIES, policy_entry
 
 if TYPE_CHECKING:
@@ -75,6 +76,9 @@ class RunConfig:
             summary.json) and run only the missing or interrupted seeds; refused when the scene,
             perception, checkpoint, seeds or another setting differ from the recorded ones.
         overwrite: replace the episodes and summary.json another run left in --out.
+        faults: turn on these faults in the loop, each at its fixed level (see hsim.faults): camera (image
+            noise sigma 5/255, 10% of frames dropped), depth (2% holes), actuation (5% torque noise, one
+            control step of delay), push (one 0.5 N s push on a nut), friction (finger friction halved).
     """
 
     scene: Path = field(metadata={"positional": True})
@@ -102,9 +106,12 @@ class RunConfig:
     variants: Path | None = None
     resume: bool = False
     overwrite: bool = False
+    faults: tuple[str, ...] = field(default=(), metadata={"choices": tuple(FAULTS), "metavar": "FAULT"})
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scene", Path(self.scene))
+        object.__setattr__(self, "faults", tuple(dict.fromkeys(self.faults)))
+        fault_spec(self.faults)  # an unknown name fails here, naming the choices
         if self.resume and self.overwrite:
             raise InvalidConfig("resume and overwrite exclude each other: pick one")
         if self.out_dir is None:  # the default folder: every run overwrites it (unless resuming it)
@@ -134,6 +141,11 @@ class RunConfig:
             if not (math.isfinite(self.demo_frame_rate_hz) and self.demo_frame_rate_hz > 0):
                 raise InvalidConfig(f"demo_frame_rate_hz must be positive, got {self.demo_frame_rate_hz}")
             object.__setattr__(self, "image_rate_hz", float(self.demo_frame_rate_hz))
+
+    @property
+    def fault_spec(self) -> FaultSpec:
+        """The levels of the run's faults (all off by default)."""
+        return fault_spec(self.faults)
 
     def worker_count(self) -> tuple[int, str | None]:
         """(the workers this run starts, a line saying why when fewer than asked): min(workers, episodes, CPUs)."""

@@ -37,6 +37,7 @@ from controllers.gripper import opening_fraction
 from controllers.primitives import GraspRecord, MotionPrimitives, PrimitiveResult
 from hsim.actions import ActionContext, action
 from hsim.camera import perception_camera
+from hsim.faults import CAMERA_PERIOD_S, MAX_DROPPED_IN_A_ROW, EpisodeFaults, finger_geom_ids
 from hsim.failures import Failure, FailureKind, Outcome
 from hsim.log.messages import DecisionMessage, EventKind, EventMessage, LabelMessage
 from hsim.log.writer import quat_wxyz_from_matrix
@@ -56,6 +57,10 @@ from perception.policy import Decision, Observation, PerceptionPolicy
 
 class EpisodeTimeout(Exception):
     """The episode's simulated time limit passed (raised from the step hook)."""
+
+
+class FramesLost(Exception):
+    """The camera delivered no frame for too many tries in a row (the ``camera`` fault)."""
 
 
 def refresh_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -164,6 +169,10 @@ class Episode:
         self._joint_names = [*task.robot.arm_joints, *task.robot.gripper_joints]
         self._joint_qadr = np.array([scene.joint_qpos_adr(j) for j in self._joint_names])
         self._joint_vadr = np.array([scene.joint_dof_adr(j) for j in self._joint_names])
+        spec = config.fault_spec
+        self.faults = None if not spec.any else EpisodeFaults(
+            spec, seed, self.model, finger_geom_ids(self.model, task.robot.finger_bodies),
+            [(o.body, scene.body_id(o.body)) for o in task.objects])
 
     # -- logging -----------------------------------------------------------------
     def _poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -185,6 +194,10 @@ class Episode:
 
     def _hook(self, data: mujoco.MjData) -> bool:
         """Called after every control step: checks, logging, time limit."""
+        if self.faults is not None and self.faults.step(data) == "push":
+            push = self.faults.push
+            self.event(EventKind.PUSH, object=push.body,
+                       reason=f"{self.faults.spec.push_impulse_N_s} N s push over {push.duration_s} s")
         q = data.qpos[self.robot.arm_qpos_adr]
         if not np.all(np.isfinite(data.qpos)):
             self.stats.nan = True
@@ -214,9 +227,12 @@ class Episode:
                 placed_objects: tuple[str, ...] = ()) -> tuple[Observation, dict[str, float]]:
         """Render the perception frame; the robot's own grasp record rides along (see Observation)."""
         t0 = time.perf_counter()
+        self._wait_for_frame()
         refresh_kinematics(self.model, self.data)
         rgb = self.renderer.rgb(self.data)
         depth = self.renderer.depth_m(self.data)
+        if self.faults is not None:
+            rgb, depth = self.faults.rgb(rgb), self.faults.depth_m(depth)
         t1 = time.perf_counter()
         seg = self.renderer.segmentation_body(self.data) if need_segmentation else None
         opening = opening_fraction(self.data.qpos[self.robot.gripper_qpos_adr], self.robot.open_ctrl)
@@ -224,6 +240,20 @@ class Episode:
                           held_object=held_object, placed_objects=placed_objects, camera=self.camera,
                           gripper_opening=opening)
         return obs, {"render": t1 - t0}
+
+    def _wait_for_frame(self) -> None:
+        """Until the camera's frame arrives (always, but under the ``camera`` fault): a frame that does not
+        is asked for again one camera period later, the arm holding still meanwhile."""
+        if self.faults is None:
+            return
+        dropped = 0
+        while not self.faults.frame_arrives():
+            dropped += 1
+            self.event(EventKind.FRAME_DROPPED, reason=f"no frame ({dropped} in a row)")
+            if dropped >= MAX_DROPPED_IN_A_ROW:
+                raise FramesLost(f"perception: the camera delivered no frame {dropped} times in a row")
+            g = self.data.ctrl[self.robot.gripper_actuator_ids].copy()
+            self.primitives.tracker.hold(self.data, self.robot.arm_q(self.data), CAMERA_PERIOD_S, g, self._hook)
 
     def _log_decision(self, obs: Observation, decision: Decision, targets: Any) -> None:
         if self.logger is None:
@@ -416,10 +446,17 @@ def run_episode(config: RunConfig, seed: int, resources: Resources | None = None
                 rates=LogRates(image_rate_hz=config.image_rate_hz, state_rate_hz=config.state_rate_hz)))
             ep.logger.log_calibration(0.0, ep.camera.name, ep.camera.K, ep.camera.width_px, ep.camera.height_px,
                                       ep.camera.T_world_cam)
+        if ep.faults is not None:  # the episode's changes to the shared model and controllers, undone after
+            stack.enter_context(ep.faults.applied())
+            tracker = resources.primitives.tracker
+            tracker.actuation = ep.faults.actuation(ep.data.ctrl[ep.robot.arm_actuator_ids])
+            stack.callback(setattr, tracker, "actuation", None)
         try:
             failure = ep.run(policy)
         except EpisodeTimeout as exc:
             failure = None if ep.judge() else Failure(FailureKind.TIMEOUT, str(exc))
+        except FramesLost as exc:
+            failure = None if ep.judge() else Failure(FailureKind.UNSURE_PERCEPTION, str(exc))
         if ep.stats.nan:
             failure = Failure(FailureKind.SIMULATION_NAN, "simulation produced NaN")
         stats = ep.stats.as_dict()

@@ -42,7 +42,7 @@ EPISODE_GLOB = "episode_*.mcap"
 # What a resumed run must share with the recorded one: every setting that can change an episode's outcome.
 RESUME_KEYS = ("scene", "perception", "checkpoint", "calibration", "seed", "episodes", "gate_by_grasp",
                "rigid_pairs", "follow_task_order", "randomize", "variant", "variants", "max_grasp_failures",
-               "max_looks", "min_confidence", "demo_frame_rate_hz", "log")
+               "max_looks", "min_confidence", "demo_frame_rate_hz", "log", "faults")
 
 
 def _path_text(p: Path | None) -> str | None:
@@ -54,7 +54,7 @@ def recorded_config(config: RunConfig) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key in RESUME_KEYS:
         value = getattr(config, key)
-        out[key] = _path_text(value) if isinstance(value, Path) else value
+        out[key] = _path_text(value) if isinstance(value, Path) else list(value) if isinstance(value, tuple) else value
     return out
 
 
