@@ -248,3 +248,31 @@ def test_cli_resume_refusals_are_one_line(tmp_path) -> None:
     proc = _cli("--demos", str(tmp_path), "--out", str(out), "--resume")
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and "not a torch checkpoint" in lines[0], proc.stderr
+
+
+def test_hsim_train_stopped_by_sigterm_says_so_and_keeps_its_state(tmp_path, fake_demos, monkeypatch, capsys) -> None:
+    """SIGTERM (a scheduler's stop) ends a training as Ctrl-C does: one line naming it, the state kept, exit 130."""
+    import os
+    import signal
+
+    import perception.train_state as state_mod
+    from hsim.cli import main
+
+    real_save = state_mod.save_train_state
+
+    def save_then_term(path, state):
+        real_save(path, state)
+        if state.step == 10:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(state_mod, "save_train_state", save_then_term)
+    out = tmp_path / "m.pt"
+    before = signal.getsignal(signal.SIGTERM)
+    code = main(["train", str(NUT_SCENE), "--demos", str(fake_demos), "--out", str(out), "--view", "camera",
+                 "--channels", "rgb", "--width", "0.125", "--steps", "20", "--eval-every", "5", "--batch-size", "4",
+                 "--lr", "3e-3", "--max-shift-px", "2", "--no-gripper-input", "--threads", "1", "--json"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 130
+    assert len(err) == 1 and "state of step 10 of 20 is kept" in err[0] and "(SIGTERM)" in err[0], err
+    assert (tmp_path / "m.train-state.pt").exists() and not out.exists()
+    assert signal.getsignal(signal.SIGTERM) == before  # the handlers are put back

@@ -42,11 +42,17 @@ def run(args: argparse.Namespace) -> int:
         config = config_from_args(TaskTrainConfig, args, progress=not args.json)
     except ValueError as exc:
         raise InvalidConfig(str(exc)) from None
+    from hsim.signals import restore_handlers, stop_on_signals
+
+    previous = stop_on_signals()  # SIGTERM stops a training as Ctrl-C does: its state kept, one line saying so
     try:
         report = train_from_demos(request, config, progress=not args.json)
     except TrainInterrupted as exc:
-        sys.stderr.write(f"hsim train: {exc}\n")
+        reason = getattr(exc.__cause__ or exc.__context__, "reason", None)
+        sys.stderr.write(f"hsim train: {exc}" + (f" ({reason})" if reason else "") + "\n")
         return 130
+    finally:
+        restore_handlers(previous)
     if args.json:
         sys.stdout.write(json.dumps(report, indent=2, default=float) + "\n")
     else:
