@@ -101,6 +101,15 @@ class WorkerFailed(HsimError):
     """A run's worker process ended while starting, before it could run an episode (more often than it has workers)."""
 
 
+class RayNotInstalled(HsimError):
+    """``--ray`` was asked for and Ray (the optional ``ray`` extra) is not installed."""
+
+
+class RayClusterError(HsimError):
+    """The Ray instance could not be started or the cluster asked for could not be joined, or it has no room for
+    one worker."""
+
+
 class SignalInterrupt(KeyboardInterrupt):
     """A signal stopped the process: SIGINT (Ctrl-C), SIGTERM, or the death of the process that started it.
 

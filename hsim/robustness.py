@@ -22,6 +22,7 @@ import shutil
 import xml.etree.ElementTree as ET
 import zlib
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ import numpy as np
 from hsim.errors import InvalidConfig
 from hsim.outputs import check_output_folder
 from hsim.evaluation import format_rate, summary_rate
+from hsim.loop.ray_cluster import RayConfig
 from hsim.policies.registry import POLICIES
 
 DEFAULT_VARIANT = "default"
@@ -52,6 +54,7 @@ class RobustnessRequest:
         out_dir: output folder: one run folder per variant and perception, robustness.json, .md and .png.
         workers: parallel worker processes per run.
         oracle: run the oracle on every variant too.
+        ray: run each variant's episodes on Ray actors (``--ray [ADDRESS]``, :mod:`hsim.loop.ray_pool`).
     """
 
     scene: Path = field(metadata={"positional": True})
@@ -64,6 +67,7 @@ class RobustnessRequest:
     out_dir: Path = field(default=Path("runs/robustness"), metadata={"flag": "--out"})
     workers: int | None = None
     oracle: bool = True
+    ray: RayConfig | None = None
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
@@ -143,42 +147,47 @@ def run_robustness(req: RobustnessRequest, progress: bool = True,
     if unknown:
         raise InvalidConfig(f"{req.variants_path} has no variant {unknown[0]!r} (known: {', '.join(raw)})")
     out = check_output_folder(req.out_dir, what="robustness folder")  # before any work
-    rows = []
-    for name in names:
-        spec = {} if name == DEFAULT_VARIANT else dict(raw[name])
-        run_scene, calibration, variants_file = scene_path, None, None
-        if "camera" in spec:
-            from hsim.calibrate import calibrate_scene
+    with ExitStack() as stack:
+        if req.ray is not None:  # one Ray instance (or one join of the cluster) for every variant's runs
+            from hsim.loop.ray_cluster import ray_session
 
-            run_scene, moved_m, turned_deg = moved_camera_scene(scene_path, spec.pop("camera"), name, out / name)
-            calibration = out / name / "calibration.yaml"
-            report = calibrate_scene(run_scene, out_path=calibration, progress=progress)
-            camera_change = {"moved_mm": 1000 * moved_m, "turned_deg": turned_deg,
-                             "calibration_error_mm": report["position_err_mm"],
-                             "calibration_error_deg": report["rotation_err_deg"], "rms_px": report["rms_px"]}
+            stack.enter_context(ray_session(req.ray, num_cpus=req.workers or min(2, req.episodes)))
+        rows = []
+        for name in names:
+            spec = {} if name == DEFAULT_VARIANT else dict(raw[name])
+            run_scene, calibration, variants_file = scene_path, None, None
+            if "camera" in spec:
+                from hsim.calibrate import calibrate_scene
+
+                run_scene, moved_m, turned_deg = moved_camera_scene(scene_path, spec.pop("camera"), name, out / name)
+                calibration = out / name / "calibration.yaml"
+                report = calibrate_scene(run_scene, out_path=calibration, progress=progress)
+                camera_change = {"moved_mm": 1000 * moved_m, "turned_deg": turned_deg,
+                                 "calibration_error_mm": report["position_err_mm"],
+                                 "calibration_error_deg": report["rotation_err_deg"], "rms_px": report["rms_px"]}
+                if on_line:
+                    on_line(f"{name}: camera moved {1000 * moved_m:.1f} mm and turned {turned_deg:.2f} deg; recalibrated "
+                            f"with hsim calibrate (RMS {report['rms_px']:.3f} px, {report['position_err_mm']:.2f} mm / "
+                            f"{report['rotation_err_deg']:.3f} deg from the moved camera)")
+            if spec:
+                variants_file = out / name / "variant.json"
+                variants_file.parent.mkdir(parents=True, exist_ok=True)
+                variants_file.write_text(json.dumps({"variants": {name: spec}}, indent=2))
+            row: dict[str, Any] = {"variant": name}
+            if "camera" in (raw.get(name) or {}):
+                row["camera"] = camera_change
+            for perception in [req.perception] + (["oracle"] if req.oracle else []):
+                config = RunConfig(scene=run_scene, perception=perception,
+                                   checkpoint=checkpoint if perception != "oracle" else None, episodes=req.episodes,
+                                   seed=req.seed, out_dir=out / name / perception,
+                                   workers=req.workers or min(2, req.episodes), log=False, calibration=calibration,
+                                   variant=name if variants_file else None, variants=variants_file,
+                                   overwrite=True, ray=req.ray)  # the study's own folders: a new study replaces the last
+                summary = run_episodes(config, progress=progress)
+                row[perception] = {**summary_rate(summary), "failures_by_kind": summary["failures_by_kind"]}
+            rows.append(row)
             if on_line:
-                on_line(f"{name}: camera moved {1000 * moved_m:.1f} mm and turned {turned_deg:.2f} deg; recalibrated "
-                        f"with hsim calibrate (RMS {report['rms_px']:.3f} px, {report['position_err_mm']:.2f} mm / "
-                        f"{report['rotation_err_deg']:.3f} deg from the moved camera)")
-        if spec:
-            variants_file = out / name / "variant.json"
-            variants_file.parent.mkdir(parents=True, exist_ok=True)
-            variants_file.write_text(json.dumps({"variants": {name: spec}}, indent=2))
-        row: dict[str, Any] = {"variant": name}
-        if "camera" in (raw.get(name) or {}):
-            row["camera"] = camera_change
-        for perception in [req.perception] + (["oracle"] if req.oracle else []):
-            config = RunConfig(scene=run_scene, perception=perception,
-                               checkpoint=checkpoint if perception != "oracle" else None, episodes=req.episodes,
-                               seed=req.seed, out_dir=out / name / perception,
-                               workers=req.workers or min(2, req.episodes), log=False, calibration=calibration,
-                               variant=name if variants_file else None, variants=variants_file,
-                               overwrite=True)  # the study's own folders: a new study replaces the last
-            summary = run_episodes(config, progress=progress)
-            row[perception] = {**summary_rate(summary), "failures_by_kind": summary["failures_by_kind"]}
-        rows.append(row)
-        if on_line:
-            on_line(format_row(row, req.perception))
+                on_line(format_row(row, req.perception))
     result = {"scene": str(scene_path), "checkpoint": None if checkpoint is None else str(checkpoint),
               "perception": req.perception, "episodes": req.episodes, "seeds": [req.seed, req.seed + req.episodes - 1],
               "variants_file": str(req.variants_path), "rows": rows}

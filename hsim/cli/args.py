@@ -12,6 +12,8 @@ metadata refines a flag where the command line wants something else:
 - ``{"flag": "--log-inline", "const": False}``: a switch that sets the field to ``const``;
 - ``{"positional": True}``: a positional argument (e.g. the scene);
 - ``{"choices": (...)}``: the allowed values;
+- ``{"optional_value": True}``: ``--flag [VALUE]``, the field's default when VALUE is left out (the
+  default shown, e.g. None for "off", comes from ``overrides``);
 - ``{"metavar": "..."}``.
 
 Fields of other types (nested configs, fixed-size tuples) are not flags: they
@@ -84,6 +86,9 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, overrides: 
             kw.pop("metavar")
             parser.add_argument(_flag(f), action="store_const", const=f.metadata["const"], default=default,
                                 help=help_text, **kw)
+            continue
+        if f.metadata.get("optional_value"):  # --flag [VALUE]: the field's default when VALUE is left out
+            parser.add_argument(_flag(f), nargs="?", const=f.default, default=default, type=tp, help=help_text, **kw)
             continue
         if f.metadata.get("positional"):
             kw["metavar"] = f.metadata.get("metavar") or f.name.upper()

@@ -8,6 +8,7 @@ import sys
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
 from hsim.demos.collect import CollectConfig
+from hsim.loop.ray_cluster import add_ray_arguments, ray_config_from_args
 
 HELP = "record oracle demonstrations (MCAP) for training SEA Net"
 
@@ -20,6 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "frame (keypoint world poses, visibility, gripper command). `hsim train` labels them itself.",
     )
     add_config_arguments(p, CollectConfig)
+    add_ray_arguments(p)
     add_json_flag(p)
     p.set_defaults(func=run)
 
@@ -31,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     from hsim.loop.stopped import stopped_by_disk_full
     from hsim.outputs import is_disk_full
 
-    config = config_from_args(CollectConfig, args)
+    config = config_from_args(CollectConfig, args, ray=ray_config_from_args(args))
     try:
         summary = collect_demos(config, progress=not args.json,
                                 on_episode=None if args.json else (lambda e: print(format_episode_line(e),

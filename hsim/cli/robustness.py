@@ -8,6 +8,7 @@ import json
 import sys
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
+from hsim.loop.ray_cluster import add_ray_arguments, ray_config_from_args
 from hsim.robustness import RobustnessRequest
 
 HELP = "run a checkpoint, not retrained, over named scene changes (light, surfaces, camera, clutter, layout)"
@@ -23,6 +24,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "calibration file.",
     )
     add_config_arguments(p, RobustnessRequest)
+    add_ray_arguments(p)
     add_json_flag(p)
     p.set_defaults(func=run)
 
@@ -30,7 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from hsim.robustness import format_table, run_robustness
 
-    req = config_from_args(RobustnessRequest, args)
+    req = config_from_args(RobustnessRequest, args, ray=ray_config_from_args(args))
     result = run_robustness(req, progress=not args.json, on_line=None if args.json else (lambda s: print(s, flush=True)))
     if args.json:
         sys.stdout.write(json.dumps(result, indent=2) + "\n")

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
 from hsim.loop.config import RunConfig
+from hsim.loop.ray_cluster import add_ray_arguments, ray_config_from_args
 
 HELP = "run closed-loop episodes and report task success"
 
@@ -26,6 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "there is space.",
     )
     add_config_arguments(p, RunConfig)
+    add_ray_arguments(p)
     add_json_flag(p)
     p.set_defaults(func=run)
 
@@ -36,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from hsim.loop.stopped import stopped_by_disk_full
     from hsim.outputs import is_disk_full
 
-    config = config_from_args(RunConfig, args)
+    config = config_from_args(RunConfig, args, ray=ray_config_from_args(args))
     try:
         summary = run_episodes(config, progress=not args.json,
                                on_episode=None if args.json else (lambda ep: print(format_episode_line(ep),

@@ -18,6 +18,7 @@ from typing import Any, Callable
 
 from hsim.errors import InvalidConfig
 from hsim.loop import RunConfig, run_episodes
+from hsim.loop.ray_cluster import RayConfig
 
 EVAL_SEED_START = 10000
 DEFAULT_DEMOS_DIR = Path("runs/demos")
@@ -40,6 +41,7 @@ class CollectConfig:
             hsim train draws more appearances when it re-renders the frames).
         resume: finish the collection recorded in --out (its missing or interrupted seeds only).
         overwrite: replace the episodes and summary.json another run left in --out.
+        ray: record them on Ray actors (``--ray [ADDRESS]``, :mod:`hsim.loop.ray_pool`).
     """
 
     scene: Path = field(metadata={"positional": True})
@@ -51,6 +53,7 @@ class CollectConfig:
     randomize: bool = True
     resume: bool = False
     overwrite: bool = False
+    ray: RayConfig | None = None
 
     def __post_init__(self) -> None:
         if self.out_dir is None:  # the default folder: every collection overwrites it (unless resuming it)
@@ -72,7 +75,8 @@ class CollectConfig:
         workers = self.workers or max(1, min(os.cpu_count() or 1, self.episodes))
         return RunConfig(scene=self.scene, perception="oracle", episodes=self.episodes, seed=self.seed,
                          out_dir=self.out_dir, workers=workers, log=True, demo_frame_rate_hz=self.frame_rate_hz,
-                         randomize=self.randomize, resume=self.resume, overwrite=self.overwrite)
+                         randomize=self.randomize, resume=self.resume, overwrite=self.overwrite,
+                         ray=self.ray)
 
 
 def collect_demos(config: CollectConfig, progress: bool = True,

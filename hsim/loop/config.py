@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from hsim.errors import InvalidConfig
+from hsim.loop.ray_cluster import RayConfig
 from hsim.policies.registry import POLICIES, policy_entry
 
 if TYPE_CHECKING:
@@ -75,6 +76,7 @@ class RunConfig:
             summary.json) and run only the missing or interrupted seeds; refused when the scene,
             perception, checkpoint, seeds or another setting differ from the recorded ones.
         overwrite: replace the episodes and summary.json another run left in --out.
+        ray: run the workers as Ray actors (:mod:`hsim.loop.ray_pool`; ``--ray [ADDRESS]``), None: local processes.
     """
 
     scene: Path = field(metadata={"positional": True})
@@ -102,6 +104,7 @@ class RunConfig:
     variants: Path | None = None
     resume: bool = False
     overwrite: bool = False
+    ray: RayConfig | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scene", Path(self.scene))
@@ -124,6 +127,8 @@ class RunConfig:
                 raise InvalidConfig(f"{name} must be a positive number, got {getattr(self, name)!r}")
         if self.log_process and self.workers > 1:
             raise InvalidConfig("log_process needs workers == 1 (pool workers log in-process)")
+        if self.log_process and self.ray is not None:
+            raise InvalidConfig("log_process needs local workers (Ray workers log in-process)")
         if self.log_process and (self.randomize or self.variant):
             raise InvalidConfig("log_process needs an unrandomised scene (randomised episodes log in-process)")
         if self.variants is not None:

@@ -105,8 +105,10 @@ def run_episodes(config: RunConfig, progress: bool = True,
     The run holds its folder for its whole life (:func:`hsim.loop.folder.claim_run_folder`: a lock, the
     refusal of another run's files, ``resume``). Workers are clamped to min(workers, episodes, CPUs),
     with a line to ``on_note`` saying so. Seeds are made one at a time, so the number of episodes is
-    unbounded. With several workers the episodes run on a :class:`hsim.loop.workers.WorkerPool` (a
-    worker that dies has its episode run again once, then recorded as ``worker_died``).
+    unbounded. With several workers the episodes run on a :class:`hsim.loop.workers.WorkerPool`, and with
+    ``config.ray`` on a :class:`hsim.loop.ray_pool.RayPool` (Ray actors; the CPUs of a joined cluster
+    bound the workers, not this machine's); either way a worker that dies has its episode run again
+    once, then recorded as ``worker_died``.
 
     An interrupt (Ctrl-C, SIGTERM; from the moment the folder is claimed, start-up included) stops the
     run: finished episodes stay in summary.json (marked ``interrupted``, with ``interrupted_by`` the
@@ -114,6 +116,8 @@ def run_episodes(config: RunConfig, progress: bool = True,
     closes its MCAP file as interrupted with the signal's name. Raises :class:`RunInterrupted`.
     """
     workers, note = config.worker_count()
+    if config.ray is not None and not config.ray.starts_local:  # the cluster's CPUs count, not this machine's
+        workers, note = min(config.workers, config.episodes), None
     if note and on_note:
         on_note(note)
     if workers != config.workers:
@@ -157,12 +161,12 @@ def _run(config: RunConfig, folder: RunFolder, entries: list[dict[str, Any]], pr
             on_episode(entry)
 
     try:
-        if config.workers == 1:
+        if config.workers == 1 and config.ray is None:
             with Resources(config, scene, policy) as resources:
                 for seed in seeds:
                     finished(run_episode(config, seed, resources))
             return
-        pool = WorkerPool(config, config.workers, on_note=on_note)
+        pool = _pool(config, on_note)
         try:
             for entry in pool.run(seeds):
                 finished(entry)
@@ -174,6 +178,15 @@ def _run(config: RunConfig, folder: RunFolder, entries: list[dict[str, Any]], pr
             pool.close()
     finally:
         bar.close()
+
+
+def _pool(config: RunConfig, on_note: Callable[[str], None] | None) -> WorkerPool:
+    """The run's workers: local processes, or Ray actors with ``config.ray`` (the same interface)."""
+    if config.ray is None:
+        return WorkerPool(config, config.workers, on_note=on_note)
+    from hsim.loop.ray_pool import RayPool
+
+    return RayPool(config, config.workers, on_note=on_note)  # type: ignore[return-value]
 
 
 class RunInterrupted(KeyboardInterrupt):

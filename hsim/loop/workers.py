@@ -46,6 +46,7 @@ from collections.abc import Callable, Iterator
 from contextlib import suppress
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
+from pathlib import Path
 from typing import Any
 
 from hsim.errors import HsimError, WorkerFailed
@@ -64,7 +65,8 @@ STOP_TIMEOUT_S = 30.0
 # -- the worker ---------------------------------------------------------------------------
 
 
-def _crash_for_test(seed: int, attempt: int) -> None:
+def crash_for_test(seed: int, attempt: int) -> None:
+    """The test hook (see the module's docstring): ``os._exit(1)`` if ``CRASH_ENV`` asks it of this try."""
     for item in os.environ.get(CRASH_ENV, "").split(","):
         s, _, n = item.strip().partition(":")
         with suppress(ValueError):
@@ -95,7 +97,7 @@ def _work(config: RunConfig, conn: Connection) -> None:
         conn.send(("ready",))
         while (task := conn.recv()) is not None:
             seed, attempt = task
-            _crash_for_test(seed, attempt)
+            crash_for_test(seed, attempt)
             entry = run_episode(config, seed, resources)
             conn.send(("done", seed, entry))
             seed = None
@@ -125,6 +127,27 @@ def _serve(config: RunConfig, conn: Connection, parent_pid: int) -> None:
                 break
             except KeyboardInterrupt:  # (the stop arrived on the way out: e.g. SIGTERM just after a None)
                 continue
+
+
+def worker_died_entry(seed: int, exits: list[str], wall_s: float, mcap: Path | None) -> dict[str, Any]:
+    """The summary.json entry of an episode whose worker died on each of its :data:`MAX_TRIES` tries.
+
+    Args:
+        exits: how each try's worker ended, e.g. ``"killed by SIGKILL"``.
+        wall_s: the tries' wall time together.
+        mcap: what reached the run folder of its file, if anything (``hsim inspect`` reports it truncated).
+    """
+    return {
+        "seed": seed,
+        "success": False,
+        "wall_s": round(wall_s, 3),
+        "sim_s": 0.0,
+        "mcap": None if mcap is None else str(mcap),
+        "failure": f"the worker process running the episode died on each of its {MAX_TRIES} tries "
+                   f"({', '.join(exits)})",
+        "failure_kind": FailureKind.WORKER_DIED.value,
+        "stats": EpisodeStats().as_dict(),
+    }
 
 
 # -- the parent -----------------------------------------------------------------------------
@@ -299,17 +322,7 @@ class WorkerPool:
 
     def _worker_died_entry(self, seed: int, tries: _Tries) -> dict[str, Any]:
         mcap = self._config.out_dir / f"episode_{seed}.mcap"
-        return {
-            "seed": seed,
-            "success": False,
-            "wall_s": round(tries.wall_s, 3),
-            "sim_s": 0.0,
-            "mcap": str(mcap) if self._config.log and mcap.exists() else None,
-            "failure": f"the worker process running the episode died on each of its {MAX_TRIES} tries "
-                       f"({', '.join(tries.exits)})",
-            "failure_kind": FailureKind.WORKER_DIED.value,
-            "stats": EpisodeStats().as_dict(),
-        }
+        return worker_died_entry(seed, tries.exits, tries.wall_s, mcap if self._config.log and mcap.exists() else None)
 
     # -- stopping -----------------------------------------------------------------
     def stop(self, signum: int = signal.SIGTERM, timeout_s: float = STOP_TIMEOUT_S) -> list[dict[str, Any]]:
@@ -358,4 +371,4 @@ class WorkerPool:
         self.close()
 
 
-__all__ = ["CRASH_ENV", "MAX_TRIES", "WorkerPool"]
+__all__ = ["CRASH_ENV", "MAX_TRIES", "WorkerPool", "crash_for_test", "worker_died_entry"]
