@@ -30,10 +30,14 @@ import json
 import math
 import platform
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+#: A map that runs cells wherever it likes: ``cell_map(run_cell, calls, **kwargs)`` yields each result as it finishes.
+CellMap = Callable[..., Iterator[dict]]
 
 DATASETS = ("dual-target", "sequential", "simplified-sequential")
 MODELS = ("sea_net", "transporter", "regression", "yolo")
@@ -422,7 +426,7 @@ def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wa
 
 def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None = None,
               progress: bool = True, cache_dir: Path = CACHE_DIR, command: str | None = None,
-              train: bool = True, variant: str | None = None) -> dict:
+              train: bool = True, variant: str | None = None, cell_map: CellMap | None = None) -> dict:
     """Run (or resume) a study and write its markdown report and plots.
 
     Args:
@@ -435,6 +439,11 @@ def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None
         train: False = only rewrite the report from the cells already cached.
         variant: train the cells of one of VARIANTS instead of the preset's; the
             report (the preset's) shows them as an ablation.
+        cell_map: runs the cells: ``cell_map(run_cell, calls, progress=False)`` yields
+            ``run_cell(*call, progress=False)`` for every call, in any order (e.g. on a
+            cluster: ``hsim.loop.ray_tasks.ray_map``); None: one after another here.
+            A cell's figures do not depend on where it runs (the preset fixes the
+            torch threads).
 
     Returns:
         {"dataset", "preset", "report" (path str), "cells": [cell dicts], "wall_s"}.
@@ -468,8 +477,11 @@ def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None
         if progress:
             from tqdm import tqdm
             bar = tqdm(total=len(todo), desc=f"{dataset} cells", dynamic_ncols=True)
-        for m, s in todo:
-            r = run_cell(dataset, m, s, p_run, train, test, progress)
+        calls = [(dataset, m, s, p_run, train, test) for m, s in todo]
+        cells = (run_cell(*c, progress=progress) for c in calls) if cell_map is None else \
+            cell_map(run_cell, calls, progress=False)
+        for r in cells:  # (in the order they finish)
+            m, s = r["model"], r["stage"]
             f = cell_file(m, s, p_run)
             tmp = f.with_suffix(".tmp")
             tmp.write_text(json.dumps(r))

@@ -5,11 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
 from hsim.errors import StudyError
+from hsim.loop.ray_cluster import RayConfig, add_ray_arguments, ray_config_from_args
 
 HELP = "train and test SEA Net and its baselines on the thesis's synthetic studies"
 DATASETS = ("dual-target", "sequential", "simplified-sequential")
@@ -29,6 +31,8 @@ class StudyRequest:
             300-step schedule; the preset's report shows it beside the preset's cells.
         report_only: train nothing: rewrite the report from the cells already cached.
         progress: progress bars.
+        ray: train and test the cells as Ray tasks, one CPU each (``--ray [ADDRESS]``; a local instance gets
+            every CPU of this machine); the figures are those of a local run.
     """
 
     dataset: str = field(metadata={"positional": True, "choices": DATASETS})
@@ -38,6 +42,7 @@ class StudyRequest:
     variant: str | None = field(default=None, metadata={"choices": ("one-hot",)})
     report_only: bool = False
     progress: bool = True
+    ray: RayConfig | None = None
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -45,20 +50,29 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Train and test every model on the thesis's protocol and write its tables "
                                    "(markdown, beside the thesis's numbers) and box plots.")
     add_config_arguments(p, StudyRequest)
+    add_ray_arguments(p)
     add_json_flag(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    req = config_from_args(StudyRequest, args)
+    req = config_from_args(StudyRequest, args, ray=ray_config_from_args(args))
     try:
         from perception.study import run_study
     except ImportError as exc:
         raise StudyError(f"the study needs torch and opencv ({exc}); install the package's dependencies") from exc
     command = "python -m hsim study " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else None
     try:
-        result = run_study(req.dataset, req.preset, req.out, models=None if req.models is None else list(req.models),
-                           progress=req.progress, command=command, train=not req.report_only, variant=req.variant)
+        with ExitStack() as stack:
+            cell_map = None
+            if req.ray is not None:
+                from hsim.loop.config import available_cpus
+                from hsim.loop.ray_tasks import ray_map
+
+                cell_map = stack.enter_context(ray_map(req.ray, num_cpus=available_cpus()))
+            result = run_study(req.dataset, req.preset, req.out,
+                               models=None if req.models is None else list(req.models), progress=req.progress,
+                               command=command, train=not req.report_only, variant=req.variant, cell_map=cell_map)
     except ValueError as exc:
         raise StudyError(str(exc)) from exc
     if args.json:
