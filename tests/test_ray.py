@@ -219,6 +219,27 @@ def test_ctrl_c_keeps_finished_episodes_marks_the_others_and_leaves_no_process(t
     assert not _still_alive(procs, within_s=10.0)
 
 
+def _group(pgid: int) -> list[int]:
+    """The live processes of process group ``pgid``."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = d.joinpath("stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if fields[0] != "Z" and int(fields[2]) == pgid:
+                out.append(int(d.name))
+    return out
+
+
+def _end_group(pgid: int, sig: int) -> None:
+    try:
+        os.killpg(pgid, sig)
+    except ProcessLookupError:
+        pass
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -232,11 +253,12 @@ def test_a_second_node_with_its_own_temporary_folder_delivers_every_file(tmp_pat
     node_tmp.mkdir()
     head_tmp = Path(tempfile.mkdtemp(prefix="hsim-rt-", dir="/tmp"))  # short: Ray's socket paths live under it
     address = f"127.0.0.1:{port}"
+    env = _env(RAY_AUTH_MODE="token")  # Ray 2.60's token auth (~/.ray/auth_token), which a joining node also needs
     ray_bin = str(Path(sys.executable).with_name("ray"))
     nodes = [subprocess.Popen([ray_bin, "start", "--head", "--block", "--num-cpus", "0", "--port", str(port),
                                "--include-dashboard", "false", "--temp-dir", str(head_tmp),
                                "--disable-usage-stats"],
-                              env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               start_new_session=True)]
     seen: set[str] = set()
     stop = threading.Event()
@@ -250,13 +272,13 @@ def test_a_second_node_with_its_own_temporary_folder_delivers_every_file(tmp_pat
         time.sleep(3.0)
         nodes.append(subprocess.Popen([ray_bin, "start", "--block", "--address", address, "--num-cpus", "2",
                                        "--disable-usage-stats"],
-                                      env=_env(TMPDIR=str(node_tmp)), stdout=subprocess.DEVNULL,
+                                      env={**env, "TMPDIR": str(node_tmp)}, stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL, start_new_session=True))
         deadline = time.time() + 60
         while time.time() < deadline:
             probe = subprocess.run([sys.executable, "-c", f"import ray; ray.init(address='{address}', "
                                     "logging_level='ERROR'); print(int(ray.cluster_resources().get('CPU', 0)))"],
-                                   env=_env(), capture_output=True, text=True, timeout=60)
+                                   env=env, capture_output=True, text=True, timeout=60)
             if probe.stdout.strip().endswith("2"):
                 break
             time.sleep(1.0)
@@ -265,7 +287,7 @@ def test_a_second_node_with_its_own_temporary_folder_delivers_every_file(tmp_pat
         watcher = threading.Thread(target=watch, daemon=True)
         watcher.start()
         out = tmp_path / "run"
-        proc = _start(out, scene=short_scene, episodes=4, ray_arg=("--ray", address))
+        proc = _start(out, scene=short_scene, episodes=4, ray_arg=("--ray", address), env=env)
         _stdout, stderr = proc.communicate(timeout=300)
         stop.set()
         watcher.join()
@@ -280,14 +302,13 @@ def test_a_second_node_with_its_own_temporary_folder_delivers_every_file(tmp_pat
         assert not list(node_tmp.glob("hsim-ray-*/*"))  # the actors removed their folders' files
     finally:
         stop.set()
-        for n in reversed(nodes):  # only the processes this test started
-            try:
-                os.killpg(n.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-        for n in nodes:
-            try:
-                n.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                os.killpg(n.pid, signal.SIGKILL)
+        for n in reversed(nodes):  # only the process groups this test started (ray start --block leads one each)
+            _end_group(n.pid, signal.SIGTERM)
+        deadline = time.time() + 10
+        while time.time() < deadline and any(_group(n.pid) for n in nodes):
+            time.sleep(0.2)
+        for n in nodes:  # (ray start --block can hang on SIGTERM)
+            _end_group(n.pid, signal.SIGKILL)
+            n.wait(timeout=30)
+        assert not any(_group(n.pid) for n in nodes)
         shutil.rmtree(head_tmp, ignore_errors=True)
