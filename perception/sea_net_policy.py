@@ -25,6 +25,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from perception.device import resolve_device
 from perception.policy import DONE, Decision, Observation
 from perception.rigid_keypoints import RigidPair, best_rigid_pair, peak_candidates
 from perception.sea_net import SeaNet, argmax_uv
@@ -71,12 +72,14 @@ class PolicyConfig:
             whose world distance is the body's within this (heightmap views); None: each
             channel's own peak, always.
         rigid_candidates: peaks per channel considered for a rigid pair.
+        device: where the network runs (auto, cpu, cuda; :func:`perception.device.resolve_device`).
     """
 
     min_keypoint_mass: float = 0.05
     num_threads: int = 2
     rigid_tolerance_m: float | None = 0.015
     rigid_candidates: int = 4
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_keypoint_mass <= 1.0:
@@ -110,7 +113,8 @@ class SeaNetPolicy:
                  checkpoint_path: str | None = None, view: ViewSpec | None = None,
                  keypoint_plane_z_m: np.ndarray | None = None, rigid_pairs: tuple[RigidPair, ...] = ()) -> None:
         # channels-last lets oneDNN run the convolutions about 1.5x faster on this CPU (benchmarks/seanet_latency.py)
-        self.model = model.eval().to(memory_format=torch.channels_last)
+        self.device = resolve_device(config.device)
+        self.model = model.eval().to(self.device, memory_format=torch.channels_last)
         self.subtask_names = list(subtask_names)
         self.subtask_keypoints = [list(k) for k in subtask_keypoints]
         self.image_hw = tuple(image_hw)
@@ -130,8 +134,9 @@ class SeaNetPolicy:
         if self.model.config.gripper_input:
             if observation.gripper_opening is None:
                 raise ValueError("this SEA Net reads the gripper's opening, and the observation has none")
-            grip = torch.tensor([observation.gripper_opening], dtype=torch.float32)
-        logits, class_logits = self.model(inp.tensor, grip)
+            grip = torch.tensor([observation.gripper_opening], dtype=torch.float32, device=self.device)
+        logits, class_logits = self.model(inp.tensor.to(self.device), grip)
+        logits, class_logits = logits.cpu(), class_logits.cpu()
         n_cls = len(self.subtask_names) + 1
         probs = F.softmax(class_logits[0, :n_cls].float(), -1).numpy()
         uv, mass = argmax_uv(logits, self.model.config.subpixel_radius)

@@ -236,8 +236,9 @@ def _paired_test(model, p: StudyPreset) -> dict:
             "picks_pentagon_rate": float((obj == 0).mean())}
 
 
-def run_cell(dataset: str, model_name: str, stage: int, p: StudyPreset, train, test, progress: bool = True) -> dict:
-    """Train one model on one stage's training subset and test it; returns a JSON-able dict."""
+def run_cell(dataset: str, model_name: str, stage: int, p: StudyPreset, train, test, progress: bool = True,
+             device: str = "cpu") -> dict:
+    """Train one model on one stage's training subset and test it (on ``device``); returns a JSON-able dict."""
     import torch
     from perception.training import TrainConfig, evaluate, train_model
     subset = train if stage == 0 else _stage_subset(train, STAGE_FRACTIONS[stage - 1])
@@ -246,7 +247,8 @@ def run_cell(dataset: str, model_name: str, stage: int, p: StudyPreset, train, t
     min_steps, max_steps = _train_steps(dataset, model_name, p)
     cfg = TrainConfig(epochs=p.epochs, min_steps=min_steps, max_steps=max_steps, batch_size=p.batch_size,
                       lr=p.lr, cosine=p.cosine, input_hw=p.input_hw, shift_px=p.shift_px,
-                      num_threads=p.num_threads, channels_last=p.channels_last, seed=stage, progress=progress)
+                      num_threads=p.num_threads, channels_last=p.channels_last, seed=stage, progress=progress,
+                      device=device)
     res = train_model(model, subset, cfg)
     t0 = time.perf_counter()
     metrics, pred = evaluate(model, test, p.input_hw)
@@ -426,7 +428,8 @@ def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wa
 
 def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None = None,
               progress: bool = True, cache_dir: Path = CACHE_DIR, command: str | None = None,
-              train: bool = True, variant: str | None = None, cell_map: CellMap | None = None) -> dict:
+              train: bool = True, variant: str | None = None, cell_map: CellMap | None = None,
+              device: str = "cpu") -> dict:
     """Run (or resume) a study and write its markdown report and plots.
 
     Args:
@@ -444,6 +447,7 @@ def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None
             cluster: ``hsim.loop.ray_tasks.ray_map``); None: one after another here.
             A cell's figures do not depend on where it runs (the preset fixes the
             torch threads).
+        device: where the cells train and test (auto, cpu, cuda).
 
     Returns:
         {"dataset", "preset", "report" (path str), "cells": [cell dicts], "wall_s"}.
@@ -478,8 +482,8 @@ def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None
             from tqdm import tqdm
             bar = tqdm(total=len(todo), desc=f"{dataset} cells", dynamic_ncols=True)
         calls = [(dataset, m, s, p_run, train, test) for m, s in todo]
-        cells = (run_cell(*c, progress=progress) for c in calls) if cell_map is None else \
-            cell_map(run_cell, calls, progress=False)
+        cells = (run_cell(*c, progress=progress, device=device) for c in calls) if cell_map is None else \
+            cell_map(run_cell, calls, progress=False, device=device)
         for r in cells:  # (in the order they finish)
             m, s = r["model"], r["stage"]
             f = cell_file(m, s, p_run)

@@ -33,6 +33,7 @@ from perception.keypoint_data import KeypointDataset
 from perception.metrics import SIGMA_LENIENT_PX, SIGMA_STRICT_PX, keypoint_similarity
 from perception.sea_net import Batch, SeaNet, SeaNetConfig, argmax_uv
 from perception.train_state import TrainState
+from perception.device import model_device, resolve_device
 from perception.training import _to_tensor
 from perception.views import ViewSpec
 
@@ -73,6 +74,7 @@ class TaskTrainConfig:
         model: "sea_net", or "transporter" for the closed-loop baseline (role
             channels, no class head; the class settings are then unused).
         num_threads: torch threads.
+        device: where to train: auto (CUDA when present), cpu or cuda; the weights are kept on the CPU.
         seed: initialisation, batch order and augmentation.
         progress: tqdm bars.
     """
@@ -96,6 +98,7 @@ class TaskTrainConfig:
     gripper_input: bool = field(default=True, metadata={"flag": "--no-gripper-input"})
     model: str = field(default="sea_net", metadata={"choices": TASK_MODELS})
     num_threads: int | None = field(default=None, metadata={"flag": "--threads"})
+    device: str = field(default="auto", metadata={"choices": ("auto", "cpu", "cuda")})
     seed: int = 0
     progress: bool = field(default=True, metadata={"cli": False})
 
@@ -176,7 +179,10 @@ def predict_frames(model: SeaNet, images_rgb: np.ndarray, num_classes: int, batc
     for b in range(0, len(images_rgb), batch_size):
         grip = None if gripper_opening is None else torch.from_numpy(
             np.asarray(gripper_opening[b:b + batch_size], np.float32))
-        logits, class_logits = model(_to_tensor(images_rgb[b:b + batch_size], False), grip)
+        dev = model_device(model)
+        logits, class_logits = model(_to_tensor(images_rgb[b:b + batch_size], False).to(dev),
+                                     None if grip is None else grip.to(dev))
+        logits, class_logits = logits.cpu(), class_logits.cpu()
         uv, mass = argmax_uv(logits, model.config.subpixel_radius)
         probs.append(F.softmax(class_logits[:, :num_classes].float(), -1).numpy())
         uvs.append(uv.numpy())
@@ -228,7 +234,8 @@ def predict_roles(model: torch.nn.Module, images_rgb: np.ndarray, batch_size: in
     model.eval()
     uvs, masses = [], []
     for b in range(0, len(images_rgb), batch_size):
-        uv, mass = argmax_uv(model(_to_tensor(images_rgb[b:b + batch_size], False)), model.config.subpixel_radius)
+        logits = model(_to_tensor(images_rgb[b:b + batch_size], False).to(model_device(model))).cpu()
+        uv, mass = argmax_uv(logits, model.config.subpixel_radius)
         uvs.append(uv.numpy())
         masses.append(mass.numpy())
     return np.concatenate(uvs), np.concatenate(masses)
@@ -458,7 +465,8 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
         torch.set_num_threads(config.num_threads)
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    model = build_task_model(k, config)
+    device = resolve_device(config.device)
+    model = build_task_model(k, config).to(device)
     if headless:
         opt = torch.optim.Adam(model.parameters(), lr=config.lr)
         frames = np.flatnonzero(role_targets(train.labels, train.keypoints_uv, train.visible, subtask_keypoints,
@@ -509,15 +517,16 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
                 images, kps, vis = augment_batch(images, kps, vis, rng, view, config.max_shift_px,
                                                  config.max_rotation_deg)
             model.train()
-            x = _to_tensor(images, False)
+            x = _to_tensor(images, False).to(device)
             if headless:
                 role_uv, role_vis = role_targets(train.labels[idx], kps, vis, subtask_keypoints, subtask_roles,
                                                  model.config.channels)
-                loss = model.role_loss(x, torch.from_numpy(role_uv), torch.from_numpy(role_vis))
+                loss = model.role_loss(x, torch.from_numpy(role_uv).to(device), torch.from_numpy(role_vis).to(device))
             else:
-                grip = torch.from_numpy(train.gripper_opening[idx].astype(np.float32)) if uses_gripper else None
-                batch = Batch(x, torch.from_numpy(kps.astype(np.float32)), torch.from_numpy(train.labels[idx]),
-                              torch.from_numpy(vis), grip)
+                grip = (torch.from_numpy(train.gripper_opening[idx].astype(np.float32)).to(device) if uses_gripper
+                        else None)
+                batch = Batch(x, torch.from_numpy(kps.astype(np.float32)).to(device),
+                              torch.from_numpy(train.labels[idx]).to(device), torch.from_numpy(vis).to(device), grip)
                 loss, _parts = model.loss(batch)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -563,6 +572,6 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
             bar.close()
     if best_state is not None:
         model.load_state_dict(best_state)
-    model.eval()
+    model.eval().cpu()
     result.wall_s = wall_before + time.perf_counter() - t0
     return result

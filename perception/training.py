@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 import torch
 
+from perception.device import model_device, resolve_device
 from perception.keypoint_data import KeypointDataset, KeypointDatasetLike
 from perception.metrics import PickMetrics, pick_metrics
 from perception.sea_net import Batch, PickPrediction
@@ -61,6 +62,8 @@ class TrainConfig:
         channels_last: use the channels-last memory format.
         compile: torch.compile the model (slow to start; off by default).
         seed: torch / numpy seed for initialisation and batch order.
+        device: where to train (:func:`perception.device.resolve_device`: auto, cpu, cuda); the model stays
+            there (:func:`predict_dataset` runs it where it is).
         progress: tqdm progress bars.
         recalibrate_bn: after training, recompute BatchNorm running statistics
             with the final weights (:func:`recalibrate_batchnorm`); no effect on
@@ -81,6 +84,7 @@ class TrainConfig:
     seed: int = 0
     progress: bool = True
     recalibrate_bn: bool = True
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
         if self.epochs < 0:
@@ -196,6 +200,8 @@ def train_model(model: torch.nn.Module, train_set: KeypointDataset | KeypointDat
     if config.max_steps:
         steps = min(steps, config.max_steps)
     epochs = math.ceil(steps / per_epoch) if steps else 0
+    device = resolve_device(config.device)
+    model.to(device)
     if config.channels_last:
         model.to(memory_format=torch.channels_last)
     step_fn = torch.compile(model.loss) if config.compile else model.loss
@@ -221,8 +227,8 @@ def train_model(model: torch.nn.Module, train_set: KeypointDataset | KeypointDat
             im, kp = images[idx], kps[idx]
             if config.shift_px:
                 im, kp = _shift(im, kp, rng, config.shift_px)
-            batch = Batch(_to_tensor(im, config.channels_last), torch.from_numpy(kp),
-                          torch.from_numpy(data.labels[idx]), torch.from_numpy(data.visible[idx]))
+            batch = Batch(_to_tensor(im, config.channels_last).to(device), torch.from_numpy(kp).to(device),
+                          torch.from_numpy(data.labels[idx]).to(device), torch.from_numpy(data.visible[idx]).to(device))
             loss, logs = step_fn(batch)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -272,7 +278,7 @@ def recalibrate_batchnorm(model: torch.nn.Module, images_u8: np.ndarray, batch_s
     for b in range(0, len(images_u8), batch_size):
         chunk = images_u8[b:b + batch_size]
         if len(chunk) > 1:  # a batch of one has no batch statistics
-            model(_to_tensor(chunk, channels_last))
+            model(_to_tensor(chunk, channels_last).to(model_device(model)))
     for m, momentum in zip(norms, momenta):
         m.momentum = momentum
     model.eval()
@@ -295,9 +301,9 @@ def predict_dataset(model: torch.nn.Module, data: KeypointDataset | KeypointData
     model.eval()
     outs: list[PickPrediction] = []
     for b in range(0, len(data), batch_size):
-        x = _to_tensor(images[b:b + batch_size], channels_last)
-        outs.append(model.predict(x, torch.from_numpy(data.labels[b:b + batch_size])))
-    cat = lambda name: torch.cat([getattr(o, name) for o in outs])  # noqa: E731
+        x = _to_tensor(images[b:b + batch_size], channels_last).to(model_device(model))
+        outs.append(model.predict(x, torch.from_numpy(data.labels[b:b + batch_size]).to(x.device)))
+    cat = lambda name: torch.cat([getattr(o, name).cpu() for o in outs])  # noqa: E731
     pred = PickPrediction(cat("pick_uv"), cat("chosen"), cat("confidence"), cat("class_probs"), cat("channel_uv"))
     su, sv = _scale(in_hw, src_hw)
     return pred.rescaled(su, sv)

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from perception.device import resolve_device
 from perception.policy import DONE, Decision, Observation
 from perception.sea_net import argmax_uv
 from perception.sea_net_policy import PolicyConfig, ViewedInput
@@ -75,7 +76,8 @@ class TransporterPolicy:
             if len(st.roles) != len(st.keypoints) or max(st.roles, default=-1) >= model.config.channels:
                 raise ValueError(f"sub-task {st.name} needs roles {st.roles} for its {len(st.keypoints)} keypoints "
                                  f"but the network has {model.config.channels} channels")
-        self.model = model.eval().to(memory_format=torch.channels_last)  # faster convolutions, as SEA Net's policy
+        self.device = resolve_device(config.device)
+        self.model = model.eval().to(self.device, memory_format=torch.channels_last)  # faster convolutions, as SEA Net's policy
         self.steps = list(steps)
         self.next_step = next_step
         self.num_keypoints = int(num_keypoints)
@@ -96,7 +98,7 @@ class TransporterPolicy:
         if c is None:
             return Decision(subtask=None, subtask_name=DONE, keypoints_uv=uv_all, keypoint_confidence=mass_all,
                             confidence=1.0)
-        logits = self.model(inp.tensor)
+        logits = self.model(inp.tensor.to(self.device)).cpu()
         uv, mass = argmax_uv(logits, self.model.config.subpixel_radius)
         uv, mass = uv[0].numpy().astype(np.float64), mass[0].numpy().astype(np.float64)
         step = self.steps[c]

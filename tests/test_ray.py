@@ -173,8 +173,7 @@ def test_sigkill_of_a_worker_after_its_first_episode_loses_no_seed(tmp_path) -> 
     os.kill(victim, signal.SIGKILL)
     _stdout, stderr = proc.communicate(timeout=400)
     assert proc.returncode == 0 and "Traceback" not in stderr, stderr[-3000:]
-    assert f"the worker running seed {seed} died (killed by SIGKILL); running it again in a fresh worker" in stderr \
-        or f"the worker running seed {seed} died (the actor died); running it again in a fresh worker" in stderr
+    assert f"the worker running seed {seed} died (the Ray actor died); running it again in a fresh worker" in stderr
     summary = json.loads((out / "summary.json").read_text())
     assert [e["seed"] for e in summary["episodes_list"]] == list(range(10))  # each exactly once
     assert _check_listed(summary) == set(range(10)) and summary["interrupted"] is False

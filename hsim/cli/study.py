@@ -31,6 +31,8 @@ class StudyRequest:
             300-step schedule; the preset's report shows it beside the preset's cells.
         report_only: train nothing: rewrite the report from the cells already cached.
         progress: progress bars.
+        device: where the cells train and test: auto (CUDA when present), cpu or cuda; with --ray a cell
+            gets a GPU only from --ray-gpus-per-worker.
         ray: train and test the cells as Ray tasks, one CPU each (``--ray [ADDRESS]``; a local instance gets
             every CPU of this machine); the figures are those of a local run.
     """
@@ -42,6 +44,7 @@ class StudyRequest:
     variant: str | None = field(default=None, metadata={"choices": ("one-hot",)})
     report_only: bool = False
     progress: bool = True
+    device: str = field(default="auto", metadata={"choices": ("auto", "cpu", "cuda")})
     ray: RayConfig | None = None
 
 
@@ -72,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
                 cell_map = stack.enter_context(ray_map(req.ray, num_cpus=available_cpus()))
             result = run_study(req.dataset, req.preset, req.out,
                                models=None if req.models is None else list(req.models), progress=req.progress,
-                               command=command, train=not req.report_only, variant=req.variant, cell_map=cell_map)
+                               command=command, train=not req.report_only, variant=req.variant, cell_map=cell_map,
+                               device=req.device if req.ray is None or req.ray.gpus_per_worker else "cpu")
     except ValueError as exc:
         raise StudyError(str(exc)) from exc
     if args.json:

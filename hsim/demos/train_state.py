@@ -37,7 +37,7 @@ STATE_SUFFIX = ".train-state.pt"
 #: TrainRequest fields that shape the training images (the rest say where things are).
 RECIPE_FIELDS = ("max_demos", "frame_stride", "appearances", "val_fraction", "turn_objects", "window_s")
 #: TaskTrainConfig fields that change no result.
-NOT_RECIPE = ("progress", "num_threads")
+NOT_RECIPE = ("progress", "num_threads", "device")
 
 #: What each fingerprint part is, as a refusal names it.
 PARTS = {

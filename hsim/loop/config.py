@@ -76,6 +76,8 @@ class RunConfig:
             summary.json) and run only the missing or interrupted seeds; refused when the scene,
             perception, checkpoint, seeds or another setting differ from the recorded ones.
         overwrite: replace the episodes and summary.json another run left in --out.
+        device: where a learned perception's network runs: cpu (the default: the outcomes of the golden
+            file), auto (CUDA when present) or cuda; Ray workers without --ray-gpus-per-worker use the CPU.
         ray: run the workers as Ray actors (:mod:`hsim.loop.ray_pool`; ``--ray [ADDRESS]``), None: local processes.
     """
 
@@ -104,6 +106,7 @@ class RunConfig:
     variants: Path | None = None
     resume: bool = False
     overwrite: bool = False
+    device: str = field(default="cpu", metadata={"choices": ("auto", "cpu", "cuda")})
     ray: RayConfig | None = None
 
     def __post_init__(self) -> None:

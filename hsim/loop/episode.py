@@ -95,7 +95,7 @@ class Resources:
         # one torch thread per worker process: several workers must not oversubscribe the cores
         threads = max(1, (os.cpu_count() or 1) // config.workers)
         self.policy = policy or load_policy(config.perception, config.checkpoint, t, num_threads=threads,
-                                            rigid_pairs=config.rigid_pairs)
+                                            rigid_pairs=config.rigid_pairs, device=config.device)
         self.renderer = CameraRenderer(self.scene.model, t.camera.name, t.camera.width, t.camera.height)
         data = mujoco.MjData(self.scene.model)
         self.scene.reset(data, 0)

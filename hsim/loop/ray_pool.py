@@ -107,6 +107,7 @@ class EpisodeActor:
         self._busy: int | None = None  # the thread id of the episode under way
         self._resources = None
         self._config = config
+        self._gpus = gpus
         root = Path(tempfile.gettempdir())
         _remove_stale_folders(root)
         self._tmp = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-", dir=root))
@@ -129,7 +130,7 @@ class EpisodeActor:
                                            overwrite=False)
         scene = self._config.load_scene()
         policy = load_policy(config.perception, config.checkpoint, scene.task, num_threads=ACTOR_THREADS,
-                             rigid_pairs=config.rigid_pairs)
+                             rigid_pairs=config.rigid_pairs, device=config.device if self._gpus else "cpu")
         self._resources = Resources(self._config, scene, policy)
         return {"pid": os.getpid(), "host": socket.gethostname(), "boot_s": time.perf_counter() - t0,
                 "folder": str(self._tmp)}
@@ -204,11 +205,8 @@ class _Tries:
 
 
 def _describe_death(exc: BaseException) -> str:
-    text = str(exc)
-    for cause in ("SIGKILL", "OOM", "node"):
-        if cause in text:
-            return {"SIGKILL": "killed by SIGKILL", "OOM": "out of memory", "node": "its node died"}[cause]
-    return "the actor died"
+    """How an actor ended, as far as the driver can tell (Ray does not pass on a remote process's exit signal)."""
+    return "its node died" if isinstance(exc, getattr(ray.exceptions, "NodeDiedError", ())) else "the Ray actor died"
 
 
 class RayPool:

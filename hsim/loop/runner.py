@@ -145,7 +145,8 @@ def _run(config: RunConfig, folder: RunFolder, entries: list[dict[str, Any]], pr
 
     scene = config.load_scene()  # fail fast on a bad scene, variant or checkpoint, before any worker starts
     policy = load_policy(config.perception, config.checkpoint, scene.task,
-                         num_threads=max(1, available_cpus() // config.workers), rigid_pairs=config.rigid_pairs)
+                         num_threads=max(1, available_cpus() // config.workers), rigid_pairs=config.rigid_pairs,
+                         device=config.device if config.ray is None else "cpu")
     if folder.kept and on_note:
         on_note(f"resuming {config.out_dir}: {len(folder.kept)} of {config.episodes} episodes already finished")
     seeds = seed_stream(config, skip=folder.done_seeds)

@@ -176,7 +176,7 @@ class LoadedPolicy:
 
 
 def load_policy(name: str, checkpoint: Path | None, task: Task, num_threads: int | None = None,
-                rigid_pairs: bool = True) -> LoadedPolicy:
+                rigid_pairs: bool = True, device: str = "cpu") -> LoadedPolicy:
     """Resolve and load a perception for ``task``.
 
     Args:
@@ -185,18 +185,26 @@ def load_policy(name: str, checkpoint: Path | None, task: Task, num_threads: int
         num_threads: torch threads for inference (default: up to 2).
         rigid_pairs: read a rigid body's two keypoints as a pair (see
             :class:`perception.sea_net_policy.PolicyConfig`); False: each channel's own peak.
+        device: where a learned policy's network runs (auto, cpu, cuda).
     Raises:
         InvalidConfig: unknown name. CheckpointError: missing, unreadable, of another kind or for
         another task.
     """
     entry = policy_entry(name)
     path = checkpoint_for(name, checkpoint, task)
+    if entry.build_learned is not None and path is not None:
+        from perception.device import resolve_device
+
+        try:
+            resolve_device(device)
+        except ValueError as exc:
+            raise InvalidConfig(str(exc)) from None
     if entry.build_learned is None or path is None:
         return LoadedPolicy(entry, None)
     model, meta = load_for_task(path, task, entry.model_kind, PERCEPTION_OF_KIND)
     from perception.sea_net_policy import PolicyConfig
 
-    settings = PolicyConfig(num_threads=num_threads or min(2, os.cpu_count() or 1))
+    settings = PolicyConfig(num_threads=num_threads or min(2, os.cpu_count() or 1), device=device)
     if not rigid_pairs:
         settings = replace(settings, rigid_tolerance_m=None)
     return LoadedPolicy(entry, path, entry.build_learned(model, meta, path, task, settings))
