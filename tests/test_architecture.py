@@ -219,6 +219,7 @@ def test_flags_are_derived_from_the_config() -> None:
 
     from hsim.cli import run as run_verb
     from hsim.cli.args import config_from_args
+    from hsim.loop.ray_cluster import RayConfig
 
     parser = argparse.ArgumentParser()
     run_verb.add_parser(parser.add_subparsers())
@@ -228,4 +229,5 @@ def test_flags_are_derived_from_the_config() -> None:
     c = config_from_args(RunConfig, args)
     assert (c.episodes, c.gate_by_grasp, c.log_process, c.out_dir) == (3, False, False, Path("x"))
     cli_fields = {f.name for f in dataclasses.fields(RunConfig) if f.metadata.get("cli", True)}
+    cli_fields |= {f.name for f in dataclasses.fields(RayConfig)}  # RunConfig.ray's own flags (--ray ...)
     assert cli_fields == {k.removeprefix("cfg_") for k in vars(args) if k.startswith("cfg_")}

@@ -107,7 +107,7 @@ class RunConfig:
     resume: bool = False
     overwrite: bool = False
     device: str = field(default="cpu", metadata={"choices": ("auto", "cpu", "cuda")})
-    ray: RayConfig | None = None
+    ray: RayConfig | None = field(default=None, metadata={"cli": False})  # its flags: RayConfig's
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scene", Path(self.scene))
