@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 from hsim.errors import InvalidConfig
 from hsim.faults import FAULTS, FaultSpec, fault_spec
+from hsim.loop.ray_cluster import RayConfig
 from hsim.policies.registry import POLICIES, policy_entry
 
 if TYPE_CHECKING:
@@ -78,7 +79,11 @@ class RunConfig:
         overwrite: replace the episodes and summary.json another run left in --out.
         faults: turn on these faults in the loop, each at its fixed level (see hsim.faults): camera (image
             noise sigma 5/255, 10% of frames dropped), depth (2% holes), actuation (5% torque noise, one
-            control step of delay), push (one 0.5 N s push on a nut), friction (finger friction halved).
+            control step of delay), push (one 0.5 N s push on a nut), nudge (the same at 0.03 N s),
+            friction (finger friction halved).
+        device: where a learned perception's network runs: cpu (the default: the outcomes of the golden
+            file), auto (CUDA when present) or cuda; Ray workers without --ray-gpus-per-worker use the CPU.
+        ray: run the workers as Ray actors (:mod:`hsim.loop.ray_pool`; ``--ray [ADDRESS]``), None: local processes.
     """
 
     scene: Path = field(metadata={"positional": True})
@@ -107,6 +112,8 @@ class RunConfig:
     resume: bool = False
     overwrite: bool = False
     faults: tuple[str, ...] = field(default=(), metadata={"choices": tuple(FAULTS), "metavar": "FAULT"})
+    device: str = field(default="cpu", metadata={"choices": ("auto", "cpu", "cuda")})
+    ray: RayConfig | None = field(default=None, metadata={"cli": False})  # its flags: RayConfig's
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scene", Path(self.scene))
@@ -131,6 +138,8 @@ class RunConfig:
                 raise InvalidConfig(f"{name} must be a positive number, got {getattr(self, name)!r}")
         if self.log_process and self.workers > 1:
             raise InvalidConfig("log_process needs workers == 1 (pool workers log in-process)")
+        if self.log_process and self.ray is not None:
+            raise InvalidConfig("log_process needs local workers (Ray workers log in-process)")
         if self.log_process and (self.randomize or self.variant):
             raise InvalidConfig("log_process needs an unrandomised scene (randomised episodes log in-process)")
         if self.variants is not None:
