@@ -27,6 +27,7 @@ import os
 import time
 from collections.abc import Callable
 from contextlib import ExitStack
+from dataclasses import dataclass, field
 from typing import Any
 
 import mujoco
@@ -56,6 +57,36 @@ from perception.policy import Decision, Observation, PerceptionPolicy
 
 class EpisodeTimeout(Exception):
     """The episode's simulated time limit passed (raised from the step hook)."""
+
+
+@dataclass
+class LoopState:
+    """The loop's own record between decisions.
+
+    Attributes:
+        grasps: object -> how its last good grasp holds it (the robot's own record, never the simulator's).
+        placed: objects whose action left them placed.
+        retries: retryable failures (missed grasps) so far.
+        looks: consecutive looks without an actionable decision.
+    """
+
+    grasps: dict[str, GraspRecord] = field(default_factory=dict)
+    placed: list[str] = field(default_factory=list)
+    retries: int = 0
+    looks: int = 0
+
+    @property
+    def holding(self) -> str | None:
+        """The object the robot holds by its own record, or None."""
+        return next(iter(self.grasps), None)
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """What one decision did to the episode: ``ended`` it (with ``failure``, None: the policy said done) or not."""
+
+    ended: bool
+    failure: Failure | None = None
 
 
 def refresh_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -158,6 +189,7 @@ class Episode:
         self._gripper_closed = False
         self._last_gripper_change_t = 0.0
         self._expert_phase = 0
+        self.loop_state = LoopState()
         task = self.task
         self._pose_bodies = [(b, scene.body_id(b)) for b in [o.body for o in task.objects] + list(task.success.target_bodies)]
         self._grip_site = scene.site_id(task.robot.grip_site)
@@ -291,97 +323,126 @@ class Episode:
 
     # -- the loop ------------------------------------------------------------------
     def run(self, policy: PerceptionPolicy) -> Failure | None:
-        """Run the loop to the end; returns why it failed, or None on success."""
-        task, config = self.task, self.config
-        grasps: dict[str, GraspRecord] = {}  # the robot's own record: what its last good grasp holds
-        placed: list[str] = []  # objects whose action left them placed
-        retries = 0
-        looks = 0
-        failure: Failure | None = None
-        open_res = self.run_primitive(
-            "open_gripper",
-            lambda: self.primitives.move_to_joints(self.data, np.array(task.robot.init_qpos), self.robot.open_ctrl,
-                                                   hook=self._hook), None)
-        if not open_res.success:
-            return Failure(FailureKind.CONTROL_FAILED, str(open_res.failure))
+        """Run the loop to the end; returns why it failed, or None on success.
+
+        The loop is :meth:`begin`, then :meth:`look`, the policy's decision (:meth:`record_gates`)
+        and :meth:`act` until one ends the episode, then :meth:`finish`; ``hsim.gym`` runs the same
+        steps with a user's decisions.
+        """
+        failure = self.begin()
+        if failure is not None:
+            return failure
         need_seg = bool(getattr(policy, "needs_segmentation", False))
         while True:
-            holding = next(iter(grasps), None)
-            obs, latency = self.observe(need_seg, holding, tuple(placed))
+            obs, latency = self.look(need_seg)
             t0 = time.perf_counter()
-            decision = policy.decide(obs)
-            if config.gate_by_grasp:
-                decision = gate_decision(decision, task, obs.held_object)
-            if config.follow_task_order:
-                decision = order_decision(decision, task, obs.held_object, obs.placed_objects)
+            decision = self.record_gates(policy.decide(obs), obs)
             latency["infer"] = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            targets = back_project_keypoints(decision, task, self.camera, obs.depth_m)
-            latency["back_project"] = time.perf_counter() - t0
-            self.stats.decisions += 1
-            self._log_decision(obs, decision, targets)
-            self.last_check = check_decision(self.model, self.data, task, self.camera, decision)
-            self.stats.decision_checks.append(self.last_check)
-            if decision.done:
+            step = self.act(obs, decision, latency)
+            if step.ended:
+                failure = step.failure
                 break
-            if decision.confidence < config.min_confidence or not targets.all_valid:
-                looks += 1
-                why = ("low confidence" if decision.confidence < config.min_confidence
-                       else "no valid depth at " + ", ".join(n for n, v in zip(targets.names, targets.valid) if not v))
-                self.event(EventKind.LOOK_AGAIN, reason=why, confidence=float(decision.confidence))
-                if looks >= config.max_looks:
-                    failure = Failure(FailureKind.UNSURE_PERCEPTION,
-                                      f"perception: {why} for {looks} looks in a row ({decision.subtask_name})")
-                    break
-                self.park()
-                continue
-            looks = 0
-            st = task.subtasks[decision.subtask]
-            act = action(st.primitive)
-            state = record_states(task, holding)[st.object]
-            if not act.ready(state, holding):
-                failure = Failure(FailureKind.CLASS_WRONG, f"perception class wrong: {st.name} chosen while "
-                                                           f"{act.not_ready_reason(st.object, holding)}")
-                break
-            ctx = ActionContext(
-                data=self.data, primitives=self.primitives, hook=self._hook, task=task, subtask=st,
-                obj=task.object(st.object), object_body_id=self.scene.body_id(task.object(st.object).body),
-                targets=targets, grasp=grasps.get(st.object),
-                back_project=lambda names: back_project_keypoints(decision, task, self.camera, obs.depth_m, names),
-                run_primitive=self.run_primitive, event=self.event)
-            t_ik = time.perf_counter()
-            out = act.run(ctx)
-            res = out.result
-            latency["ik"] = res.ik[0].wall_s if res is not None and res.ik else time.perf_counter() - t_ik
-            self.stats.decision_latency_s.append(latency)
-            if act.requires is ObjectState.HELD:
-                grasps.pop(st.object, None)  # the action used the grasp up, whatever its result
-            if out.success:
-                if act.leaves is ObjectState.HELD:
-                    grasps[st.object] = out.grasp
-                elif act.leaves is ObjectState.PLACED:
-                    placed.append(st.object)
-                self._expert_boundary(self._last_gripper_change_t)
-                if act.park_after:
-                    park = self.park()
-                    if not park.success:
-                        failure = Failure(FailureKind.PARK_FAILED, f"park failed: {park.failure}")
-                        break
-                continue
-            if out.retry:
-                retries += 1
-                if retries > config.max_grasp_failures:
-                    failure = Failure(out.failure.kind, f"{out.failure.detail} ({retries} attempts)")
-                    break
-                self.park()
-                continue
-            failure = out.failure
-            break
+        return self.finish(failure)
+
+    def begin(self) -> Failure | None:
+        """Open the gripper at the parking posture; the failure if that fails (the episode is over)."""
+        self.loop_state = LoopState()
+        open_res = self.run_primitive(
+            "open_gripper",
+            lambda: self.primitives.move_to_joints(self.data, np.array(self.task.robot.init_qpos),
+                                                   self.robot.open_ctrl, hook=self._hook), None)
+        if not open_res.success:
+            return Failure(FailureKind.CONTROL_FAILED, str(open_res.failure))
+        return None
+
+    def look(self, need_segmentation: bool) -> tuple[Observation, dict[str, float]]:
+        """The next decision's frame, with the robot's own record (what it holds, what it placed)."""
+        st = self.loop_state
+        return self.observe(need_segmentation, st.holding, tuple(st.placed))
+
+    def record_gates(self, decision: Decision, obs: Observation) -> Decision:
+        """The policy's decision as the robot's own record lets it stand (``gate_by_grasp``, ``follow_task_order``)."""
+        if self.config.gate_by_grasp:
+            decision = gate_decision(decision, self.task, obs.held_object)
+        if self.config.follow_task_order:
+            decision = order_decision(decision, self.task, obs.held_object, obs.placed_objects)
+        return decision
+
+    def act(self, obs: Observation, decision: Decision, latency: dict[str, float]) -> StepOutcome:
+        """Back-project one decision and run its sub-task's action (or look again); whether that ended the episode.
+
+        Raises:
+            EpisodeTimeout: the task's time limit passed during the action.
+        """
+        task, config, st = self.task, self.config, self.loop_state
+        grasps, placed = st.grasps, st.placed
+        holding = obs.held_object
+        t0 = time.perf_counter()
+        targets = back_project_keypoints(decision, task, self.camera, obs.depth_m)
+        latency["back_project"] = time.perf_counter() - t0
+        self.stats.decisions += 1
+        self._log_decision(obs, decision, targets)
+        self.last_check = check_decision(self.model, self.data, task, self.camera, decision)
+        self.stats.decision_checks.append(self.last_check)
+        if decision.done:
+            return StepOutcome(ended=True)
+        if decision.confidence < config.min_confidence or not targets.all_valid:
+            st.looks += 1
+            why = ("low confidence" if decision.confidence < config.min_confidence
+                   else "no valid depth at " + ", ".join(n for n, v in zip(targets.names, targets.valid) if not v))
+            self.event(EventKind.LOOK_AGAIN, reason=why, confidence=float(decision.confidence))
+            if st.looks >= config.max_looks:
+                return StepOutcome(True, Failure(FailureKind.UNSURE_PERCEPTION,
+                                                 f"perception: {why} for {st.looks} looks in a row "
+                                                 f"({decision.subtask_name})"))
+            self.park()
+            return StepOutcome(ended=False)
+        st.looks = 0
+        sub = task.subtasks[decision.subtask]
+        act = action(sub.primitive)
+        state = record_states(task, holding)[sub.object]
+        if not act.ready(state, holding):
+            return StepOutcome(True, Failure(FailureKind.CLASS_WRONG, f"perception class wrong: {sub.name} chosen "
+                                                                     f"while {act.not_ready_reason(sub.object, holding)}"))
+        ctx = ActionContext(
+            data=self.data, primitives=self.primitives, hook=self._hook, task=task, subtask=sub,
+            obj=task.object(sub.object), object_body_id=self.scene.body_id(task.object(sub.object).body),
+            targets=targets, grasp=grasps.get(sub.object),
+            back_project=lambda names: back_project_keypoints(decision, task, self.camera, obs.depth_m, names),
+            run_primitive=self.run_primitive, event=self.event)
+        t_ik = time.perf_counter()
+        out = act.run(ctx)
+        res = out.result
+        latency["ik"] = res.ik[0].wall_s if res is not None and res.ik else time.perf_counter() - t_ik
+        self.stats.decision_latency_s.append(latency)
+        if act.requires is ObjectState.HELD:
+            grasps.pop(sub.object, None)  # the action used the grasp up, whatever its result
+        if out.success:
+            if act.leaves is ObjectState.HELD:
+                grasps[sub.object] = out.grasp
+            elif act.leaves is ObjectState.PLACED:
+                placed.append(sub.object)
+            self._expert_boundary(self._last_gripper_change_t)
+            if act.park_after:
+                park = self.park()
+                if not park.success:
+                    return StepOutcome(True, Failure(FailureKind.PARK_FAILED, f"park failed: {park.failure}"))
+            return StepOutcome(ended=False)
+        if out.retry:
+            st.retries += 1
+            if st.retries > config.max_grasp_failures:
+                return StepOutcome(True, Failure(out.failure.kind, f"{out.failure.detail} ({st.retries} attempts)"))
+            self.park()
+            return StepOutcome(ended=False)
+        return StepOutcome(True, out.failure)
+
+    def finish(self, failure: Failure | None) -> Failure | None:
+        """The episode's verdict once the loop ended (with ``failure``, or None when the policy said done)."""
         if self.judge():
             return None
         if failure is None:
-            failure = unmet_at_end(self.model, self.data, task)
-        return diagnose(failure, self.last_check, task)
+            failure = unmet_at_end(self.model, self.data, self.task)
+        return diagnose(failure, self.last_check, self.task)
 
     # -- judging -------------------------------------------------------------------
     def judge(self) -> bool:
