@@ -368,6 +368,9 @@ class ProcessEpisodeLogger:
     def log_label(self, t_s: float, label: LabelMessage) -> None:
         self._call("log_label", t_s, label)
 
+    def log_scene(self, t_s: float, drawings: Sequence[Any]) -> None:
+        self._call("log_scene", t_s, tuple(drawings))
+
     def log_event(self, t_s: float, event: EventMessage) -> None:
         self._call("log_event", t_s, event)
 

@@ -16,6 +16,8 @@ topic                          schema                         what
                                                               Foxglove's image panel
 ``/tf``                        ``foxglove.FrameTransforms``   world -> body / ee / target / camera
 ``/joint_states``              ``foxglove.JointStates``       name, position, velocity, effort
+``/hsim/scene``                ``foxglove.SceneUpdate``       3D: table, pegs, targets, planned
+                                                              paths, grasp (:mod:`hsim.log.scene3d`)
 ``/hsim/decision``             ``hsim.Decision`` (JSON)       sub-task, pixels, 3D target
 ``/hsim/event``                ``hsim.Event`` (JSON)          primitive start/end, grasp, ...
 ``/hsim/label``                ``hsim.Label`` (JSON)          demonstrations' ground truth
@@ -73,6 +75,7 @@ from foxglove.channels import (
     ImageAnnotationsChannel,
     JointStatesChannel,
     RawImageChannel,
+    SceneUpdateChannel,
 )
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from foxglove.messages import (
@@ -108,6 +111,7 @@ from hsim.log.messages import (
     EventMessage,
     LabelMessage,
 )
+from hsim.log.scene3d import TOPIC_SCENE, Drawing, scene_update
 from hsim.outputs import write_error
 from hsim.schema import json_schema, to_jsonable
 
@@ -357,6 +361,7 @@ class EpisodeLogger:
         self._joints = JointStatesChannel(TOPIC_JOINT_STATES, context=self._ctx)
         self._json_channels: dict[str, foxglove.Channel] = {}  # created on first use
         self._camera_channels: dict[str, Any] = {}
+        self._scene: SceneUpdateChannel | None = None  # created on first use
 
         self._closed = False
         self._wall_start = time.perf_counter()
@@ -604,6 +609,19 @@ class EpisodeLogger:
                                         background_color=Color(r=0.0, g=0.0, b=0.0, a=0.5)))
         self._emit(self._camera(camera, "keypoints"), ImageAnnotations(circles=circles, texts=texts), t_ns)
         self._logged(camera_topic(camera, "keypoints"), t_ns)
+
+    def log_scene(self, t_s: float, drawings: Sequence[Drawing]) -> None:
+        """Log 3D drawings (:mod:`hsim.log.scene3d`) as one ``foxglove.SceneUpdate`` on ``/hsim/scene``.
+
+        ``t_s`` may lie before the latest logged time (a primitive's planned path is drawn once it is
+        known, stamped at the primitive's start); MCAP readers order messages by log time.
+        """
+        self._check_open()
+        if self._scene is None:
+            self._scene = SceneUpdateChannel(TOPIC_SCENE, context=self._ctx)
+        t_ns = seconds_to_ns(t_s)
+        self._emit(self._scene, scene_update(t_ns, drawings), t_ns)
+        self._logged(TOPIC_SCENE, t_ns)
 
     def log_label(self, t_s: float, label: LabelMessage) -> None:
         """Log a demonstration frame's ground truth on ``/hsim/label``."""

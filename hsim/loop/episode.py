@@ -43,6 +43,7 @@ from hsim.log.messages import DecisionMessage, EventKind, EventMessage, LabelMes
 from hsim.log.writer import quat_wxyz_from_matrix
 from hsim.loop.config import RunConfig
 from hsim.loop.decisions import gate_decision, order_decision
+from hsim.loop.drawings import primitive_drawings, static_drawings, targets_drawing
 from hsim.loop.diagnosis import DecisionCheck, check_decision, diagnose, unmet_at_end
 from hsim.loop.stats import EpisodeStats
 from hsim.targets import back_project_keypoints
@@ -279,6 +280,7 @@ class Episode:
             class_probs=None if decision.class_probs is None else decision.class_probs.tolist(),
             target_world_m={n: targets[n].tolist() for n in targets.names},
         ))
+        self.logger.log_scene(t, [targets_drawing(targets, decision.subtask_name)])
         overlay = draw_overlay(obs.rgb, decision.keypoints_uv[idx] if idx else np.zeros((0, 2)), chosen,
                                heatmap=decision.heatmap)
         self.logger.log_overlay(t, self.camera.name, overlay)
@@ -293,6 +295,12 @@ class Episode:
         self.logger.log_label(t, LabelMessage(
             camera=self.camera.name, keypoint_names=list(self.task.keypoint_names),
             keypoints_world_m=kp.tolist(), visible=visible.tolist(), gripper_closed=self._gripper_closed))
+
+    def log_start(self) -> None:
+        """The log's first messages: the camera's calibration and the static 3D scene (table, target bodies)."""
+        cam = self.camera
+        self.logger.log_calibration(0.0, cam.name, cam.K, cam.width_px, cam.height_px, cam.T_world_cam)
+        self.logger.log_scene(0.0, static_drawings(self.model, self.data, self.task))
 
     def event(self, kind: str | EventKind, t_s: float | None = None, **fields: Any) -> None:
         """Log an ``/hsim/event`` (now, or at ``t_s``)."""
@@ -310,8 +318,13 @@ class Episode:
         self.target_world = None if target is None else np.asarray(target, dtype=float)
         self.event(EventKind.PRIMITIVE_START, primitive=name,
                    target_world_m=None if target is None else np.asarray(target).tolist())
+        t_start, start_world_m = float(self.data.time), self.data.site_xpos[self._grip_site].copy()
         res = call()
         self.stats.add(res)
+        if self.logger is not None:  # its planned path, known now, drawn from its start
+            drawn = primitive_drawings(len(self.stats.primitives), name, start_world_m, res)
+            if drawn:
+                self.logger.log_scene(t_start, drawn)
         self.event(EventKind.PRIMITIVE_END, primitive=name, success=res.success, reason=res.failure,
                    sim_s=res.sim_s, wall_s=res.wall_s)
         return res
@@ -450,6 +463,30 @@ class Episode:
         return task_success(self.model, self.data, self.task)
 
 
+def open_episode_log(config: RunConfig, resources: Resources, ep: Episode, checkpoint: Any) -> Any:
+    """The episode's MCAP logger (a context manager, not yet entered): in the run's writer process or in-process."""
+    from hsim.log.writer import EpisodeLogger, LogRates
+
+    open_logger = resources.log_writer().open if uses_log_process(config) else EpisodeLogger
+    return open_logger(
+        config.out_dir, ep.seed, scene=str(config.scene), perception=config.perception,
+        checkpoint=None if checkpoint is None else str(checkpoint),
+        appearance=None if ep.appearance is None else ep.appearance.as_dict(),
+        rates=LogRates(image_rate_hz=config.image_rate_hz, state_rate_hz=config.state_rate_hz))
+
+
+def timed_out(ep: Episode, exc: EpisodeTimeout) -> Failure | None:
+    """The verdict of an episode whose time limit passed: success if the rule holds all the same."""
+    return None if ep.judge() else Failure(FailureKind.TIMEOUT, str(exc))
+
+
+def settled(ep: Episode, failure: Failure | None) -> Failure | None:
+    """The episode's final failure: a non-finite simulation overrides any other verdict."""
+    if ep.stats.nan:
+        return Failure(FailureKind.SIMULATION_NAN, "simulation produced NaN")
+    return failure
+
+
 def run_episode(config: RunConfig, seed: int, resources: Resources | None = None,
                 policy_for: Callable[[Episode], PerceptionPolicy] | None = None) -> dict[str, Any]:
     """Run one episode; returns its summary.json entry.
@@ -467,22 +504,13 @@ def run_episode(config: RunConfig, seed: int, resources: Resources | None = None
         policy = policy_for(ep) if policy_for else resources.policy.for_episode(ep)
         checkpoint = getattr(policy, "checkpoint_path", None)
         if config.log:
-            from hsim.log.writer import EpisodeLogger, LogRates
-
-            open_logger = resources.log_writer().open if uses_log_process(config) else EpisodeLogger
-            ep.logger = stack.enter_context(open_logger(
-                config.out_dir, seed, scene=str(config.scene), perception=config.perception,
-                checkpoint=None if checkpoint is None else str(checkpoint),
-                appearance=None if ep.appearance is None else ep.appearance.as_dict(),
-                rates=LogRates(image_rate_hz=config.image_rate_hz, state_rate_hz=config.state_rate_hz)))
-            ep.logger.log_calibration(0.0, ep.camera.name, ep.camera.K, ep.camera.width_px, ep.camera.height_px,
-                                      ep.camera.T_world_cam)
+            ep.logger = stack.enter_context(open_episode_log(config, resources, ep, checkpoint))
+            ep.log_start()
         try:
             failure = ep.run(policy)
         except EpisodeTimeout as exc:
-            failure = None if ep.judge() else Failure(FailureKind.TIMEOUT, str(exc))
-        if ep.stats.nan:
-            failure = Failure(FailureKind.SIMULATION_NAN, "simulation produced NaN")
+            failure = timed_out(ep, exc)
+        failure = settled(ep, failure)
         stats = ep.stats.as_dict()
         entry = {
             "seed": seed,
