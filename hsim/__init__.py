@@ -23,4 +23,13 @@ from hsim.errors import HsimError
 
 __version__ = "0.1.0"
 
+try:  # one Gymnasium id per task scene (hsim/NutAssembly-v0, ...): gymnasium.make works after import hsim
+    import gymnasium as _gymnasium  # noqa: F401
+except ImportError:  # pragma: no cover - Gymnasium is a dependency; a bare install without it still runs hsim
+    pass
+else:
+    from hsim.envs.registration import register_envs as _register_envs
+
+    _register_envs()
+
 __all__ = ["HsimError", "__version__"]
