@@ -101,17 +101,13 @@ def layout_topics(layout: fl.Layout) -> set[str]:
 def layout_for_log(path: str | Path) -> fl.Layout:
     """The layout for an episode file (its camera and its logged joint names)."""
     from hsim.errors import McapReadError
-    from hsim.log.reader import JointStatesRecord, iter_records, read_episode
+    from hsim.log.reader import read_episode
 
-    log = read_episode(path, topics=[TOPIC_JOINT_STATES, TOPIC_EPISODE], decode_images=False, allow_truncated=True)
+    log = read_episode(path, decode_images=False, allow_truncated=True)
     cameras = sorted({t.split("/")[2] for t in log.topics if t.startswith("/camera/")})
     if not cameras:
         raise McapReadError(f"{path}: no camera topics: not an hsim episode log")
-    names: list[str] = []
-    for rec in iter_records(path, TOPIC_JOINT_STATES):
-        if isinstance(rec, JointStatesRecord):
-            names = list(rec.names)
-            break
+    names = list(log.joint_states[0].names) if log.joint_states else []
     return episode_layout(cameras[0], names)
 
 

@@ -43,12 +43,16 @@ class InspectRequest:
         video: write the camera stream with decision overlays as an MP4 (OpenCV mp4v).
         frames: write the same frames as PNGs into this folder.
         camera: camera for --video / --frames (default: the first in the log).
+        foxglove_layout: write a Foxglove layout for this log (or the run's first episode) as JSON: the camera
+            with its keypoints and 3D scene, the decision frame, a 3D panel, the decision timeline and joint plots
+            (Foxglove: Layouts, Import from file).
     """
 
     path: Path = field(metadata={"positional": True})
     video: Path | None = field(default=None, metadata={"metavar": "OUT.mp4"})
     frames: Path | None = field(default=None, metadata={"metavar": "DIR"})
     camera: str | None = None
+    foxglove_layout: Path | None = field(default=None, metadata={"metavar": "FILE.json"})
 
 
 SUMMARY_FILE = "summary.json"
@@ -279,6 +283,8 @@ def check_exports(req: InspectRequest) -> None:
         check_output_file(req.video, (".mp4",), what="--video")
     if req.frames is not None:
         check_output_folder(req.frames, what="--frames folder")
+    if req.foxglove_layout is not None:
+        check_output_file(req.foxglove_layout, (".json",), what="--foxglove-layout")
 
 
 def inspect_path(path: str | Path) -> dict[str, Any]:

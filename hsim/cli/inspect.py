@@ -43,6 +43,12 @@ def run(args: argparse.Namespace) -> int:
             frames = write_frames(req.path, req.frames, camera=req.camera)
             frames.pop("files")
             info["frames"] = frames
+    if req.foxglove_layout is not None:
+        from hsim.foxglove_layout import layout_for_log, write_layout
+
+        source = req.path if info["kind"] == "episode" else _first_episode(info)
+        info["foxglove_layout"] = {"path": str(write_layout(layout_for_log(source), req.foxglove_layout)),
+                                   "from": str(source)}
     if args.json:
         sys.stdout.write(json.dumps(info, indent=2, default=str) + "\n")
         return 0
@@ -53,4 +59,19 @@ def run(args: argparse.Namespace) -> int:
     if "frames" in info:
         f = info["frames"]
         print(f"frames: {f['frames']} PNGs of {f['camera']} in {f['dir']}")
+    if "foxglove_layout" in info:
+        print(f"foxglove layout: {info['foxglove_layout']['path']} (for the logs of {info['foxglove_layout']['from']}; "
+              f"Foxglove: Layouts, Import from file)")
     return 0
+
+
+def _first_episode(info: dict) -> Path:
+    """The first readable episode file of a run folder's inspection."""
+    from pathlib import Path
+
+    from hsim.errors import McapReadError
+
+    for row in info["rows"]:
+        if row.get("file") and row.get("status") in ("complete", "truncated", "no outcome"):
+            return Path(info["path"]) / row["file"]
+    raise McapReadError(f"{info['path']}: no readable episode file to make a Foxglove layout from")
