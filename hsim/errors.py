@@ -84,6 +84,10 @@ class ResumeMismatch(InvalidConfig):
     """``--resume`` was asked for a folder whose recorded run has another configuration."""
 
 
+class NotARunFolder(HsimError):
+    """A folder asked to be reported on holds no run (no summary.json, no robustness or data-efficiency table)."""
+
+
 class RenderError(HsimError):
     """MuJoCo could not make the offscreen frame asked for (its size, the GL context)."""
 

@@ -182,6 +182,23 @@ def corpus(tmp_path_factory) -> Corpus:
     folder_case("truncated summary.json", {"summary.json": summary[: len(summary) // 2]})
     folder_case("bit-flipped summary.json", {"summary.json": b"\x00" + summary[1:]})
     folder_case("summary.json a list", {"summary.json": b"[1, 2]"})
+    empty = root / "not_a_run"
+    empty.mkdir()
+    no_list = root / "report_no_list"
+    no_list.mkdir()
+    (no_list / "summary.json").write_text(json.dumps({"episodes_list": 3}))
+    cases += [
+        Case("report: binary summary.json", ("report", str(root / "folder_binary_summary.json")), subprocess=True,
+             expect="summary.json: "),
+        Case("report: truncated summary.json", ("report", str(root / "folder_truncated_summary.json")),
+             expect="summary.json: "),
+        Case("report: episodes_list not a list", ("report", str(no_list)), expect="episodes_list"),
+        Case("report: a folder without summary.json", ("report", str(empty)), expect="no summary.json"),
+        Case("report: no such folder", ("report", str(root / "missing_run")), expect="no such folder"),
+        Case("report --out x.txt", ("report", str(run_dir), "--out", str(root / "x.txt")), expect="must end in .html"),
+        Case("inspect --foxglove-layout x.txt", ("inspect", str(run_dir / "episode_0.mcap"), "--foxglove-layout",
+                                                 str(root / "x.txt")), expect="must end in .json"),
+    ]
     cases.append(Case("run --resume: binary summary.json",
                       ("run", str(short), "--perception", "oracle", "--episodes", "1", "--seed", "0", "--resume",
                        "--out", str(root / "folder_binary_summary.json")), expect="cannot resume"))

@@ -15,7 +15,7 @@ import argparse
 import sys
 from types import ModuleType
 
-from hsim.cli import calibrate, collect, inspect, robustness, run, scene, study, train
+from hsim.cli import calibrate, collect, inspect, report, robustness, run, scene, study, train
 from hsim.errors import HsimError
 
 VERBS: dict[str, ModuleType] = {
@@ -23,6 +23,7 @@ VERBS: dict[str, ModuleType] = {
     "calibrate": calibrate,
     "run": run,
     "inspect": inspect,
+    "report": report,
     "collect": collect,
     "train": train,
     "robustness": robustness,

@@ -67,6 +67,8 @@ class EpisodeStats:
             "joint_limit_violation_rad": round(self.joint_limit_violation_rad, 6),
             "nan": self.nan,
             "decision_latency_ms": lat,
+            "decision_latency_ms_each": [{k: round(1000.0 * float(v), 2) for k, v in d.items()}
+                                         for d in self.decision_latency_s],
             "decisions_class_ok": sum(int(c.class_ok) for c in self.decision_checks),
             "max_keypoint_px_err": max((c.max_px_err for c in self.decision_checks
                                         if np.isfinite(c.max_px_err)), default=0.0),
