@@ -15,10 +15,10 @@ from hsim.log.writer import WORLD_FRAME, quat_wxyz_from_matrix
 from hsim.targets import Targets3D
 from hsim.task import Task
 
-TABLE_RGBA = (0.55, 0.45, 0.35, 0.6)
-TARGET_BODY_RGBA = (0.6, 0.6, 0.65, 0.9)
+TABLE_RGBA = (0.55, 0.45, 0.35, 0.65)
+TARGET_BODY_RGBA = (0.62, 0.62, 0.66, 0.9)
 TARGET_POINT_RGBA = (1.0, 0.55, 0.0, 1.0)
-PATH_RGBA = (0.2, 0.6, 1.0, 1.0)
+PATH_RGBA = (0.2, 0.62, 1.0, 1.0)
 FAILED_PATH_RGBA = (1.0, 0.2, 0.2, 1.0)
 TARGET_SPHERE_M = 0.015
 _KINDS = {int(mujoco.mjtGeom.mjGEOM_BOX): "cube", int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder",
