@@ -84,6 +84,10 @@ class ResumeMismatch(InvalidConfig):
     """``--resume`` was asked for a folder whose recorded run has another configuration."""
 
 
+class NotARunFolder(HsimError):
+    """A folder asked to be reported on holds no run (no summary.json, no robustness or data-efficiency table)."""
+
+
 class RenderError(HsimError):
     """MuJoCo could not make the offscreen frame asked for (its size, the GL context)."""
 
@@ -99,6 +103,15 @@ class TrainStateError(HsimError):
 
 class WorkerFailed(HsimError):
     """A run's worker process ended while starting, before it could run an episode (more often than it has workers)."""
+
+
+class RayNotInstalled(HsimError):
+    """``--ray`` was asked for and Ray (the optional ``ray`` extra) is not installed."""
+
+
+class RayClusterError(HsimError):
+    """The Ray instance could not be started or the cluster asked for could not be joined, or it has no room for
+    one worker."""
 
 
 class SignalInterrupt(KeyboardInterrupt):
