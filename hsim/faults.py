@@ -21,8 +21,8 @@ a model a reader can check against a real robot cell:
               and out of every view (measured), and only a nut in the hand or on its peg survives it. The
               loop then fails as ``unsure_perception`` (it looks, finds no nut, and stops) rather than
               acting on a remembered position.
-``nudge``     the same push at 0.03 N s (~2 m/s), which slides a resting nut ~10 cm across the table:
-              the push a 16 g nut can take and stay in reach. A pushed nut is found again by the next look;
+``nudge``     the same push at 0.03 N s (~2 m/s), which slides a resting nut 9 cm (the square one) or
+              4.5 cm (the round one) across the table (measured): a push a nut can take and stay in reach. A pushed nut is found again by the next look;
               a grasp that closes on nothing is retried from a fresh look.
 ``friction``  the finger pads' sliding friction is halved. A nut that slips out of the hand on its way
               to the peg is noticed (the fingers close on nothing before the lowering) and picked again
