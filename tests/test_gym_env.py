@@ -4,7 +4,6 @@ against ``hsim run``, and a vector of two in subprocesses."""
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np

@@ -29,7 +29,7 @@ from hsim.log.reader import read_episode
 from hsim.loop.workers import CRASH_ENV
 
 from .conftest import NUT_SCENE, REPO
-from .test_workers import (GOLDEN, _check_listed, _cmdline, _descendants, _interrupted_files, _listed, _open_episode,
+from .test_workers import (_check_listed, _cmdline, _descendants, _interrupted_files, _listed, _open_episode,
                            _still_alive, _wait_for)
 
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -e \".[ray]\")")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
 from hsim.inspect_log import InspectRequest
@@ -67,8 +68,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _first_episode(info: dict) -> Path:
     """The first readable episode file of a run folder's inspection."""
-    from pathlib import Path
-
     from hsim.errors import McapReadError
 
     for row in info["rows"]:
