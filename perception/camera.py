@@ -304,7 +304,12 @@ class CameraModel:
 
     @classmethod
     def load(cls, path: str | Path) -> "CameraModel":
-        """Read a file written by :meth:`save` (or any FileStorage file with these keys)."""
+        """Read a file written by :meth:`save` (or any FileStorage file with these keys).
+
+        A YAML file (what :meth:`save` writes) is read with PyYAML, never by OpenCV's parser: a damaged file
+        can crash that parser outright (a segmentation fault, measured on bit-flipped files), where PyYAML
+        raises. XML and JSON FileStorage files are read by OpenCV.
+        """
         import cv2
 
         path = Path(path)
@@ -312,6 +317,9 @@ class CameraModel:
             raise CameraModelError(f"calibration file {path} does not exist")
         if path.stat().st_size == 0:
             raise CameraModelError(f"calibration file {path} is empty (write one with hsim calibrate)")
+        head = path.read_bytes()[:64].lstrip()
+        if not (head.startswith(b"<") or head.startswith(b"{")):
+            return cls._from_fields(path, _read_filestorage_yaml(path))
         try:
             fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
         except (cv2.error, SystemError, ValueError) as exc:  # OpenCV's parser raises SystemError on garbage
@@ -331,10 +339,57 @@ class CameraModel:
             raise CameraModelError(f"calibration file {path} holds malformed values ({type(exc).__name__})") from None
         finally:
             fs.release()
+        return cls._from_fields(path, {"camera_matrix": K, "T_world_cam": T, "distortion_coefficients": dist,
+                                       "image_width": w, "image_height": h, "camera_name": name})
+
+    @classmethod
+    def _from_fields(cls, path: Path, f: dict) -> "CameraModel":
+        K, T, dist = f.get("camera_matrix"), f.get("T_world_cam"), f.get("distortion_coefficients")
         if K is None or T is None:
             raise CameraModelError(f"calibration file {path} lacks camera_matrix or T_world_cam")
         if K.shape != (3, 3) or T.shape != (4, 4):
             raise CameraModelError(f"calibration file {path}: camera_matrix must be 3x3 and T_world_cam 4x4 "
                                    f"(got {K.shape} and {T.shape})")
+        try:
+            w, h = int(f.get("image_width", 0)), int(f.get("image_height", 0))
+        except (TypeError, ValueError, OverflowError):
+            raise CameraModelError(f"calibration file {path} holds malformed values (image size)") from None
+        name = f.get("camera_name") or "camera"
         return cls(K=K, T_world_cam=T, width_px=w, height_px=h,
-                   dist_coeffs=np.zeros(5) if dist is None else dist, name=name, source=str(path))
+                   dist_coeffs=np.zeros(5) if dist is None else dist, name=str(name), source=str(path))
+
+
+def _read_filestorage_yaml(path: Path) -> dict:
+    """The top-level fields of an OpenCV FileStorage YAML file, matrices (``!!opencv-matrix``) as arrays.
+
+    Raises:
+        CameraModelError: the file is not such a file (not text, not YAML, a malformed matrix).
+    """
+    import yaml
+
+    class _Loader(yaml.SafeLoader):
+        pass
+
+    def matrix(loader: yaml.SafeLoader, node: yaml.Node) -> np.ndarray:
+        m = loader.construct_mapping(node, deep=True)
+        try:
+            rows, cols = int(m["rows"]), int(m["cols"])
+            return np.asarray(m["data"], dtype=np.float64).reshape(rows, cols)
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            raise CameraModelError(f"calibration file {path} holds a malformed matrix ({type(exc).__name__})") from None
+
+    _Loader.add_constructor("tag:yaml.org,2002:opencv-matrix", matrix)
+    try:
+        text = path.read_bytes().decode("utf-8")
+        fields = yaml.load(text, Loader=_Loader)  # noqa: S506 (a SafeLoader with one added constructor)
+    except (UnicodeDecodeError, yaml.YAMLError, RecursionError, ValueError) as exc:
+        first = " ".join(str(exc).split())[:160]
+        raise CameraModelError(f"calibration file {path} is not an OpenCV FileStorage file (YAML, XML or JSON as "
+                               f"hsim calibrate writes): {first}") from None
+    if not isinstance(fields, dict):
+        raise CameraModelError(f"calibration file {path} is not an OpenCV FileStorage file (YAML, XML or JSON as "
+                               f"hsim calibrate writes): no fields")
+    for key in ("camera_matrix", "T_world_cam", "distortion_coefficients"):
+        if key in fields and not isinstance(fields[key], np.ndarray):
+            raise CameraModelError(f"calibration file {path}: {key} is not an !!opencv-matrix")
+    return fields
