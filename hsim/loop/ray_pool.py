@@ -61,7 +61,7 @@ from hsim.errors import HsimError, RayClusterError, SignalInterrupt, WorkerFaile
 from hsim.failures import FailureKind
 from hsim.loop.config import RunConfig
 from hsim.loop.ray_cluster import RayConfig, cluster_cpus, import_ray, ray_session
-from hsim.loop.workers import MAX_TRIES, STOP_TIMEOUT_S, crash_for_test, worker_died_entry
+from hsim.loop.workers import MAX_TRIES, STOP_TIMEOUT_S, SeedFeed, crash_for_test, worker_died_entry
 
 ray = import_ray()
 
@@ -257,27 +257,20 @@ class RayPool:
     # -- running ------------------------------------------------------------------
     def run(self, seeds: Iterator[int]) -> Iterator[dict[str, Any]]:
         """Each episode's summary.json entry as it finishes (in the order they finish)."""
-        seeds = iter(seeds)
-        more = True
+        feed = SeedFeed(seeds)
         while True:
             for a in self._actors:
-                if a.ready and a.task is None and (a.reserved is not None or more):
-                    task = a.reserved
-                    if task is None:
-                        seed = next(seeds, None)
-                        if seed is None:
-                            more = False
-                            continue
-                        task = (seed, 1)
+                task = feed.task_for(a)
+                if task is not None:
                     a.task, a.reserved, a.started_s = task, None, time.perf_counter()
                     a.ref = a.handle.run.remote(*task)
-            if not more and not any(a.task or a.reserved for a in self._actors):
+            if feed.finished(self._actors):
                 return
             waiting = {(a.boot if a.boot is not None else a.ref): a for a in self._actors
                        if a.boot is not None or a.ref is not None}
             done, _ = ray.wait(list(waiting), num_returns=1, timeout=_WAIT_S)
             for ref in done:
-                yield from self._service(waiting[ref], ref, more)
+                yield from self._service(waiting[ref], ref, feed.more)
 
     def _service(self, a: _Actor, ref: Any, more: bool) -> Iterator[dict[str, Any]]:
         booting = a.boot is not None

@@ -42,7 +42,7 @@ import pickle
 import signal
 import time
 import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import suppress
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
@@ -194,6 +194,35 @@ class _Tries:
     wall_s: float = 0.0
 
 
+class SeedFeed:
+    """Tasks ``(seed, attempt)`` for a pool's idle workers: a worker's reserved retry first, else the next seed,
+    drawn one at a time (the local pool and the Ray pool hand out work the same way)."""
+
+    def __init__(self, seeds: Iterable[int]) -> None:
+        self._seeds = iter(seeds)
+        self.more = True
+        """Whether seeds may remain undrawn."""
+
+    def task_for(self, slot: Any) -> tuple[int, int] | None:
+        """The task for ``slot`` (a worker with ``ready``, ``task`` and ``reserved``), or None: busy, booting, or
+        nothing left to run."""
+        if not slot.ready or slot.task is not None:
+            return None
+        if slot.reserved is not None:
+            return slot.reserved
+        if not self.more:
+            return None
+        seed = next(self._seeds, None)
+        if seed is None:
+            self.more = False
+            return None
+        return (seed, 1)
+
+    def finished(self, slots: Iterable[Any]) -> bool:
+        """Whether every seed was drawn and no slot holds or awaits a task."""
+        return not self.more and not any(s.task or s.reserved for s in slots)
+
+
 class WorkerPool:
     """The worker processes of one run (see the module's docstring).
 
@@ -235,26 +264,19 @@ class WorkerPool:
     # -- running ------------------------------------------------------------------
     def run(self, seeds: Iterator[int]) -> Iterator[dict[str, Any]]:
         """Each episode's summary.json entry as it finishes (in the order they finish)."""
-        seeds = iter(seeds)
-        more = True
+        feed = SeedFeed(seeds)
         while True:
             for w in self._workers:
-                if w.ready and w.task is None and (w.reserved is not None or more):
-                    task = w.reserved
-                    if task is None:
-                        seed = next(seeds, None)
-                        if seed is None:
-                            more = False
-                            continue
-                        task = (seed, 1)
+                task = feed.task_for(w)
+                if task is not None:
                     self._dispatch(w, task)
-            if not more and not any(w.task or w.reserved for w in self._workers):
+            if feed.finished(self._workers):
                 return
             objects = [w.conn for w in self._workers] + [w.process.sentinel for w in self._workers]
             ready = set(wait(objects))
             for w in list(self._workers):
                 if w.conn in ready or w.process.sentinel in ready:
-                    yield from self._service(w, more)
+                    yield from self._service(w, feed.more)
 
     def _dispatch(self, w: _Worker, task: tuple[int, int]) -> None:
         w.task, w.reserved, w.started_s = task, None, time.perf_counter()
