@@ -51,7 +51,7 @@ def main() -> int:
     args = ap.parse_args()
 
     rows: list[dict[str, Any]] = []
-    base: dict[str, list[dict[str, Any]]] = {}
+    base: dict[str, tuple[list[dict[str, Any]], float]] = {}  # perception -> fault-free (episodes, rate)
     for fault in [NONE, *args.faults]:
         row: dict[str, Any] = {"fault": fault, "levels": None if fault == NONE else {
             k: v for k, v in vars(FAULTS[fault]).items() if v != vars(type(FAULTS[fault])())[k]}}
@@ -61,13 +61,12 @@ def main() -> int:
             eps = s["episodes_list"]
             r = {**summary_rate(s), "failures_by_kind": s["failures_by_kind"], "wall_s": round(cell["wall_s"], 1)}
             if fault == NONE:
-                base[perception] = eps
+                base[perception] = (eps, r["rate"])
             else:
-                p = paired(base[perception], eps)
+                base_eps, base_rate = base[perception]
+                p = paired(base_eps, eps)
                 r["lost"], r["gained"] = p["only_first"], p["only_second"]
-                r["change_points"] = 100.0 * (r["rate"] - summary_rate({"successes": sum(e["success"] for e in
-                                                                        base[perception]),
-                                                                        "episodes": len(base[perception])})["rate"])
+                r["change_points"] = 100.0 * (r["rate"] - base_rate)
             row[perception] = r
             print(f"{fault:<10} {perception:<7} {format_rate(r)}"
                   + (f"  {r['change_points']:+.1f} points (lost {r['lost']}, gained {r['gained']})"
