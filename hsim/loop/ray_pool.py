@@ -51,6 +51,7 @@ import socket
 import tempfile
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, suppress
 from dataclasses import dataclass, field
@@ -61,7 +62,8 @@ from hsim.errors import HsimError, RayClusterError, SignalInterrupt, WorkerFaile
 from hsim.failures import FailureKind
 from hsim.loop.config import RunConfig
 from hsim.loop.ray_cluster import RayConfig, cluster_cpus, import_ray, ray_session
-from hsim.loop.workers import MAX_TRIES, STOP_TIMEOUT_S, SeedFeed, crash_for_test, worker_died_entry
+from hsim.loop.workers import (MAX_TRIES, STOP_TIMEOUT_S, SeedFeed, crash_for_test, drain_unreported,
+                               worker_died_entry)
 
 ray = import_ray()
 
@@ -225,6 +227,7 @@ class RayPool:
         self._actors: list[_Actor] = []
         self._tries: dict[int, _Tries] = {}
         self._boot_deaths = 0
+        self._unreported: deque[dict[str, Any]] = deque()  # finished, not yet taken by the runner
         self.boot_s: list[float] = []  # each actor's start-up (resources built), as it reported it
         self._stack = ExitStack()
         try:
@@ -259,18 +262,23 @@ class RayPool:
         """Each episode's summary.json entry as it finishes (in the order they finish)."""
         feed = SeedFeed(seeds)
         while True:
-            for a in self._actors:
-                task = feed.task_for(a)
-                if task is not None:
-                    a.task, a.reserved, a.started_s = task, None, time.perf_counter()
-                    a.ref = a.handle.run.remote(*task)
+            self._dispatch(feed)
             if feed.finished(self._actors):
                 return
             waiting = {(a.boot if a.boot is not None else a.ref): a for a in self._actors
                        if a.boot is not None or a.ref is not None}
             done, _ = ray.wait(list(waiting), num_returns=1, timeout=_WAIT_S)
             for ref in done:
-                yield from self._service(waiting[ref], ref, feed.more)
+                self._unreported.extend(self._service(waiting[ref], ref, feed.more))
+            self._dispatch(feed)  # a free actor gets its next seed before the runner handles these entries
+            yield from drain_unreported(self._unreported)
+
+    def _dispatch(self, feed: SeedFeed) -> None:
+        for a in self._actors:
+            task = feed.task_for(a)
+            if task is not None:
+                a.task, a.reserved, a.started_s = task, None, time.perf_counter()
+                a.ref = a.handle.run.remote(*task)
 
     def _service(self, a: _Actor, ref: Any, more: bool) -> Iterator[dict[str, Any]]:
         booting = a.boot is not None
@@ -342,7 +350,8 @@ class RayPool:
     def stop(self, signum: int = signal.SIGTERM, timeout_s: float = STOP_TIMEOUT_S) -> list[dict[str, Any]]:
         """Stop every actor: those in an episode with ``signum`` (its file closes as interrupted and is written to
         the run folder, unlisted); returns the entries of episodes that finished meanwhile. Idempotent."""
-        late: list[dict[str, Any]] = []
+        late: list[dict[str, Any]] = list(self._unreported)
+        self._unreported.clear()
         busy = [a for a in self._actors if a.ref is not None]
         for a in busy:
             with suppress(Exception):

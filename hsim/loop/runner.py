@@ -172,8 +172,10 @@ def _run(config: RunConfig, folder: RunFolder, entries: list[dict[str, Any]], pr
             for entry in pool.run(seeds):
                 finished(entry)
         except KeyboardInterrupt as exc:
+            listed = {e["seed"] for e in entries}
             for entry in pool.stop(_stop_signal(exc)[0]):  # the workers' episodes close as interrupted
-                entries.append(entry)  # (finished while the others stopped)
+                if entry["seed"] not in listed:  # (finished while the others stopped, or not yet taken)
+                    entries.append(entry)
             raise
         finally:
             pool.close()

@@ -42,6 +42,7 @@ import pickle
 import signal
 import time
 import traceback
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import suppress
 from dataclasses import dataclass, field
@@ -194,6 +195,15 @@ class _Tries:
     wall_s: float = 0.0
 
 
+def drain_unreported(unreported: deque[dict[str, Any]]) -> Iterator[dict[str, Any]]:
+    """Hand the runner each finished entry, removing it only once the runner asked for the next one: a stop
+    that lands meanwhile finds it still there, and the pool's ``stop`` returns it (the runner drops a seed it
+    already listed)."""
+    while unreported:
+        yield unreported[0]
+        unreported.popleft()
+
+
 class SeedFeed:
     """Tasks ``(seed, attempt)`` for a pool's idle workers: a worker's reserved retry first, else the next seed,
     drawn one at a time (the local pool and the Ray pool hand out work the same way)."""
@@ -240,6 +250,7 @@ class WorkerPool:
         self._workers: list[_Worker] = []
         self._tries: dict[int, _Tries] = {}
         self._boot_deaths = 0
+        self._unreported: deque[dict[str, Any]] = deque()  # finished, not yet taken by the runner
         try:
             for _ in range(workers):
                 self._start()
@@ -276,7 +287,12 @@ class WorkerPool:
             ready = set(wait(objects))
             for w in list(self._workers):
                 if w.conn in ready or w.process.sentinel in ready:
-                    yield from self._service(w, feed.more)
+                    self._unreported.extend(self._service(w, feed.more))
+            for w in self._workers:  # a free worker gets its next seed before the runner handles these entries
+                task = feed.task_for(w)
+                if task is not None:
+                    self._dispatch(w, task)
+            yield from drain_unreported(self._unreported)
 
     def _dispatch(self, w: _Worker, task: tuple[int, int]) -> None:
         w.task, w.reserved, w.started_s = task, None, time.perf_counter()
@@ -350,7 +366,8 @@ class WorkerPool:
     def stop(self, signum: int = signal.SIGTERM, timeout_s: float = STOP_TIMEOUT_S) -> list[dict[str, Any]]:
         """Stop every worker: those in an episode with ``signum`` (it closes its file as interrupted), the others
         with SIGTERM; returns the entries of episodes that finished meanwhile. Idempotent."""
-        late: list[dict[str, Any]] = []
+        late: list[dict[str, Any]] = list(self._unreported)
+        self._unreported.clear()
         started = [w for w in self._workers if w.process.pid is not None]
         for w in started:
             if w.process.is_alive():
