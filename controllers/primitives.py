@@ -96,6 +96,20 @@ def grasp_point_world_m(handle_world_m: np.ndarray, center_world_m: np.ndarray,
     return p, u
 
 
+def place_turns_rad(target_yaw_rad: float, period_rad: float | None) -> list[float]:
+    """The hand turns to try when placing on a peg at ``target_yaw_rad`` that looks the same turned by
+    ``period_rad``: the peg's yaw taken into [-period / 2, period / 2), then the other turns by whole periods,
+    nearest first (one turn without a period)."""
+    if period_rad is None:
+        return [target_yaw_rad]
+    if not (math.isfinite(period_rad) and period_rad > 0):
+        raise InvalidTarget(f"yaw period {period_rad!r} must be a positive number")
+    base = (target_yaw_rad + period_rad / 2.0) % period_rad - period_rad / 2.0
+    n = max(1, int(round(TWO_PI / period_rad)))
+    ks = sorted(range(-(n // 2), n - n // 2), key=lambda k: (abs(k), -k))
+    return [base + k * period_rad for k in ks]
+
+
 def limit_margin_rad(q: float, lo: float, hi: float) -> float:
     """Distance of ``q`` inside [lo, hi] (negative outside)."""
     return min(q - lo, hi - q)
@@ -171,6 +185,31 @@ class GraspRecord:
     center_grip_m: np.ndarray
     handle_dir_grip: np.ndarray
     opening_m: float
+
+
+@dataclass(frozen=True, eq=False)
+class PickPlan:
+    """The waypoints of a pick, solved (:meth:`MotionPrimitives.plan_pick`).
+
+    Attributes:
+        center / u: (3,) the object's centre keypoint and the unit centre -> handle direction, world.
+        p_grasp: (3,) where the grip site closes, world m.
+        R: (3, 3) the hand's orientation.
+        q_pre / q_grasp / q_lift: arm configurations above, at and after the grasp, rad.
+    """
+
+    center: np.ndarray
+    u: np.ndarray
+    p_grasp: np.ndarray
+    R: np.ndarray
+    q_pre: np.ndarray
+    q_grasp: np.ndarray
+    q_lift: np.ndarray
+
+    def grasp_record(self) -> GraspRecord:
+        """The record a pick on this plan would make, were the hand exactly at its target."""
+        return GraspRecord(center_grip_m=self.R.T @ (self.center - self.p_grasp), handle_dir_grip=self.R.T @ self.u,
+                           opening_m=0.0)
 
 
 @dataclass(eq=False)
@@ -349,6 +388,59 @@ class MotionPrimitives:
 
         return self._run("move_to_joints", data, body)
 
+    def plan_pick(self, q_now: np.ndarray, handle_world_m: np.ndarray, center_world_m: np.ndarray,
+                  grasp_offset_m: float, place_hint_world_m: np.ndarray | None = None,
+                  res: PrimitiveResult | None = None) -> PickPlan:
+        """The joint configurations of :meth:`pick` from ``q_now`` (IK only, nothing moves).
+
+        Raises:
+            InvalidTarget / WorkspaceViolation: keypoints that make no grasp.
+            TargetUnreachable: no grasp side has an IK solution at every waypoint.
+        """
+        cfg = self.config
+        res = res if res is not None else PrimitiveResult("pick")
+        handle = _finite3(handle_world_m, "handle keypoint")
+        center = _finite3(center_world_m, "centre keypoint")
+        if not math.isfinite(grasp_offset_m):
+            raise InvalidTarget(f"grasp offset {grasp_offset_m!r} is not finite")
+        if np.linalg.norm((handle - center)[:2]) < cfg.min_handle_distance_m:
+            raise InvalidTarget(
+                f"handle {np.round(handle, 4).tolist()} and centre {np.round(center, 4).tolist()} keypoints "
+                f"are closer than {cfg.min_handle_distance_m} m: no handle direction"
+            )
+        p_grasp, u = grasp_point_world_m(handle, center, grasp_offset_m)
+        p_grasp[2] = 0.5 * (handle[2] + center[2]) + cfg.grasp_height_m
+        if self.ik.workspace is not None:
+            self.ik.workspace.check(p_grasp)
+            p_grasp[2] = max(p_grasp[2], self.ik.workspace.min_z_world_m + cfg.fingertip_depth_m + 0.002)
+        p_pre = p_grasp + np.array([0.0, 0.0, cfg.approach_height_m])
+        p_lift = p_grasp + np.array([0.0, 0.0, cfg.lift_height_m])
+        if self.ik.workspace is not None:
+            for p in (p_grasp, p_pre, p_lift):
+                self.ik.workspace.check(p)
+        phi_u = azimuth_rad(u)
+        # Two grasp sides (hand yaw = handle azimuth -+ 90 deg), each on its admissible branches.
+        cands: list[_Candidate] = []
+        errors: list[str] = []
+        for side in (+1.0, -1.0):
+            yaw = phi_u + side * math.pi / 2.0
+            try:
+                sols = self._solve_branches(p_pre, yaw, q_now)
+            except TargetUnreachable as exc:
+                errors.append(str(exc))
+                continue
+            for sol in sols:
+                cands.append(_Candidate(sol, self._branch_score(sol, yaw, side, p_pre, place_hint_world_m)))
+        if not cands:
+            raise TargetUnreachable("; ".join(errors))
+        best = max(cands, key=lambda c: (c.score, -abs(c.ik.q[-1] - q_now[-1])))
+        res.ik.append(best.ik)
+        R = best.ik.target_R_world_grip
+        q_pre = best.ik.q
+        q_grasp = self._chain(p_grasp, R, q_pre, res)
+        q_lift = self._chain(p_lift, R, q_grasp, res)
+        return PickPlan(center=center, u=u, p_grasp=p_grasp, R=R, q_pre=q_pre, q_grasp=q_grasp, q_lift=q_lift)
+
     def pick(self, data: mujoco.MjData, handle_world_m: np.ndarray, center_world_m: np.ndarray,
              grasp_offset_m: float, object_body_id: int | None = None, hook: StepHook | None = None,
              place_hint_world_m: np.ndarray | None = None) -> PrimitiveResult:
@@ -373,47 +465,9 @@ class MotionPrimitives:
         r = self.robot
 
         def body(res: PrimitiveResult) -> None:
-            handle = _finite3(handle_world_m, "handle keypoint")
-            center = _finite3(center_world_m, "centre keypoint")
-            if not math.isfinite(grasp_offset_m):
-                raise InvalidTarget(f"grasp offset {grasp_offset_m!r} is not finite")
-            if np.linalg.norm((handle - center)[:2]) < cfg.min_handle_distance_m:
-                raise InvalidTarget(
-                    f"handle {np.round(handle, 4).tolist()} and centre {np.round(center, 4).tolist()} keypoints "
-                    f"are closer than {cfg.min_handle_distance_m} m: no handle direction"
-                )
-            p_grasp, u = grasp_point_world_m(handle, center, grasp_offset_m)
-            p_grasp[2] = 0.5 * (handle[2] + center[2]) + cfg.grasp_height_m
-            if self.ik.workspace is not None:
-                self.ik.workspace.check(p_grasp)
-                p_grasp[2] = max(p_grasp[2], self.ik.workspace.min_z_world_m + cfg.fingertip_depth_m + 0.002)
-            p_pre = p_grasp + np.array([0.0, 0.0, cfg.approach_height_m])
-            p_lift = p_grasp + np.array([0.0, 0.0, cfg.lift_height_m])
-            if self.ik.workspace is not None:
-                for p in (p_grasp, p_pre, p_lift):
-                    self.ik.workspace.check(p)
-            q_now = r.arm_q(data)
-            phi_u = azimuth_rad(u)
-            # Two grasp sides (hand yaw = handle azimuth -+ 90 deg), each on its admissible branches.
-            cands: list[_Candidate] = []
-            errors: list[str] = []
-            for side in (+1.0, -1.0):
-                yaw = phi_u + side * math.pi / 2.0
-                try:
-                    sols = self._solve_branches(p_pre, yaw, q_now)
-                except TargetUnreachable as exc:
-                    errors.append(str(exc))
-                    continue
-                for s in sols:
-                    cands.append(_Candidate(s, self._branch_score(s, yaw, side, p_pre, place_hint_world_m)))
-            if not cands:
-                raise TargetUnreachable("; ".join(errors))
-            best = max(cands, key=lambda c: (c.score, -abs(c.ik.q[-1] - q_now[-1])))
-            res.ik.append(best.ik)
-            R = best.ik.target_R_world_grip
-            q_pre = best.ik.q
-            q_grasp = self._chain(p_grasp, R, q_pre, res)
-            q_lift = self._chain(p_lift, R, q_grasp, res)
+            plan = self.plan_pick(r.arm_q(data), handle_world_m, center_world_m, grasp_offset_m,
+                                  place_hint_world_m, res)
+            center, u, q_pre, q_grasp, q_lift = plan.center, plan.u, plan.q_pre, plan.q_grasp, plan.q_lift
 
             self._move(data, q_pre, r.open_ctrl, hook, res)
             self._move(data, q_grasp, r.open_ctrl, hook, res)
@@ -449,9 +503,59 @@ class MotionPrimitives:
                        for q in branches_rad(q7_place, self._q7_lo, self._q7_hi)), default=-math.inf)
         return min(m_pick, m_place)
 
+    def plan_place(self, q_now: np.ndarray, peg_top_world_m: np.ndarray, grasp: GraspRecord,
+                   target_yaw_rad: float = 0.0, yaw_period_rad: float | None = None,
+                   res: PrimitiveResult | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The joint configurations of :meth:`place` from ``q_now``: above the peg, at the release, retreated
+        (IK only, nothing moves).
+
+        Raises:
+            InvalidTarget / WorkspaceViolation: a target that makes no place.
+            TargetUnreachable: no hand turn has an IK solution at every waypoint.
+        """
+        cfg = self.config
+        res = res if res is not None else PrimitiveResult("place")
+        peg = _finite3(peg_top_world_m, "peg-top keypoint")
+        if grasp is None or not np.all(np.isfinite(grasp.center_grip_m)):
+            raise InvalidTarget("place needs the GraspRecord of a successful pick")
+        if not math.isfinite(target_yaw_rad):
+            raise InvalidTarget(f"peg yaw {target_yaw_rad!r} is not finite")
+        a = azimuth_rad(grasp.handle_dir_grip)
+        c_grip = np.asarray(grasp.center_grip_m, dtype=float)
+        errors: list[str] = []
+        for turn in place_turns_rad(target_yaw_rad, yaw_period_rad):
+            yaw = cfg.place_handle_yaw_world_rad + a + turn
+            R = R_world_grip_topdown(yaw)
+            c_above = peg + np.array([0.0, 0.0, cfg.peg_clearance_m])
+            c_release = peg - np.array([0.0, 0.0, cfg.release_depth_m])
+            p_above = c_above - R @ c_grip
+            p_release = c_release - R @ c_grip
+            p_retreat = p_release + np.array([0.0, 0.0, cfg.retreat_height_m + cfg.release_depth_m])
+            if self.ik.workspace is not None:
+                for p in (p_above, p_release, p_retreat):
+                    self.ik.workspace.check(p)
+            trial = PrimitiveResult("place")
+            try:
+                sols = self._solve_branches(p_above, yaw, q_now)
+                best = min(sols, key=lambda sol: abs(sol.q[-1] - q_now[-1]))
+                trial.ik.append(best)
+                q_release = self._chain(p_release, R, best.q, trial)
+                q_retreat = self._chain(p_retreat, R, q_release, trial)
+            except TargetUnreachable as exc:
+                errors.append(str(exc))
+                continue
+            res.ik.extend(trial.ik)
+            return best.q, q_release, q_retreat
+        raise TargetUnreachable("; ".join(errors))
+
     def place(self, data: mujoco.MjData, peg_top_world_m: np.ndarray, grasp: GraspRecord,
-              object_body_id: int | None = None, hook: StepHook | None = None) -> PrimitiveResult:
+              object_body_id: int | None = None, hook: StepHook | None = None,
+              target_yaw_rad: float = 0.0, yaw_period_rad: float | None = None) -> PrimitiveResult:
         """Put the held object's centre over the peg, lower it down the peg, release, retreat.
+
+        The handle points at ``place_handle_yaw_world_rad`` turned by the peg's yaw. A peg the object fits
+        on turned by ``yaw_period_rad`` (a square peg: pi / 2) is also tried at those turns, nearest first,
+        when the first has no IK solution (a peg far out, where the wrist cannot turn so far).
 
         Above the peg the grip is checked again: an object that slipped out on the way raises
         :class:`GraspFailed` (the hand still closed, ready for a fresh pick).
@@ -462,34 +566,16 @@ class MotionPrimitives:
             grasp: the :class:`GraspRecord` of the pick that holds the object.
             object_body_id: unused for targets; reserved for contact checks (detection only).
             hook: step hook.
+            target_yaw_rad: the peg's perceived yaw about world z (0: as robosuite places it).
+            yaw_period_rad: the turn that leaves the peg as it was (None: the object goes on at one yaw only).
         """
         cfg = self.config
         r = self.robot
         del object_body_id
 
         def body(res: PrimitiveResult) -> None:
-            peg = _finite3(peg_top_world_m, "peg-top keypoint")
-            if grasp is None or not np.all(np.isfinite(grasp.center_grip_m)):
-                raise InvalidTarget("place needs the GraspRecord of a successful pick")
-            a = azimuth_rad(grasp.handle_dir_grip)
-            yaw = cfg.place_handle_yaw_world_rad + a
-            R = R_world_grip_topdown(yaw)
-            c_grip = np.asarray(grasp.center_grip_m, dtype=float)
-            c_above = peg + np.array([0.0, 0.0, cfg.peg_clearance_m])
-            c_release = peg - np.array([0.0, 0.0, cfg.release_depth_m])
-            p_above = c_above - R @ c_grip
-            p_release = c_release - R @ c_grip
-            p_retreat = p_release + np.array([0.0, 0.0, cfg.retreat_height_m + cfg.release_depth_m])
-            if self.ik.workspace is not None:
-                for p in (p_above, p_release, p_retreat):
-                    self.ik.workspace.check(p)
-            q_now = r.arm_q(data)
-            sols = self._solve_branches(p_above, yaw, q_now)
-            best = min(sols, key=lambda s: abs(s.q[-1] - q_now[-1]))
-            res.ik.append(best)
-            q_above = best.q
-            q_release = self._chain(p_release, R, q_above, res)
-            q_retreat = self._chain(p_retreat, R, q_release, res)
+            q_above, q_release, q_retreat = self.plan_place(r.arm_q(data), peg_top_world_m, grasp, target_yaw_rad,
+                                                            yaw_period_rad, res)
 
             self._move(data, q_above, r.closed_ctrl, hook, res)
             # Still holding it? An object that slipped out on the way is picked again, not placed blind.

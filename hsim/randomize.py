@@ -17,7 +17,7 @@ other)::
     handles = prepare_spec(spec, randomization)   # before compiling: spare lights,
     model = spec.compile()                        #   textures, parked clutter bodies
     data = mujoco.MjData(model)
-    drawn = reset_randomized(Scene(path, model, task), data, handles, randomization, seed)
+    drawn, placement = reset_randomized(Scene(path, model, task), data, handles, randomization, seed)
     ...                                           # or by hand: sample_layout -> widened_task
     restore(model, data, handles)                 #   -> Scene.reset -> sample -> apply
 
@@ -129,7 +129,7 @@ class ResettableScene(Protocol):
     task: Task
     model: mujoco.MjModel
 
-    def reset(self, data: mujoco.MjData, seed: int) -> None: ...
+    def reset(self, data: mujoco.MjData, seed: int) -> Any: ...
 
     def body_id(self, name: str) -> int: ...
 
@@ -1160,17 +1160,17 @@ def _apply_camera(model: mujoco.MjModel, data: mujoco.MjData, d: _Defaults, s: C
 
 
 def reset_randomized(scene: ResettableScene, data: mujoco.MjData, handles: RandomizationHandles,
-                     randomization: RandomizationSpec, seed: int) -> AppearanceSample:
-    """Reset an episode with its randomisation: widened placement, reset, draw, apply.
+                     randomization: RandomizationSpec, seed: int) -> tuple[AppearanceSample, Any]:
+    """Reset an episode with its randomisation: widened placement, reset, draw, apply; (what was drawn, the placement).
 
     ``scene.model`` must be compiled from a spec :func:`prepare_spec` edited with
     ``randomization``. Clutter keeps clear of the bodies' positions after the reset.
     """
     ep_scene = replace(scene, task=widened_task(scene.task, sample_layout(randomization, seed)))
-    ep_scene.reset(data, seed)
+    placement = ep_scene.reset(data, seed)
     xy = None
     if randomization.clutter is not None:
         xy = {n: data.xpos[scene.body_id(n)][:2].copy() for n in randomization.clutter.keep_clear_of}
     drawn = sample(randomization, seed, xy)
     apply(scene.model, data, handles, drawn)
-    return drawn
+    return drawn, placement

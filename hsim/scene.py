@@ -22,6 +22,7 @@ import numpy as np
 
 from hsim.actions import check_task
 from hsim.errors import CameraNotFound, InvalidTask, MalformedScene, SceneNotFound
+from hsim.placement import Placement, sample_placement, yaw_quat_wxyz
 from hsim.task import Task, load_task, task_path_for
 from perception.camera import CameraModel, T_world_cam_from_mujoco, intrinsics_from_fovy
 
@@ -110,11 +111,6 @@ def _check_names(model: mujoco.MjModel, task: Task, scene_path: Path) -> None:
                               f"[{lo:.4g}, {hi:.4g}] rad")
 
 
-def yaw_quat_wxyz(yaw_rad: float) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a rotation by ``yaw_rad`` about world z."""
-    return np.array([math.cos(yaw_rad / 2.0), 0.0, 0.0, math.sin(yaw_rad / 2.0)])
-
-
 @dataclass
 class Scene:
     """A compiled scene and its task.
@@ -174,52 +170,39 @@ class Scene:
 
     # -- reset -----------------------------------------------------------------
     def sample_placements(self, seed: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """robosuite's UniformRandomSampler, object by object, reproducible by seed.
+        """robosuite's UniformRandomSampler, object by object, reproducible by seed (:mod:`hsim.placement`).
 
         Returns:
             object name -> (pos (3,) metres world, quat (4,) wxyz).
         """
-        rng = np.random.default_rng(seed)
-        placed: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        specs = {o.name: o for o in self.task.objects}
-        for obj in self.task.objects:
-            p = obj.placement
-            for _ in range(5000):
-                x = rng.uniform(*p.x_range_m) + p.reference_pos_m[0]
-                y = rng.uniform(*p.y_range_m) + p.reference_pos_m[1]
-                z = p.reference_pos_m[2] + p.z_offset_m - p.bottom_offset_z_m
-                ok = True
-                for other_name, (pos, _q) in placed.items():
-                    q = specs[other_name].placement
-                    if (math.hypot(x - pos[0], y - pos[1]) <= q.horizontal_radius_m + p.horizontal_radius_m
-                            and z - pos[2] <= q.top_offset_z_m - p.bottom_offset_z_m):
-                        ok = False
-                        break
-                if ok:
-                    yaw = rng.uniform(*p.yaw_range_rad)
-                    placed[obj.name] = (np.array([x, y, z]), yaw_quat_wxyz(yaw))
-                    break
-            else:
-                raise InvalidTask(f"{self.task.source}: cannot place {obj.name!r} without overlap in 5000 tries")
-        return placed
+        return sample_placement(self.task, seed).objects
 
-    def reset_episode(self, data: mujoco.MjData, seed: int) -> AppearanceSample | None:
+    def reset_episode(self, data: mujoco.MjData, seed: int) -> tuple[AppearanceSample | None, Placement]:
         """An episode's reset: :meth:`reset`, with the scene's randomisation drawn from ``seed`` and applied
-        when it has one (returned, so that the log can record it)."""
+        when it has one; what was drawn (the randomisation, None without one, and the placement), so that the
+        log can record it."""
         if self.randomization is None:
-            self.reset(data, seed)
-            return None
+            return None, self.reset(data, seed)
         from hsim.randomize import reset_randomized
 
         return reset_randomized(replace(self, randomization=None), data, self.handles, self.randomization, seed)
 
-    def reset(self, data: mujoco.MjData, seed: int) -> None:
-        """Robot to its initial posture, objects to a fresh placement, settled on the table."""
+    def reset(self, data: mujoco.MjData, seed: int) -> Placement:
+        """Robot to its initial posture, fixtures (pegs) and objects to a fresh placement, settled on the table.
+
+        A fixture keeps its compiled height; its x, y and yaw about world z are the placement's (written to
+        the model, which every episode's reset writes again). Returns the placement."""
         mujoco.mj_resetData(self.model, data)
+        placement = sample_placement(self.task, seed)
+        for f in self.task.fixtures:
+            bid = self.body_id(f.body)
+            xy, yaw = placement.fixtures[f.name]
+            self.model.body_pos[bid, :2] = xy
+            self.model.body_quat[bid] = yaw_quat_wxyz(yaw)
         qadr = self.arm_qpos_adr
         q0 = np.array(self.task.robot.init_qpos)
         data.qpos[qadr] = q0
-        for obj, (pos, quat) in self.sample_placements(seed).items():
+        for obj, (pos, quat) in placement.objects.items():
             adr = self.joint_qpos_adr(self.task.object(obj).joint)
             data.qpos[adr : adr + 3] = pos
             data.qpos[adr + 3 : adr + 7] = quat
@@ -233,6 +216,7 @@ class Scene:
         data.qvel[:] = 0.0
         data.time = 0.0
         mujoco.mj_forward(self.model, data)
+        return placement
 
 
 def load(path: str | Path, task_path: str | Path | None = None,

@@ -83,6 +83,31 @@ class PlacementSpec:
 
 
 @dataclass(frozen=True)
+class FixtureSpec:
+    """A body without a joint that the episode's reset moves (a peg): where it may go, world frame.
+
+    Attributes:
+        name / body: the fixture and its MJCF body (its z and everything but x, y and yaw stay as compiled).
+        x_range_m / y_range_m: offsets from ``reference_xy_m``, metres.
+        yaw_range_rad: rotation about world z, radians.
+        reference_xy_m: the centre the ranges are relative to (the table centre).
+        horizontal_radius_m: its footprint's radius, kept clear of every object's.
+    """
+
+    name: str
+    body: str
+    x_range_m: tuple[float, float]
+    y_range_m: tuple[float, float]
+    yaw_range_rad: tuple[float, float]
+    reference_xy_m: tuple[float, float]
+    horizontal_radius_m: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.horizontal_radius_m) and self.horizontal_radius_m >= 0):
+            raise InvalidTask(f"fixture {self.name!r}: horizontal_radius_m must be >= 0")
+
+
+@dataclass(frozen=True)
 class ObjectSpec:
     name: str
     body: str
@@ -102,6 +127,9 @@ class KeypointSpec:
     # Back-project onto the plane z = plane_z_m instead of using depth (for a
     # keypoint with no surface at its pixel, like the centre of a nut's hole).
     plane_z_m: float | None = None
+    # The body looks the same turned by 2 pi / symmetry_order about world z (a square peg: 4), so this
+    # keypoint is any one of its symmetric copies about the body origin (perception may name any of them).
+    symmetry_order: int = 1
     # Visible when the segmentation shows the keypoint's body within this many
     # pixels of its projection (larger for a keypoint in a hole).
     visibility_window_px: int = 1
@@ -114,10 +142,19 @@ class KeypointSpec:
 
 @dataclass(frozen=True)
 class SubtaskSpec:
+    """One step of the task: a primitive on an object at keypoints.
+
+    Attributes:
+        park_after: whether the arm goes back to its parking posture after the step succeeds (None: as the
+            primitive does by default; a pick does not, a place does). A wide reset parks after a pick too, so
+            that the hand holding the nut does not hide the peg from the camera.
+    """
+
     name: str
     primitive: str
     object: str
     keypoints: tuple[str, ...]
+    park_after: bool | None = None
 
     def __post_init__(self) -> None:
         if not self.keypoints:
@@ -138,6 +175,9 @@ class Task:
     success: SuccessRule
     time_limit_s: float
     source: Path | None = field(default=None, compare=False)
+    # bodies the reset moves (pegs), sampled before the objects; and the least distance between two of them
+    fixtures: tuple[FixtureSpec, ...] = ()
+    min_fixture_distance_m: float = 0.0
     # keypoints on one rigid body and their distance, measured on the compiled scene by
     # hsim.scene.load (empty for a task read without its scene)
     rigid_pairs: tuple[RigidPair, ...] = field(default=(), compare=False)
@@ -156,6 +196,13 @@ class Task:
         for obj in self.success.objects:
             if obj not in obj_names:
                 raise InvalidTask(f"success: object {obj!r} is not among the objects {sorted(obj_names)}")
+        if len({f.name for f in self.fixtures}) != len(self.fixtures):
+            raise InvalidTask("fixtures: duplicate names")
+        for k in self.keypoints:
+            if k.symmetry_order < 1:
+                raise InvalidTask(f"keypoint {k.name!r}: symmetry_order must be >= 1, got {k.symmetry_order}")
+        if not (math.isfinite(self.min_fixture_distance_m) and self.min_fixture_distance_m >= 0):
+            raise InvalidTask(f"min_fixture_distance_m must be >= 0, got {self.min_fixture_distance_m}")
         if not (math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
             raise InvalidTask(f"time_limit_s must be a positive finite number, got {self.time_limit_s}")
 
@@ -188,6 +235,7 @@ class Task:
         names += [o.body for o in self.objects]
         names += [k.body for k in self.keypoints]
         names += list(self.success.target_bodies)
+        names += [f.body for f in self.fixtures]
         return list(dict.fromkeys(names))
 
 
@@ -222,15 +270,26 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
                          offset_m=tuple(float(v) for v in k.get("offset_m", (0.0, 0.0, 0.0))),  # type: ignore[arg-type]
                          plane_z_m=None if k.get("plane_z_m") is None else float(k["plane_z_m"]),
                          visibility_window_px=int(k.get("visibility_window_px", 1)),
+                         symmetry_order=int(k.get("symmetry_order", 1)),
                          below_surface_m=float(k.get("below_surface_m", 0.0)))
             for k in _require(raw, "keypoints", where)
         )
         subtasks = tuple(
             SubtaskSpec(name=str(s["name"]), primitive=str(s["primitive"]), object=str(s["object"]),
-                        keypoints=tuple(str(k) for k in s["keypoints"]))
+                        keypoints=tuple(str(k) for k in s["keypoints"]),
+                        park_after=None if s.get("park_after") is None else bool(s["park_after"]))
             for s in _require(raw, "subtasks", where)
         )
         success = success_rule_from_dict(_require(raw, "success", where), where)
+        fixtures = []
+        for f in raw.get("fixtures", ()):
+            fw = f"{where}: fixture {f['name']}"
+            fixtures.append(FixtureSpec(
+                name=str(f["name"]), body=str(f["body"]),
+                x_range_m=_range(f["x_range_m"], f"{fw} x_range_m"), y_range_m=_range(f["y_range_m"], f"{fw} y_range_m"),
+                yaw_range_rad=_range(f.get("yaw_range_rad", (0.0, 0.0)), f"{fw} yaw_range_rad"),
+                reference_xy_m=tuple(float(v) for v in f.get("reference_xy_m", (0.0, 0.0)))[:2],  # type: ignore[arg-type]
+                horizontal_radius_m=float(f.get("horizontal_radius_m", 0.0))))
         t = _require(raw, "table", where)
         return Task(
             name=str(_require(raw, "name", where)),
@@ -245,6 +304,8 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
             success=success,
             time_limit_s=float(raw.get("time_limit_s", 60.0)),
             source=source,
+            fixtures=tuple(fixtures),
+            min_fixture_distance_m=float(raw.get("min_fixture_distance_m", 0.0)),
         )
     except InvalidTask as exc:
         if str(exc).startswith(where):

@@ -261,7 +261,7 @@ def test_physics_is_bit_identical_with_a_rich_sample_applied(rich) -> None:
     base, _ = _compile(None)
     d_rand, d_base = mujoco.MjData(scene.model), mujoco.MjData(base.model)
     seed = 11
-    drawn = rz.reset_randomized(scene, d_rand, handles, RICH_SPEC, seed)
+    drawn, _ = rz.reset_randomized(scene, d_rand, handles, RICH_SPEC, seed)
     assert drawn.clutter and drawn.light.extra and drawn.camera.distance_m > 0  # it did change things
     base.reset(d_base, seed)
     rng = np.random.default_rng(seed)
@@ -321,7 +321,7 @@ def test_apply_then_restore_gives_the_original_values_and_apply_is_idempotent(ri
     d = mujoco.MjData(m)
     rz.restore(m, d, handles)
     before = _snapshot(m)
-    s1 = rz.reset_randomized(scene, d, handles, RICH_SPEC, 21)
+    s1, _ = rz.reset_randomized(scene, d, handles, RICH_SPEC, 21)
     once = _snapshot(m)
     changed = [k for k in before if not np.array_equal(before[k], once[k])]
     assert {"light_diffuse", "light_dir", "light_active", "geom_rgba", "body_pos", "cam_pos", "cam_mode",
@@ -366,7 +366,7 @@ def test_clutter_after_reset_keeps_clear_of_the_nuts_and_pegs(rich) -> None:
     m = scene.model
     d = mujoco.MjData(m)
     for seed in range(6):
-        drawn = rz.reset_randomized(scene, d, handles, RICH_SPEC, seed)
+        drawn, _ = rz.reset_randomized(scene, d, handles, RICH_SPEC, seed)
         names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(m.nbody)]
         shown = [b for b, n in enumerate(names) if n.startswith(rz.PREFIX + "clutter") and d.xpos[b][2] > 0]
         assert len(shown) == len(drawn.clutter)

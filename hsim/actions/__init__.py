@@ -31,8 +31,10 @@ def check_task(task: Task) -> None:
             raise InvalidTask(f"{task.source}: sub-task {st.name!r}: primitive {st.primitive!r} is not one of "
                               f"{sorted(ACTIONS)}")
         need = ACTIONS[st.primitive].keypoints
-        if len(st.keypoints) != need:
-            raise InvalidTask(f"{task.source}: sub-task {st.name!r}: primitive {st.primitive!r} takes {need} "
+        extra = getattr(ACTIONS[st.primitive], "optional_keypoints", 0)
+        if not need <= len(st.keypoints) <= need + extra:
+            takes = f"{need}" if not extra else f"{need} to {need + extra}"
+            raise InvalidTask(f"{task.source}: sub-task {st.name!r}: primitive {st.primitive!r} takes {takes} "
                               f"keypoints, got {len(st.keypoints)}")
 
 

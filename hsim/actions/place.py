@@ -1,17 +1,46 @@
 """The ``place`` primitive: carry the held object over a target keypoint (a peg top), lower it, release.
 
-Keypoints: the target point. Uses the grasp record of the pick that holds the object. An object that
-slipped out of the hand on the way (the fingers closed on nothing above the peg) is a retryable miss:
+Keypoints: the target point, and optionally a second keypoint on the target's body that gives its yaw
+(a square peg's top corner). The yaw is the second point's azimuth about the first, less its azimuth in
+the body frame, taken modulo the turn the second keypoint's ``symmetry_order`` declares (a square: 90
+degrees), since perception may name any of its symmetric copies. The target keypoint's own
+``symmetry_order`` says at which turns the object fits on it (a square peg 4, a round one any: 8 tried);
+1 (the default) places at the one yaw. Uses the grasp record of the pick that holds the object. An object
+that slipped out of the hand on the way (the fingers closed on nothing above the peg) is a retryable miss:
 the loop looks again and picks it anew.
 """
 
 from __future__ import annotations
 
+import math
 from typing import ClassVar
+
+import numpy as np
 
 from hsim.actions.base import ActionBase, ActionContext, ActionOutcome
 from hsim.failures import Failure, FailureKind
 from hsim.actions.base import ObjectState
+from hsim.task import KeypointSpec
+
+
+def symmetric_yaw_rad(center_world_m: np.ndarray, point_world_m: np.ndarray, body_angle_rad: float,
+                      symmetry_order: int) -> float:
+    """The yaw of a body about world z from two of its keypoints, in [-pi / n, pi / n) for n-fold symmetry.
+
+    Args:
+        center_world_m / point_world_m: (3,) the body's centre keypoint and one off its axis, world, m.
+        body_angle_rad: the second keypoint's azimuth about the first in the body's own frame.
+        symmetry_order: the body looks the same turned by 2 pi / n (1: no symmetry).
+    """
+    d = np.asarray(point_world_m, dtype=float)[:2] - np.asarray(center_world_m, dtype=float)[:2]
+    period = 2.0 * math.pi / max(1, symmetry_order)
+    yaw = math.atan2(d[1], d[0]) - body_angle_rad
+    return (yaw + period / 2.0) % period - period / 2.0
+
+
+def body_angle_rad(center: KeypointSpec, point: KeypointSpec) -> float:
+    """Azimuth of ``point`` about ``center`` in their body's frame (both given as body offsets)."""
+    return math.atan2(point.offset_m[1] - center.offset_m[1], point.offset_m[0] - center.offset_m[0])
 
 
 class Place(ActionBase):
@@ -21,11 +50,20 @@ class Place(ActionBase):
     leaves: ClassVar[ObjectState] = ObjectState.PLACED
     park_after: ClassVar[bool] = True
     keypoints: ClassVar[int] = 1
+    optional_keypoints: ClassVar[int] = 1  # the target's yaw
 
     def run(self, ctx: ActionContext) -> ActionOutcome:
-        peg = ctx.targets[ctx.subtask.keypoints[0]]
+        names = ctx.subtask.keypoints
+        peg = ctx.targets[names[0]]
+        target = ctx.task.keypoints[ctx.task.keypoint_index(names[0])]
+        yaw = 0.0
+        if len(names) > 1:
+            point = ctx.task.keypoints[ctx.task.keypoint_index(names[1])]
+            yaw = symmetric_yaw_rad(peg, ctx.targets[names[1]], body_angle_rad(target, point), point.symmetry_order)
+        period = None if target.symmetry_order <= 1 else 2.0 * math.pi / target.symmetry_order
         res = ctx.run_primitive("place", lambda: ctx.primitives.place(
-            ctx.data, peg, ctx.grasp, object_body_id=ctx.object_body_id, hook=ctx.hook), peg)
+            ctx.data, peg, ctx.grasp, object_body_id=ctx.object_body_id, hook=ctx.hook, target_yaw_rad=yaw,
+            yaw_period_rad=period), peg)
         if not res.success and res.failure_kind == "GraspFailed":  # it slipped out on the way: pick it again
             return ActionOutcome(res, Failure(FailureKind.GRASP_FAILED, f"place: {res.failure}"), retry=True)
         if not res.success:

@@ -43,7 +43,7 @@ class KinematicState:
     Attributes:
         t_s: simulation time, seconds.
         joint_qpos: joint name -> position (rad or m): the arm and finger joints of ``/joint_states``.
-        body_poses: free body name -> (pos (3,) world m, quat (4,) wxyz) from ``/tf``.
+        body_poses: free body (and moved fixture) name -> (pos (3,) world m, quat (4,) wxyz) from ``/tf``.
     """
 
     t_s: float
@@ -91,7 +91,7 @@ def _key(t_s: float) -> int:
 
 def kinematic_states(log: EpisodeLog, task: Task) -> dict[int, KinematicState]:
     """Every logged state with both ``/joint_states`` and the objects' ``/tf``, keyed by time in microseconds."""
-    bodies = [o.body for o in task.objects]
+    bodies = [o.body for o in task.objects] + [f.body for f in task.fixtures]
     tf = {_key(r.t_s): r.poses for r in log.transforms if all(b in r.poses for b in bodies)}
     out: dict[int, KinematicState] = {}
     for js in log.joint_states:
@@ -107,7 +107,13 @@ def state_at(states: dict[int, KinematicState], t_s: float) -> KinematicState | 
 
 
 def set_state(scene: Scene, data: mujoco.MjData, state: KinematicState) -> None:
-    """Write a logged state into ``data`` (joints by name, free bodies through their free joints) and forward."""
+    """Write a logged state into ``data`` (joints by name, free bodies through their free joints, the
+    fixtures a wide reset moved into the model) and forward."""
+    for f in scene.task.fixtures:
+        pos, quat = state.body_poses[f.body]
+        bid = scene.body_id(f.body)
+        scene.model.body_pos[bid] = pos
+        scene.model.body_quat[bid] = quat
     for name, q in state.joint_qpos.items():
         data.qpos[scene.joint_qpos_adr(name)] = q
     for obj in scene.task.objects:

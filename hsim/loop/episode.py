@@ -46,6 +46,8 @@ from hsim.loop.config import RunConfig
 from hsim.loop.decisions import gate_decision, order_decision
 from hsim.loop.drawings import primitive_drawings, static_drawings, targets_drawing
 from hsim.loop.diagnosis import DecisionCheck, check_decision, diagnose, unmet_at_end
+from hsim.reach import unreachable_reason
+from hsim.task import Task
 from hsim.loop.stats import EpisodeStats
 from hsim.targets import back_project_keypoints
 from hsim.policies.registry import LoadedPolicy, load_policy
@@ -118,11 +120,15 @@ def refresh_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
     mujoco.mj_camlight(model, data)
 
 
-def uses_log_process(config: RunConfig) -> bool:
-    """Whether a run logs through a writer process (see ``RunConfig.log_process``)."""
+def uses_log_process(config: RunConfig, task: Task) -> bool:
+    """Whether a run logs through a writer process (see ``RunConfig.log_process``).
+
+    Never for a task whose reset moves fixtures: the writer renders the stream from its own copy of the
+    scene, which knows only the objects' state (as it knows no randomisation)."""
+    if task.fixtures:
+        return False
     if config.log_process is not None:
         return config.log_process
-    # the writer renders the stream from its own copy of the scene, which knows no randomisation
     randomized = config.randomize or config.variant is not None
     return config.workers == 1 and (os.cpu_count() or 1) > 1 and not randomized
 
@@ -151,7 +157,7 @@ class Resources:
         self.primitives = MotionPrimitives(self.robot, Workspace.for_robot(self.robot, data, t.table_top_z_m))
         self._config = config
         self._log_writer = None
-        if config.log and uses_log_process(config):
+        if config.log and uses_log_process(config, t):
             try:
                 # boot it now (imports, scene, GL context), not inside the first episode's wall time
                 self.log_writer().wait_ready()
@@ -194,7 +200,7 @@ class Episode:
         self.seed = seed
         self.model = scene.model
         self.data = mujoco.MjData(scene.model)
-        self.appearance = scene.reset_episode(self.data, seed)
+        self.appearance, self.placement = scene.reset_episode(self.data, seed)
         self.camera = perception_camera(scene, self.data, config.calibration)
         self.robot = resources.robot
         self.primitives = resources.primitives
@@ -208,7 +214,8 @@ class Episode:
         self._expert_phase = 0
         self.loop_state = LoopState()
         task = self.task
-        self._pose_bodies = [(b, scene.body_id(b)) for b in [o.body for o in task.objects] + list(task.success.target_bodies)]
+        self._pose_bodies = [(b, scene.body_id(b)) for b in dict.fromkeys(
+            [o.body for o in task.objects] + list(task.success.target_bodies) + [f.body for f in task.fixtures])]
         self._grip_site = scene.site_id(task.robot.grip_site)
         self._joint_names = [*task.robot.arm_joints, *task.robot.gripper_joints]
         self._joint_qadr = np.array([scene.joint_qpos_adr(j) for j in self._joint_names])
@@ -477,7 +484,7 @@ class Episode:
             elif act.leaves is ObjectState.PLACED:
                 placed.append(sub.object)
             self._expert_boundary(self._last_gripper_change_t)
-            if act.park_after:
+            if act.park_after if sub.park_after is None else sub.park_after:
                 park = self.park()
                 if not park.success:
                     return StepOutcome(True, Failure(FailureKind.PARK_FAILED, f"park failed: {park.failure}"))
@@ -508,7 +515,7 @@ def open_episode_log(config: RunConfig, resources: Resources, ep: Episode, check
     """The episode's MCAP logger (a context manager, not yet entered): in the run's writer process or in-process."""
     from hsim.log.writer import EpisodeLogger, LogRates
 
-    open_logger = resources.log_writer().open if uses_log_process(config) else EpisodeLogger
+    open_logger = resources.log_writer().open if uses_log_process(config, resources.scene.task) else EpisodeLogger
     return open_logger(
         config.out_dir, ep.seed, scene=str(config.scene), perception=config.perception,
         checkpoint=None if checkpoint is None else str(checkpoint),
@@ -560,11 +567,15 @@ def run_episode(config: RunConfig, seed: int, resources: Resources | None = None
             ep.logger = stack.enter_context(open_episode_log(config, resources, ep, checkpoint))
             ep.log_start()
         apply_faults(stack, ep, resources)
-        try:
-            failure = ep.run(policy)
-        except EpisodeCutShort as exc:
-            failure = timed_out(ep, exc)
-        failure = settled(ep, failure)
+        rejected = unreachable_reason(ep.model, ep.data, ep.task, resources.primitives)
+        if rejected is not None:  # a wide reset's sample the arm cannot do: recorded, not run
+            failure = Failure(FailureKind.UNREACHABLE_SAMPLE, rejected)
+        else:
+            try:
+                failure = ep.run(policy)
+            except EpisodeCutShort as exc:
+                failure = timed_out(ep, exc)
+            failure = settled(ep, failure)
         stats = ep.stats.as_dict()
         entry = {
             "seed": seed,
@@ -576,6 +587,9 @@ def run_episode(config: RunConfig, seed: int, resources: Resources | None = None
             "failure_kind": None if failure is None else failure.kind.value,
             "stats": stats,
         }
+        if ep.task.fixtures:  # a wide reset: where the pegs went, the overlap redraws, whether it was run
+            entry["accepted"] = rejected is None
+            entry["placement"] = ep.placement.as_dict()
         if ep.logger is not None:
             ep.log_state()  # the final state, unconditionally
             ep.logger.close(Outcome(success=failure is None, failure=failure, stats=stats))

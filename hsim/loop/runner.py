@@ -58,6 +58,7 @@ def summarize(config: RunConfig, entries: list[dict[str, Any]], interrupted: boo
         "interrupted": interrupted,
         "interrupted_by": interrupted_by if interrupted else None,
         "failures_by_kind": count_by_kind([e["failure_kind"] for e in entries]),
+        **_wide_reset_figures(entries),
         "ik_time_mean_ms": round(float(np.mean(ik)), 3) if ik else None,
         "ruckig_time_mean_ms": round(float(np.mean(rk)), 3) if rk else None,
         "max_ik_pos_err_mm": max((e["stats"]["ik_max_pos_err_mm"] for e in entries), default=None),
@@ -68,6 +69,23 @@ def summarize(config: RunConfig, entries: list[dict[str, Any]], interrupted: boo
         "config": recorded_config(config),
         "episodes_list": entries,
     }
+
+
+def _wide_reset_figures(entries: list[dict[str, Any]]) -> dict[str, Any]:
+    """A wide reset's figures (episodes that record a placement): samples rejected and why, success over the
+    accepted ones, and the share of placement draws redrawn for an overlap; nothing for other runs."""
+    wide = [e for e in entries if "placement" in e]
+    if not wide:
+        return {}
+    accepted = [e for e in wide if e.get("accepted", True)]
+    draws = sum(e["placement"]["draws"] for e in wide)
+    redrawn = sum(e["placement"]["overlap_rejections"] for e in wide)
+    return {"accepted_episodes": len(accepted),
+            "rejected": {"unreachable": len(wide) - len(accepted)},
+            "rejection_rate_unreachable": (len(wide) - len(accepted)) / len(wide),
+            "success_rate_accepted": (sum(int(e["success"]) for e in accepted) / len(accepted)) if accepted else 0.0,
+            "placement_draws": draws,
+            "overlap_redraw_rate": redrawn / draws if draws else 0.0}
 
 
 def _write_summary(config: RunConfig, entries: list[dict[str, Any]], interrupted: bool,
