@@ -1,6 +1,6 @@
 """Per-decision latency of the SEA Net loop: render, inference, back-projection, IK.
 
-    python benchmarks/seanet_latency.py [--frames 200] [--threads 2] [--compare OTHER.seanet.pt]
+    python benchmarks/seanet_latency.py [--scene SCENE] [--frames 200] [--threads 2] [--compare OTHER.seanet.pt]
 
 Renders the perception camera on seeded resets, runs the default checkpoint on
 each frame (``infer``: everything ``SeaNetPolicy.decide`` does, the view's
@@ -9,6 +9,8 @@ and solves the IK of the first waypoint, and prints the median, mean and p95 of
 each stage in milliseconds. With --compare, another checkpoint (e.g. the
 previous default, ``tests/data/golden_seanet.pt``) runs on the same frames right
 after the default (``infer_compare``), so the two share the machine's state.
+``--scene`` times another task's default checkpoint (``scenes/<task>.seanet.pt``), e.g. the
+wide-reset scenes ``scenes/nut_assembly_d1.xml`` / ``_d2.xml``, whose bar is 50 ms.
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scene", type=Path, default=REPO / "scenes" / "nut_assembly.xml",
+                        help="the task scene whose default checkpoint is timed (default: nut assembly)")
     parser.add_argument("--frames", type=int, default=200)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--compare", type=Path, default=None, help="a second checkpoint to time on the same frames")
@@ -44,7 +48,7 @@ def main() -> int:
     from hsim.policies import load_policy
     from perception.policy import Observation
 
-    config = RunConfig(scene=REPO / "scenes" / "nut_assembly.xml", perception="oracle", log=False)
+    config = RunConfig(scene=args.scene, perception="oracle", log=False)
     res = Resources(config)
     task = res.scene.task
     try:
@@ -85,6 +89,7 @@ def main() -> int:
     out = {k: {"median_ms": round(1000 * float(np.median(v)), 2), "mean_ms": round(1000 * float(np.mean(v)), 2),
                "p95_ms": round(1000 * float(np.percentile(v, 95)), 2)} for k, v in times.items() if v}
     out["threads"] = args.threads
+    out["scene"] = str(args.scene)
     if args.json:
         print(json.dumps(out, indent=2))
     else:

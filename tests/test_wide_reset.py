@@ -164,3 +164,41 @@ def test_oracle_episode_on_a_wide_reset_succeeds_and_logs_the_pegs(tmp_path, pat
     assert e["accepted"] and e["success"], e["failure"]
     report = inspect_episode(e["mcap"])
     assert report["success_from_tf"]["success"] is True
+
+
+def test_place_turns_start_at_the_peg_yaw_and_cover_the_symmetry() -> None:
+    from controllers.primitives import place_turns_rad
+
+    turns = place_turns_rad(math.radians(80), math.pi / 2)
+    assert math.isclose(turns[0], math.radians(-10))  # 80 deg is -10 deg for a square peg
+    assert len(turns) == 4 and len({round(math.remainder(t - turns[0], 2 * math.pi), 6) for t in turns}) == 4
+    assert place_turns_rad(0.3, None) == [0.3]  # a peg without symmetry: one turn, as before
+
+
+def test_a_place_with_a_yaw_keypoint_takes_one_or_two_keypoints() -> None:
+    from hsim.errors import InvalidTask
+    from hsim.task import task_from_dict
+
+    raw = json.loads(D2.with_suffix(".task.json").read_text())
+    task_from_dict(raw)
+    raw["subtasks"][1]["keypoints"] = ["peg1_top", "peg1_corner", "peg2_top"]
+    from hsim.actions import check_task
+
+    with pytest.raises(InvalidTask, match="takes 1 to 2 keypoints"):
+        check_task(task_from_dict(raw))
+
+
+def test_rerendered_frames_put_the_pegs_where_the_demonstration_had_them(wide) -> None:
+    from hsim.demos.rerender import FrameRenderer, KinematicState
+
+    d = mujoco.MjData(wide.model)
+    wide.reset(d, 33)
+    bodies = [o.body for o in wide.task.objects] + [f.body for f in wide.task.fixtures]
+    state = KinematicState(0.0, {j: float(d.qpos[wide.joint_qpos_adr(j)]) for j in wide.task.robot.arm_joints},
+                           {b: (d.xpos[wide.body_id(b)].copy(), d.xquat[wide.body_id(b)].copy()) for b in bodies})
+    expected = d.xpos[wide.body_id("peg1")].copy()
+    with FrameRenderer(wide, rgb=False) as r:  # its own reset (seed 0) put the pegs elsewhere
+        frame = r.render(state)
+    np.testing.assert_allclose(r.data.xpos[wide.body_id("peg1")], expected, atol=1e-9)
+    k = wide.task.keypoint_index("peg1_top")
+    np.testing.assert_allclose(frame.keypoints_world_m[k][:2], expected[:2], atol=1e-9)

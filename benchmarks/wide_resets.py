@@ -1,0 +1,114 @@
+"""Nut assembly at MimicGen's wide resets (D1, D2): the oracle and SEA Net, over accepted and all samples.
+
+For each wide-reset scene and perception, one run of N episodes on evaluation seeds
+(from 10000; the demonstrations used seeds 0-49), through :func:`hsim.loop.run_episodes`
+like ``hsim run``. A sample the arm cannot do is rejected and not run (:mod:`hsim.reach`);
+the figures are success over the accepted samples and over all samples, each with its 95%
+Wilson interval, the rejection rate (no collision-free IK solution for a grasp or a place)
+and the share of placement draws redrawn for an overlap. Writes ``OUT/wide_resets.json`` and
+``wide_resets.md`` (default OUT: docs/results), beside the published one-nut anchors, and
+prints the table.
+
+    python benchmarks/wide_resets.py                              # 100 seeds per cell (~25 min on 2 cores)
+    python benchmarks/wide_resets.py --episodes 10 --out runs/wide_smoke
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+SCENES = {"D1": REPO / "scenes" / "nut_assembly_d1.xml", "D2": REPO / "scenes" / "nut_assembly_d2.xml"}
+
+# Published figures on MimicGen's one-nut Square task (theirs is a different, easier task: one nut, one peg).
+ANCHORS = [
+    ("BC-RNN (image), 1000 MimicGen-generated demonstrations", "Mandlekar et al. 2023 (MimicGen)", "~73%", "~49%"),
+    ("EquiDiff (voxels), 200 generated demonstrations", "Wang et al. 2024 (EquiDiff)", "-", "~48%"),
+    ("SkillGen (learned points + motion planning)", "Garrett et al. 2024 (SkillGen)", "-", "~94%"),
+]
+
+
+def run_cell(level: str, perception: str, args: argparse.Namespace) -> dict[str, Any]:
+    from hsim.evaluation import rate
+    from hsim.loop import RunConfig, run_episodes
+
+    config = RunConfig(scene=SCENES[level], perception=perception, episodes=args.episodes, seed=args.seed,
+                       out_dir=args.runs / f"{level}_{perception}", workers=args.workers, log=False, overwrite=True)
+    t0 = time.perf_counter()
+    s = run_episodes(config, progress=True)
+    eps = s["episodes_list"]
+    accepted = [e for e in eps if e.get("accepted", True)]
+    failures = {}
+    for e in accepted:
+        if not e["success"]:
+            failures[e["failure_kind"]] = failures.get(e["failure_kind"], 0) + 1
+    return {"level": level, "perception": perception, "checkpoint": s["checkpoint"],
+            "all_samples": rate(s["successes"], len(eps)),
+            "accepted": rate(sum(int(e["success"]) for e in accepted), len(accepted)),
+            "rejected_unreachable": len(eps) - len(accepted),
+            "rejection_rate": (len(eps) - len(accepted)) / len(eps) if eps else None,
+            "overlap_redraw_rate": s.get("overlap_redraw_rate"),
+            "failures_of_accepted": failures,
+            "failed_seeds": [[e["seed"], e["failure"]] for e in accepted if not e["success"]],
+            "wall_s": round(time.perf_counter() - t0, 1)}
+
+
+def markdown(cells: list[dict[str, Any]], args: argparse.Namespace) -> str:
+    from hsim.evaluation import format_rate
+
+    lines = [
+        "# Nut assembly at MimicGen's wide resets (D1, D2)",
+        "",
+        f"`python benchmarks/wide_resets.py --episodes {args.episodes}`: seeds {args.seed}-"
+        f"{args.seed + args.episodes - 1} (no demonstration used them), {args.workers} workers, the 2-core machine. "
+        "Two nuts and two pegs (robosuite's NutAssembly), MimicGen's `Square_D1` / `Square_D2` ranges, "
+        "pegs moved and (D2) turned. A sample the arm has no collision-free IK solution for (a grasp or a "
+        "place) is rejected and not run; success is given over the accepted samples and over all of them, "
+        "with 95% Wilson intervals.",
+        "",
+        "| reset | perception | success, accepted samples | success, all samples | rejected (no IK) | "
+        "overlap redraws | failures (accepted) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for c in cells:
+        fails = ", ".join(f"{k} {v}" for k, v in sorted(c["failures_of_accepted"].items())) or "none"
+        lines.append(f"| {c['level']} | {c['perception']} | {format_rate(c['accepted'])} | "
+                     f"{format_rate(c['all_samples'])} | {c['rejected_unreachable']}/{c['all_samples']['episodes']} "
+                     f"({100 * c['rejection_rate']:.0f}%) | {100 * (c['overlap_redraw_rate'] or 0):.0f}% of draws | "
+                     f"{fails} |")
+    lines += ["", "Published anchors, **on the one-nut Square task** (one nut, one peg; human or generated "
+              "demonstrations as named), as the issue quotes them:", "",
+              "| method | source | D1 | D2 |", "|---|---|---|---|"]
+    lines += [f"| {m} | {src} | {d1} | {d2} |" for m, src, d1, d2 in ANCHORS]
+    lines.append("")
+    return "\n".join(lines)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--episodes", type=int, default=100, help="seeds per cell (default 100)")
+    ap.add_argument("--seed", type=int, default=10000, help="first seed (evaluation seeds start at 10000)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--levels", nargs="+", default=list(SCENES), choices=list(SCENES))
+    ap.add_argument("--perceptions", nargs="+", default=["oracle", "seanet"], choices=["oracle", "seanet"])
+    ap.add_argument("--out", type=Path, default=REPO / "docs" / "results", help="where wide_resets.json/.md go")
+    ap.add_argument("--runs", type=Path, default=REPO / "runs" / "wide_resets", help="the cells' run folders")
+    args = ap.parse_args()
+    sys.path.insert(0, str(REPO))
+    cells = [run_cell(level, p, args) for level in args.levels for p in args.perceptions]
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "wide_resets.json").write_text(json.dumps({"episodes": args.episodes, "seed": args.seed,
+                                                            "cells": cells}, indent=2))
+    md = markdown(cells, args)
+    (args.out / "wide_resets.md").write_text(md)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
