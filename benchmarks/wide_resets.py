@@ -11,6 +11,10 @@ prints the table.
 
     python benchmarks/wide_resets.py                              # 100 seeds per cell (~25 min on 2 cores)
     python benchmarks/wide_resets.py --episodes 10 --out runs/wide_smoke
+    python benchmarks/wide_resets.py --levels D2 --perceptions seanet --update   # add or redo cells
+
+With ``--update`` the cells run now replace those of the same reset and perception in
+``OUT/wide_resets.json`` and the others are kept (each cell records its own seeds and checkpoint).
 """
 
 from __future__ import annotations
@@ -34,28 +38,42 @@ ANCHORS = [
 
 
 def run_cell(level: str, perception: str, args: argparse.Namespace) -> dict[str, Any]:
-    from hsim.evaluation import rate
+    """One reset and perception: ``--episodes`` seeds from ``--seed``, its figures."""
     from hsim.loop import RunConfig, run_episodes
 
     config = RunConfig(scene=SCENES[level], perception=perception, episodes=args.episodes, seed=args.seed,
                        out_dir=args.runs / f"{level}_{perception}", workers=args.workers, log=False, overwrite=True)
     t0 = time.perf_counter()
     s = run_episodes(config, progress=True)
+    return {**cell_from_summary(level, perception, s), "wall_s": round(time.perf_counter() - t0, 1)}
+
+
+def cell_from_summary(level: str, perception: str, s: dict[str, Any]) -> dict[str, Any]:
+    """A cell's figures from its run's summary.json."""
+    from hsim.evaluation import rate
+
     eps = s["episodes_list"]
     accepted = [e for e in eps if e.get("accepted", True)]
+    reasons: dict[str, int] = {}
+    for e in eps:
+        if not e.get("accepted", True):
+            why = e["failure"] or ""
+            key = ("grasp: the hand would hit a peg" if "collision-free" in why else
+                   "grasp: no IK solution" if "grasp" in why else "place: no IK solution")
+            reasons[key] = reasons.get(key, 0) + 1
     failures = {}
     for e in accepted:
         if not e["success"]:
             failures[e["failure_kind"]] = failures.get(e["failure_kind"], 0) + 1
-    return {"level": level, "perception": perception, "checkpoint": s["checkpoint"],
+    return {"level": level, "perception": perception, "checkpoint": s["checkpoint"], "seeds": s["seeds"],
             "all_samples": rate(s["successes"], len(eps)),
             "accepted": rate(sum(int(e["success"]) for e in accepted), len(accepted)),
             "rejected_unreachable": len(eps) - len(accepted),
             "rejection_rate": (len(eps) - len(accepted)) / len(eps) if eps else None,
+            "rejections_by_reason": reasons,
             "overlap_redraw_rate": s.get("overlap_redraw_rate"),
             "failures_of_accepted": failures,
-            "failed_seeds": [[e["seed"], e["failure"]] for e in accepted if not e["success"]],
-            "wall_s": round(time.perf_counter() - t0, 1)}
+            "failed_seeds": [[e["seed"], e["failure"]] for e in accepted if not e["success"]]}
 
 
 def markdown(cells: list[dict[str, Any]], args: argparse.Namespace) -> str:
@@ -64,23 +82,24 @@ def markdown(cells: list[dict[str, Any]], args: argparse.Namespace) -> str:
     lines = [
         "# Nut assembly at MimicGen's wide resets (D1, D2)",
         "",
-        f"`python benchmarks/wide_resets.py --episodes {args.episodes}`: seeds {args.seed}-"
-        f"{args.seed + args.episodes - 1} (no demonstration used them), {args.workers} workers, the 2-core machine. "
+        "`python benchmarks/wide_resets.py`: each cell's seeds are listed in `wide_resets.json` (from 10000; no "
+        "demonstration used them), 2 workers, the 2-core machine. "
         "Two nuts and two pegs (robosuite's NutAssembly), MimicGen's `Square_D1` / `Square_D2` ranges, "
         "pegs moved and (D2) turned. A sample the arm has no collision-free IK solution for (a grasp or a "
         "place) is rejected and not run; success is given over the accepted samples and over all of them, "
         "with 95% Wilson intervals.",
         "",
         "| reset | perception | success, accepted samples | success, all samples | rejected (no IK) | "
-        "overlap redraws | failures (accepted) |",
-        "|---|---|---|---|---|---|---|",
+        "why rejected | overlap redraws | failures (accepted) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for c in cells:
         fails = ", ".join(f"{k} {v}" for k, v in sorted(c["failures_of_accepted"].items())) or "none"
+        why = "; ".join(f"{k} {v}" for k, v in sorted(c.get("rejections_by_reason", {}).items())) or "-"
         lines.append(f"| {c['level']} | {c['perception']} | {format_rate(c['accepted'])} | "
                      f"{format_rate(c['all_samples'])} | {c['rejected_unreachable']}/{c['all_samples']['episodes']} "
-                     f"({100 * c['rejection_rate']:.0f}%) | {100 * (c['overlap_redraw_rate'] or 0):.0f}% of draws | "
-                     f"{fails} |")
+                     f"({100 * c['rejection_rate']:.0f}%) | {why} | {100 * (c['overlap_redraw_rate'] or 0):.0f}% "
+                     f"of draws | {fails} |")
     lines += ["", "Published anchors, **on the one-nut Square task** (one nut, one peg; human or generated "
               "demonstrations as named), as the issue quotes them:", "",
               "| method | source | D1 | D2 |", "|---|---|---|---|"]
@@ -98,9 +117,23 @@ def main() -> int:
     ap.add_argument("--perceptions", nargs="+", default=["oracle", "seanet"], choices=["oracle", "seanet"])
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "results", help="where wide_resets.json/.md go")
     ap.add_argument("--runs", type=Path, default=REPO / "runs" / "wide_resets", help="the cells' run folders")
+    ap.add_argument("--update", action="store_true", help="keep the other cells of OUT/wide_resets.json")
+    ap.add_argument("--from-runs", action="store_true",
+                    help="run nothing: the cells from the summary.json files already in --runs")
     args = ap.parse_args()
     sys.path.insert(0, str(REPO))
-    cells = [run_cell(level, p, args) for level in args.levels for p in args.perceptions]
+    if args.from_runs:
+        cells = [cell_from_summary(level, p, json.loads((args.runs / f"{level}_{p}" / "summary.json").read_text()))
+                 for level in args.levels for p in args.perceptions
+                 if (args.runs / f"{level}_{p}" / "summary.json").is_file()]
+    else:
+        cells = [run_cell(level, p, args) for level in args.levels for p in args.perceptions]
+    if args.update and (args.out / "wide_resets.json").is_file():
+        done = {(c["level"], c["perception"]) for c in cells}
+        kept = [c for c in json.loads((args.out / "wide_resets.json").read_text())["cells"]
+                if (c["level"], c["perception"]) not in done]
+        order = {(lv, p): i for i, (lv, p) in enumerate((lv, p) for lv in SCENES for p in ("oracle", "seanet"))}
+        cells = sorted(kept + cells, key=lambda c: order.get((c["level"], c["perception"]), 99))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "wide_resets.json").write_text(json.dumps({"episodes": args.episodes, "seed": args.seed,
                                                             "cells": cells}, indent=2))
