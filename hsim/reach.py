@@ -2,10 +2,11 @@
 
 MimicGen's wide resets (D1, D2) place nuts and pegs where the Panda cannot
 always reach top-down. A sample is rejected, and its episode not run, when some
-sub-task has no solution: a pick whose grasp (either grasp side, every waypoint:
-above, at and after the grasp) has no IK solution, or a place whose waypoints
-(above the peg, at the release, retreated) have none at any hand turn the peg
-allows, for any grasp side its pick can take. The test solves the same
+sub-task has no solution: a pick whose grasp (the side and wrist branch the
+loop's pick would take; every waypoint: above, at and after the grasp) has no IK
+solution or brings the open hand into a peg on its way down, or a place whose
+waypoints (above the peg, at the release, retreated) have none at any hand turn
+the peg allows, from that pick. The test solves the same
 waypoints the primitives will (:meth:`controllers.MotionPrimitives.plan_pick`,
 :meth:`~controllers.MotionPrimitives.plan_place`) from the parking posture, on
 the simulator's keypoints right after the reset: it is the scene generator's
@@ -14,14 +15,12 @@ knowledge of its own sample, never the loop's, which still perceives everything.
 
 from __future__ import annotations
 
-import math
-
 import mujoco
 import numpy as np
 
 from controllers import ControllerError, MotionPrimitives
 from controllers.primitives import PickPlan
-from hsim.actions.place import body_angle_rad, symmetric_yaw_rad
+from hsim.actions.place import target_yaw_and_period
 from hsim.task import Task
 from hsim.truth import keypoint_pos_world
 
@@ -46,6 +45,7 @@ def unreachable_reason(model: mujoco.MjModel, data: mujoco.MjData, task: Task,
                 return point(st.keypoints[0])
         return None
 
+    clearance = _HandClearance(model, data, task, primitives)
     plans: dict[str, PickPlan] = {}
     for st in task.subtasks:
         if st.primitive == "pick":
@@ -57,18 +57,13 @@ def unreachable_reason(model: mujoco.MjModel, data: mujoco.MjData, task: Task,
                 return (f"{st.name}: no top-down grasp of {st.object} at {np.round(center, 3).tolist()} "
                         f"({_first(exc)})")
             blocked = next((hit for q in _descent(plan.q_pre, plan.q_grasp)
-                            if (hit := _hand_hits_fixture(model, data, task, primitives, q)) is not None), None)
+                            if (hit := clearance.hit(q)) is not None), None)
             if blocked is not None:
                 return (f"{st.name}: no collision-free grasp of {st.object} at {np.round(center, 3).tolist()} "
                         f"(the hand would hit {blocked})")
         elif st.primitive == "place":
-            target = kp[st.keypoints[0]]
             peg = point(st.keypoints[0])
-            yaw = 0.0
-            if len(st.keypoints) > 1:
-                other = kp[st.keypoints[1]]
-                yaw = symmetric_yaw_rad(peg, point(other.name), body_angle_rad(target, other), other.symmetry_order)
-            period = None if target.symmetry_order <= 1 else 2.0 * math.pi / target.symmetry_order
+            yaw, period = target_yaw_and_period(task, st.keypoints, {n: point(n) for n in st.keypoints})
             plan = plans.get(st.object)
             if plan is None:
                 continue  # no pick before it: nothing to check it from
@@ -79,27 +74,31 @@ def unreachable_reason(model: mujoco.MjModel, data: mujoco.MjData, task: Task,
     return None
 
 
-def _hand_hits_fixture(model: mujoco.MjModel, data: mujoco.MjData, task: Task, primitives: MotionPrimitives,
-                       q: np.ndarray) -> str | None:
-    """The fixture the hand (everything the arm's last joint carries) at arm configuration ``q`` would touch
-    (within :data:`CLEARANCE_M`), or None."""
-    scratch = mujoco.MjData(model)
-    scratch.qpos[:] = data.qpos
-    scratch.qpos[primitives.robot.arm_qpos_adr] = q
-    scratch.qpos[primitives.robot.gripper_qpos_adr] = primitives.robot.open_ctrl  # position servos: open fingers
-    mujoco.mj_kinematics(model, scratch)
-    fixture_ids = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.body): f.name for f in task.fixtures}
-    wrist = int(model.jnt_bodyid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, task.robot.arm_joints[-1])])
-    hand = [g for g in range(model.ngeom) if _under(model, int(model.geom_bodyid[g]), wrist)
-            and model.geom_contype[g] | model.geom_conaffinity[g]]
-    fixed = [g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in fixture_ids
-             and model.geom_contype[g] | model.geom_conaffinity[g]]
-    fromto = np.zeros(6)
-    for a in hand:
-        for b in fixed:
-            if mujoco.mj_geomDistance(model, scratch, a, b, CLEARANCE_M, fromto) < CLEARANCE_M:
-                return fixture_ids[int(model.geom_bodyid[b])]
-    return None
+class _HandClearance:
+    """Whether the open hand (everything the arm's last joint carries) at an arm configuration comes within
+    :data:`CLEARANCE_M` of a fixture, the objects as in ``data`` (the geoms and a scratch state made once)."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, task: Task, primitives: MotionPrimitives) -> None:
+        self.model, self.robot = model, primitives.robot
+        self.scratch = mujoco.MjData(model)
+        self.scratch.qpos[:] = data.qpos
+        self.scratch.qpos[self.robot.gripper_qpos_adr] = self.robot.open_ctrl  # position servos: open fingers
+        self.fixtures = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.body): f.name for f in task.fixtures}
+        wrist = int(model.jnt_bodyid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, task.robot.arm_joints[-1])])
+        collides = [g for g in range(model.ngeom) if model.geom_contype[g] | model.geom_conaffinity[g]]
+        self.hand = [g for g in collides if _under(model, int(model.geom_bodyid[g]), wrist)]
+        self.fixed = [g for g in collides if int(model.geom_bodyid[g]) in self.fixtures]
+
+    def hit(self, q: np.ndarray) -> str | None:
+        """The fixture the hand at arm configuration ``q`` would touch, or None."""
+        self.scratch.qpos[self.robot.arm_qpos_adr] = q
+        mujoco.mj_kinematics(self.model, self.scratch)
+        fromto = np.zeros(6)
+        for a in self.hand:
+            for b in self.fixed:
+                if mujoco.mj_geomDistance(self.model, self.scratch, a, b, CLEARANCE_M, fromto) < CLEARANCE_M:
+                    return self.fixtures[int(self.model.geom_bodyid[b])]
+        return None
 
 
 def _descent(q_from: np.ndarray, q_to: np.ndarray, steps: int = 4) -> list[np.ndarray]:

@@ -13,6 +13,7 @@ the loop looks again and picks it anew.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import ClassVar
 
 import numpy as np
@@ -20,7 +21,7 @@ import numpy as np
 from hsim.actions.base import ActionBase, ActionContext, ActionOutcome
 from hsim.failures import Failure, FailureKind
 from hsim.actions.base import ObjectState
-from hsim.task import KeypointSpec
+from hsim.task import KeypointSpec, Task
 
 
 def symmetric_yaw_rad(center_world_m: np.ndarray, point_world_m: np.ndarray, body_angle_rad: float,
@@ -43,6 +44,20 @@ def body_angle_rad(center: KeypointSpec, point: KeypointSpec) -> float:
     return math.atan2(point.offset_m[1] - center.offset_m[1], point.offset_m[0] - center.offset_m[0])
 
 
+def target_yaw_and_period(task: Task, names: tuple[str, ...],
+                          points: Mapping[str, np.ndarray]) -> tuple[float, float | None]:
+    """A place's target yaw (from its optional second keypoint, else 0) and the turn it fits at (None: one
+    yaw only), from the sub-task's keypoint ``names`` and their world points."""
+    target = task.keypoints[task.keypoint_index(names[0])]
+    yaw = 0.0
+    if len(names) > 1:
+        point = task.keypoints[task.keypoint_index(names[1])]
+        yaw = symmetric_yaw_rad(points[names[0]], points[names[1]], body_angle_rad(target, point),
+                                point.symmetry_order)
+    period = None if target.symmetry_order <= 1 else 2.0 * math.pi / target.symmetry_order
+    return yaw, period
+
+
 class Place(ActionBase):
     name: ClassVar[str] = "place"
     requires: ClassVar[ObjectState] = ObjectState.HELD
@@ -55,12 +70,7 @@ class Place(ActionBase):
     def run(self, ctx: ActionContext) -> ActionOutcome:
         names = ctx.subtask.keypoints
         peg = ctx.targets[names[0]]
-        target = ctx.task.keypoints[ctx.task.keypoint_index(names[0])]
-        yaw = 0.0
-        if len(names) > 1:
-            point = ctx.task.keypoints[ctx.task.keypoint_index(names[1])]
-            yaw = symmetric_yaw_rad(peg, ctx.targets[names[1]], body_angle_rad(target, point), point.symmetry_order)
-        period = None if target.symmetry_order <= 1 else 2.0 * math.pi / target.symmetry_order
+        yaw, period = target_yaw_and_period(ctx.task, names, {n: ctx.targets[n] for n in names})
         res = ctx.run_primitive("place", lambda: ctx.primitives.place(
             ctx.data, peg, ctx.grasp, object_body_id=ctx.object_body_id, hook=ctx.hook, target_yaw_rad=yaw,
             yaw_period_rad=period), peg)

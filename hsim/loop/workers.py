@@ -277,10 +277,7 @@ class WorkerPool:
         """Each episode's summary.json entry as it finishes (in the order they finish)."""
         feed = SeedFeed(seeds)
         while True:
-            for w in self._workers:
-                task = feed.task_for(w)
-                if task is not None:
-                    self._dispatch(w, task)
+            self._dispatch_idle(feed)
             if feed.finished(self._workers):
                 return
             objects = [w.conn for w in self._workers] + [w.process.sentinel for w in self._workers]
@@ -288,11 +285,14 @@ class WorkerPool:
             for w in list(self._workers):
                 if w.conn in ready or w.process.sentinel in ready:
                     self._unreported.extend(self._service(w, feed.more))
-            for w in self._workers:  # a free worker gets its next seed before the runner handles these entries
-                task = feed.task_for(w)
-                if task is not None:
-                    self._dispatch(w, task)
+            self._dispatch_idle(feed)  # a free worker gets its next seed before the runner handles these entries
             yield from drain_unreported(self._unreported)
+
+    def _dispatch_idle(self, feed: SeedFeed) -> None:
+        for w in self._workers:
+            task = feed.task_for(w)
+            if task is not None:
+                self._dispatch(w, task)
 
     def _dispatch(self, w: _Worker, task: tuple[int, int]) -> None:
         w.task, w.reserved, w.started_s = task, None, time.perf_counter()
