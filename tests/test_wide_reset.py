@@ -202,3 +202,21 @@ def test_rerendered_frames_put_the_pegs_where_the_demonstration_had_them(wide) -
     np.testing.assert_allclose(r.data.xpos[wide.body_id("peg1")], expected, atol=1e-9)
     k = wide.task.keypoint_index("peg1_top")
     np.testing.assert_allclose(frame.keypoints_world_m[k][:2], expected[:2], atol=1e-9)
+
+
+@pytest.mark.parametrize("edit, words", [
+    (lambda t: t["fixtures"][0].update(x_range_m=[0.3, -0.1]), "min > max"),
+    (lambda t: t["fixtures"][0].pop("body"), "malformed task data"),
+    (lambda t: t["fixtures"][1].update(name="peg1"), "duplicate names"),
+    (lambda t: t["keypoints"][2].update(symmetry_order=0), "symmetry_order"),
+    (lambda t: t.update(min_fixture_distance_m=-1), "min_fixture_distance_m"),
+])
+def test_bad_fixture_data_is_refused_in_one_line(edit, words) -> None:
+    from hsim.errors import InvalidTask
+    from hsim.task import task_from_dict
+
+    raw = json.loads(D2.with_suffix(".task.json").read_text())
+    edit(raw)
+    with pytest.raises(InvalidTask, match=words) as info:
+        task_from_dict(raw)
+    assert "\n" not in str(info.value)
