@@ -170,6 +170,7 @@ def test_sigkill_of_a_worker_after_its_first_episode_loses_no_seed(tmp_path) -> 
     _wait_for(proc, an_actor_in_its_second_episode)
     procs = _descendants(proc.pid)
     victim, seed = busy[0]
+    assert os.getpriority(os.PRIO_PROCESS, victim) == 0  # as local workers run, not at Ray's default 15
     os.kill(victim, signal.SIGKILL)
     _stdout, stderr = proc.communicate(timeout=400)
     assert proc.returncode == 0 and "Traceback" not in stderr, stderr[-3000:]

@@ -2,7 +2,10 @@
 
 ``--ray`` (no address) starts a local Ray instance for the run, with the
 dashboard off and as many CPUs as the run has workers, and shuts it down when
-the run ends, however it ends. ``--ray auto`` or ``--ray HOST:PORT`` joins a
+the run ends, however it ends. Its actors run at niceness 0, as local
+worker processes do (Ray's own default, 15, lets any other process on the
+host take their CPU first: a comparison with ``--workers`` would then measure
+the host's other load, not Ray). ``--ray auto`` or ``--ray HOST:PORT`` joins a
 running cluster (``ray start --head`` / ``ray start --address ...``); leaving it
 ends only this run's workers. A process that already called ``ray.init``
 (a notebook, a test) keeps its instance: the run uses it and leaves it up.
@@ -27,6 +30,9 @@ from hsim.errors import InvalidConfig, RayClusterError, RayNotInstalled
 
 #: ``--ray`` without an address: a local Ray instance of the run's own (Ray's own word for it).
 LOCAL = "local"
+#: Niceness of a local instance's worker processes: the driver's and local workers' own (Ray's default is 15).
+#: A cluster's is set where it is started: ``RAY_worker_niceness=0 ray start ...``.
+WORKER_NICENESS = 0
 INSTALL_HINT = 'pip install -e ".[ray]"'
 
 
@@ -99,7 +105,8 @@ def ray_session(config: RayConfig, num_cpus: int) -> Iterator[ModuleType]:
         return
     kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "logging_level": logging.ERROR}
     if config.starts_local:
-        kwargs |= {"address": LOCAL, "num_cpus": int(num_cpus)}
+        kwargs |= {"address": LOCAL, "num_cpus": int(num_cpus),
+                   "_system_config": {"worker_niceness": WORKER_NICENESS}}
     else:
         kwargs["address"] = config.address
     stops = {signal.SIGINT, signal.SIGTERM}
