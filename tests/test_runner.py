@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -176,6 +177,11 @@ def test_grasp_gating_picks_the_most_probable_possible_subtask() -> None:
     done = Decision(subtask=None, subtask_name="done", keypoints_uv=np.zeros((6, 2)), keypoint_confidence=np.ones(6),
                     confidence=0.6, class_probs=np.array([0.1, 0.1, 0.1, 0.1, 0.6]))
     assert gate_decision(done, task, "RoundNut").subtask_name == "place_RoundNut_peg2"
+    # "done" only once the record has every object placed: before, the most probable pick
+    too_soon = replace(done, class_probs=np.array([0.05, 0.1, 0.15, 0.1, 0.6]))
+    early = gate_decision(too_soon, task, None, ("SquareNut",))
+    assert early.subtask_name == "pick_RoundNut" and early.confidence == pytest.approx(0.75)
+    assert gate_decision(too_soon, task, None, ("SquareNut", "RoundNut")) is too_soon
     oracle_like = Decision(subtask=1, subtask_name="place_SquareNut_peg1", keypoints_uv=np.zeros((6, 2)),
                            keypoint_confidence=np.ones(6), confidence=1.0)
     assert gate_decision(oracle_like, task, None) is oracle_like

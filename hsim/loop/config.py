@@ -57,7 +57,8 @@ class RunConfig:
             their visibility and the gripper command), from which training labels are made.
         gate_by_grasp: combine the policy's class probabilities with what the robot knows of itself
             (while it holds an object only that object's place is possible, while it holds nothing no
-            place is); the most probable possible class is taken.
+            place is, and "done" only once it has placed every object); the most probable possible class
+            is taken.
         rigid_pairs: read two keypoints of one rigid body (a nut's handle and centre) as the strongest
             pair of peaks whose world distance is the body's (heightmap views; --no-rigid-pairs: each
             channel's own peak).

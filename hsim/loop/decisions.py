@@ -2,7 +2,9 @@
 
 - :func:`gate_decision` (``RunConfig.gate_by_grasp``): among the sub-tasks
   that can run given what the robot holds, the most probable one by the
-  policy's class probabilities.
+  policy's class probabilities; "done" only once the robot has placed every
+  object (a pick of an object it placed stays possible: a nut knocked off its
+  peg is seen and picked again).
 - :func:`order_decision` (``RunConfig.follow_task_order``): the sub-task from
   the task's order, the policy's keypoint pixels kept.
 
@@ -21,15 +23,20 @@ from hsim.task import Task
 from perception.policy import DONE, Decision
 
 
-def gate_decision(decision: Decision, task: Task, held_object: str | None) -> Decision:
-    """The most probable sub-task the robot can do given what it holds.
+def gate_decision(decision: Decision, task: Task, held_object: str | None,
+                  placed_objects: tuple[str, ...] = ()) -> Decision:
+    """The most probable sub-task the robot can do given what it holds and what it has placed.
 
+    "Done" is possible only while the hand is empty and every object is in
+    ``placed_objects`` (a policy that sees a finished scene too early, say a nut
+    beside a peg, is overruled by the robot's record of the places it made).
     Decisions without class probabilities (the oracle's) pass unchanged.
     """
     if decision.class_probs is None:
         return decision
     n = len(task.subtasks)
     possible = possible_classes(task, record_states(task, held_object))
+    possible[n] &= {o.name for o in task.objects} <= set(placed_objects)
     probs = np.where(possible, decision.class_probs, 0.0)
     c = int(np.argmax(probs))
     if c == (n if decision.subtask is None else decision.subtask):

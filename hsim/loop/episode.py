@@ -424,7 +424,7 @@ class Episode:
     def record_gates(self, decision: Decision, obs: Observation) -> Decision:
         """The policy's decision as the robot's own record lets it stand (``gate_by_grasp``, ``follow_task_order``)."""
         if self.config.gate_by_grasp:
-            decision = gate_decision(decision, self.task, obs.held_object)
+            decision = gate_decision(decision, self.task, obs.held_object, obs.placed_objects)
         if self.config.follow_task_order:
             decision = order_decision(decision, self.task, obs.held_object, obs.placed_objects)
         return decision
