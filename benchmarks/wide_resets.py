@@ -13,8 +13,16 @@ prints the table.
     python benchmarks/wide_resets.py --episodes 10 --out runs/wide_smoke
     python benchmarks/wide_resets.py --levels D2 --perceptions seanet --update   # add or redo cells
 
-With ``--update`` the cells run now replace those of the same reset and perception in
-``OUT/wide_resets.json`` and the others are kept (each cell records its own seeds and checkpoint).
+With ``--update`` the cells run now replace those of the same reset, perception and number of
+demonstrations in ``OUT/wide_resets.json`` and the others are kept (each cell records its own seeds
+and checkpoint).
+
+Data efficiency: ``--checkpoint`` evaluates SEA Net from another checkpoint, say one trained by the
+default command on the first N demonstrations (``hsim train SCENE --demos DIR --max-demos N --out
+runs/de_d2_N.pt``); its cell is listed by its number of demonstrations (from the checkpoint's own
+record) in the data-efficiency table, beside the default checkpoint's:
+
+    python benchmarks/wide_resets.py --levels D2 --perceptions seanet --checkpoint runs/de_d2_10.pt --update
 """
 
 from __future__ import annotations
@@ -37,15 +45,36 @@ ANCHORS = [
 ]
 
 
+def run_folder(level: str, perception: str, checkpoint: Path | None) -> str:
+    """A cell's run folder name in ``--runs``: ``D2_seanet``, or ``D2_seanet_<checkpoint stem>``."""
+    return f"{level}_{perception}" + ("" if checkpoint is None or perception != "seanet" else f"_{checkpoint.stem}")
+
+
 def run_cell(level: str, perception: str, args: argparse.Namespace) -> dict[str, Any]:
     """One reset and perception: ``--episodes`` seeds from ``--seed``, its figures."""
     from hsim.loop import RunConfig, run_episodes
 
+    checkpoint = args.checkpoint if perception == "seanet" else None
     config = RunConfig(scene=SCENES[level], perception=perception, episodes=args.episodes, seed=args.seed,
-                       out_dir=args.runs / f"{level}_{perception}", workers=args.workers, log=False, overwrite=True)
+                       checkpoint=checkpoint, out_dir=args.runs / run_folder(level, perception, checkpoint),
+                       workers=args.workers, log=False, overwrite=True)
     t0 = time.perf_counter()
     s = run_episodes(config, progress=True)
     return {**cell_from_summary(level, perception, s), "wall_s": round(time.perf_counter() - t0, 1)}
+
+
+def demonstrations(level: str, checkpoint: str | None) -> int:
+    """How many demonstrations trained a checkpoint (the scene's default when None), from its own record."""
+    from perception.training import load_checkpoint
+
+    path = Path(checkpoint) if checkpoint else SCENES[level].with_suffix(".seanet.pt")
+    meta = load_checkpoint(path if path.is_absolute() else REPO / path)[1]
+    return len(meta["train_seeds"]) + len(meta["val_seeds"])
+
+
+def cell_key(c: dict[str, Any]) -> tuple:
+    """What a cell measures: reset, perception and (SEA Net) demonstrations and checkpoint."""
+    return c["level"], c["perception"], c.get("demonstrations"), c["checkpoint"]
 
 
 def cell_from_summary(level: str, perception: str, s: dict[str, Any]) -> dict[str, Any]:
@@ -66,6 +95,7 @@ def cell_from_summary(level: str, perception: str, s: dict[str, Any]) -> dict[st
         if not e["success"]:
             failures[e["failure_kind"]] = failures.get(e["failure_kind"], 0) + 1
     return {"level": level, "perception": perception, "checkpoint": s["checkpoint"], "seeds": s["seeds"],
+            "demonstrations": demonstrations(level, s["checkpoint"]) if perception == "seanet" else None,
             "all_samples": rate(s["successes"], len(eps)),
             "accepted": rate(sum(int(e["success"]) for e in accepted), len(accepted)),
             "rejected_unreachable": len(eps) - len(accepted),
@@ -93,13 +123,27 @@ def markdown(cells: list[dict[str, Any]], args: argparse.Namespace) -> str:
         "why rejected | overlap redraws | failures (accepted) |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for c in cells:
+    for c in (c for c in cells if c["checkpoint"] is None):
         fails = ", ".join(f"{k} {v}" for k, v in sorted(c["failures_of_accepted"].items())) or "none"
         why = "; ".join(f"{k} {v}" for k, v in sorted(c.get("rejections_by_reason", {}).items())) or "-"
         lines.append(f"| {c['level']} | {c['perception']} | {format_rate(c['accepted'])} | "
                      f"{format_rate(c['all_samples'])} | {c['rejected_unreachable']}/{c['all_samples']['episodes']} "
                      f"({100 * c['rejection_rate']:.0f}%) | {why} | {100 * (c['overlap_redraw_rate'] or 0):.0f}% "
                      f"of draws | {fails} |")
+    efficiency = sorted((c for c in cells if c["perception"] == "seanet"),
+                        key=lambda c: (c["level"], c["demonstrations"], c["checkpoint"] is None))
+    if efficiency:
+        lines += ["", "## Data efficiency: SEA Net from N demonstrations", "",
+                  "The default command on the first N successful demonstrations of the default collection "
+                  "(`hsim collect SCENE --episodes 50 --seed 0`, then `hsim train SCENE --demos DIR --max-demos N`); "
+                  "the largest N is the shipped default checkpoint. The same evaluation seeds as above.", "",
+                  "| reset | demonstrations | checkpoint | success, accepted samples | success, all samples | "
+                  "failures (accepted) |", "|---|---|---|---|---|---|"]
+        for c in efficiency:
+            fails = ", ".join(f"{k} {v}" for k, v in sorted(c["failures_of_accepted"].items())) or "none"
+            lines.append(f"| {c['level']} | {c['demonstrations']} | "
+                         f"{'the default' if c['checkpoint'] is None else '`' + Path(c['checkpoint']).name + '`'} | "
+                         f"{format_rate(c['accepted'])} | {format_rate(c['all_samples'])} | {fails} |")
     lines += ["", "Published anchors, **on the one-nut Square task** (one nut, one peg; human or generated "
               "demonstrations as named), as the issue quotes them:", "",
               "| method | source | D1 | D2 |", "|---|---|---|---|"]
@@ -117,21 +161,28 @@ def main() -> int:
     ap.add_argument("--perceptions", nargs="+", default=["oracle", "seanet"], choices=["oracle", "seanet"])
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "results", help="where wide_resets.json/.md go")
     ap.add_argument("--runs", type=Path, default=REPO / "runs" / "wide_resets", help="the cells' run folders")
+    ap.add_argument("--checkpoint", type=Path, default=None,
+                    help="SEA Net cells from this checkpoint instead of the scene's default (a data-efficiency "
+                         "point, listed by its number of demonstrations)")
     ap.add_argument("--update", action="store_true", help="keep the other cells of OUT/wide_resets.json")
     ap.add_argument("--from-runs", action="store_true",
                     help="run nothing: the cells from the summary.json files already in --runs")
     args = ap.parse_args()
     sys.path.insert(0, str(REPO))
     if args.from_runs:
-        cells = [cell_from_summary(level, p, json.loads((args.runs / f"{level}_{p}" / "summary.json").read_text()))
-                 for level in args.levels for p in args.perceptions
-                 if (args.runs / f"{level}_{p}" / "summary.json").is_file()]
+        folders = [(level, p, args.runs / run_folder(level, p, args.checkpoint))
+                   for level in args.levels for p in args.perceptions]
+        cells = [cell_from_summary(level, p, json.loads((f / "summary.json").read_text()))
+                 for level, p, f in folders if (f / "summary.json").is_file()]
     else:
         cells = [run_cell(level, p, args) for level in args.levels for p in args.perceptions]
     if args.update and (args.out / "wide_resets.json").is_file():
-        done = {(c["level"], c["perception"]) for c in cells}
-        kept = [c for c in json.loads((args.out / "wide_resets.json").read_text())["cells"]
-                if (c["level"], c["perception"]) not in done]
+        done = {cell_key(c) for c in cells}
+        kept = json.loads((args.out / "wide_resets.json").read_text())["cells"]
+        for c in kept:  # cells written before they recorded their demonstrations
+            c.setdefault("demonstrations", demonstrations(c["level"], c["checkpoint"])
+                         if c["perception"] == "seanet" else None)
+        kept = [c for c in kept if cell_key(c) not in done]
         order = {(lv, p): i for i, (lv, p) in enumerate((lv, p) for lv in SCENES for p in ("oracle", "seanet"))}
         cells = sorted(kept + cells, key=lambda c: order.get((c["level"], c["perception"]), 99))
     args.out.mkdir(parents=True, exist_ok=True)
