@@ -238,7 +238,8 @@ def load(path: str | Path, task_path: str | Path | None = None,
     task = load_task(task_path if task_path is not None else task_path_for(path))
     check_task(task)
     _check_names(model, task, path)
-    from hsim.truth import rigid_keypoint_pairs
+    from hsim.truth import fixture_apart_pairs, fixture_tops, rigid_keypoint_pairs
 
-    task = replace(task, rigid_pairs=rigid_keypoint_pairs(model, task))
+    task = replace(task, rigid_pairs=rigid_keypoint_pairs(model, task), apart_pairs=fixture_apart_pairs(model, task),
+                   fixture_tops=fixture_tops(model, task))
     return Scene(path=path, model=model, task=task, randomization=randomization, handles=handles)

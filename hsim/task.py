@@ -23,7 +23,8 @@ import numpy as np
 
 from hsim.errors import InvalidTask, SceneNotFound
 from perception.heightmap import HeightmapError, HeightmapSpec
-from perception.rigid_keypoints import RigidPair
+from perception.fixture_fit import FixtureTop
+from perception.rigid_keypoints import ApartPair, RigidPair
 from hsim.success import SuccessRule, success_rule_from_dict
 
 MAX_CAMERA_PX = 2048  # the largest task camera side: an offscreen frame software GL always makes
@@ -181,6 +182,10 @@ class Task:
     # keypoints on one rigid body and their distance, measured on the compiled scene by
     # hsim.scene.load (empty for a task read without its scene)
     rigid_pairs: tuple[RigidPair, ...] = field(default=(), compare=False)
+    # keypoints on two different fixtures and their least distance (from min_fixture_distance_m), likewise
+    apart_pairs: tuple[ApartPair, ...] = field(default=(), compare=False)
+    # fixtures' top faces (shape, height) and their keypoints on them, likewise
+    fixture_tops: tuple[FixtureTop, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         kp_names = {k.name for k in self.keypoints}

@@ -14,7 +14,8 @@ import numpy as np
 from hsim.actions.base import ObjectState
 from hsim.success.base import WorldPoints
 from hsim.task import KeypointSpec, Task
-from perception.rigid_keypoints import RigidPair
+from perception.fixture_fit import FixtureTop, TopShape
+from perception.rigid_keypoints import ApartPair, RigidPair
 
 HELD_MIN_LIFT_M = 0.02  # an object this far above its resting height, next to the gripper, is held
 HELD_MAX_GRIP_DIST_M = 0.12
@@ -48,6 +49,63 @@ def rigid_keypoint_pairs(model: mujoco.MjModel, task: Task) -> tuple[RigidPair, 
             if task.keypoints[b].body == ka.body and distance > 1e-3:
                 pairs.append(RigidPair(a, b, distance))
     return tuple(pairs)
+
+
+def fixture_apart_pairs(model: mujoco.MjModel, task: Task) -> tuple[ApartPair, ...]:
+    """Every two keypoints on two different fixtures, with their least distance: the task's least fixture
+    distance less each keypoint's horizontal offset from its fixture's origin (measured on the compiled
+    scene; none where that leaves nothing, or the task has one fixture or none)."""
+    fixture_bodies = {f.body for f in task.fixtures}
+    if len(fixture_bodies) < 2 or task.min_fixture_distance_m <= 0:
+        return ()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    points = keypoints_world(model, data, task)
+    reach = {}
+    for k, kp in enumerate(task.keypoints):
+        if kp.body in fixture_bodies:
+            bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, kp.body)
+            reach[k] = float(np.linalg.norm(points[k][:2] - data.xpos[bid][:2]))
+    pairs = []
+    for a in sorted(reach):
+        for b in sorted(reach):
+            least = task.min_fixture_distance_m - reach[a] - reach[b]
+            if b > a and task.keypoints[a].body != task.keypoints[b].body and least > 0:
+                pairs.append(ApartPair(a, b, least))
+    return tuple(pairs)
+
+
+def fixture_tops(model: mujoco.MjModel, task: Task) -> tuple[FixtureTop, ...]:
+    """Each fixture whose collision geom is a square box or a cylinder and that has a keypoint at the centre
+    of its top face: that keypoint, the face's shape and height, and the fixture's other keypoints on the
+    face (measured on the compiled scene, at its reference pose)."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    points = keypoints_world(model, data, task)
+    out = []
+    for f in task.fixtures:
+        bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.body)
+        geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == bid and model.geom_contype[g]]
+        if len(geoms) != 1:
+            continue
+        g = geoms[0]
+        size, kind = model.geom_size[g], int(model.geom_type[g])
+        if kind == mujoco.mjtGeom.mjGEOM_BOX and abs(size[0] - size[1]) < 1e-6:
+            shape_kind, half, height = "box", float(size[0]), float(size[2])
+        elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            shape_kind, half, height = "disc", float(size[0]), float(size[1])
+        else:
+            continue
+        top_z = float(data.geom_xpos[g][2]) + height
+        R = np.asarray(data.xmat[bid]).reshape(3, 3)
+        mine = [k for k, kp in enumerate(task.keypoints) if kp.body == f.body and abs(points[k][2] - top_z) < 1e-3]
+        centre = [k for k in mine if np.linalg.norm(points[k][:2] - data.geom_xpos[g][:2]) < 1e-3]
+        if not centre:
+            continue
+        on_face = tuple((k, tuple(float(v) for v in (R.T @ (points[k] - points[centre[0]]))[:2]))
+                        for k in mine if k != centre[0])
+        out.append(FixtureTop(centre[0], TopShape(shape_kind, half, top_z), on_face))
+    return tuple(out)
 
 
 def keypoint_body_ids(model: mujoco.MjModel, task: Task) -> np.ndarray:

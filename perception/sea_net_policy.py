@@ -27,7 +27,9 @@ import torch.nn.functional as F
 
 from perception.device import resolve_device
 from perception.policy import DONE, Decision, Observation
-from perception.rigid_keypoints import RigidPair, best_rigid_pair, peak_candidates
+from perception.fixture_fit import FixtureTop, assign_tops, fit_top, merge_candidates
+from perception.rigid_keypoints import (ApartPair, RigidPair, best_joint_read, distance_rules, linked_groups,
+                                        peak_candidates)
 from perception.sea_net import SeaNet, argmax_uv
 from perception.training import _to_tensor
 from perception.views import ViewSpec, render_view, view_to_world
@@ -62,16 +64,25 @@ class ViewedInput:
         return self.spec.kind == "camera"
 
 
+#: Fixture-top candidates closer than this are one (the two channels' peaks on one peg), metres.
+MERGE_CANDIDATES_M = 0.015
+#: A fixture's best face fit below this score (see :class:`perception.fixture_fit.TopFit`) is not trusted.
+MIN_TOP_SCORE = 0.3
+
+
 @dataclass(frozen=True)
 class PolicyConfig:
     """Attributes:
         min_keypoint_mass: a needed keypoint whose read-out window holds less
             softmax mass than this is reported as unknown.
         num_threads: torch threads for inference.
-        rigid_tolerance_m: read two keypoints of one rigid body as the strongest pair of peaks
-            whose world distance is the body's within this (heightmap views); None: each
-            channel's own peak, always.
-        rigid_candidates: peaks per channel considered for a rigid pair.
+        rigid_tolerance_m: read the keypoints that known distances link (two of one rigid body: the
+            body's distance within this; two on different fixtures: at least the task's distance apart)
+            together, as the strongest peaks that keep them (heightmap views,
+            :func:`perception.rigid_keypoints.best_joint_read`); None: each channel's own peak, always.
+        rigid_candidates: peaks per channel considered for a joint read-out.
+        fixture_candidates: peaks per fixture-top channel where the fixtures' faces are fitted
+            (0: no fit, the network's read-out as it is).
         device: where the network runs (auto, cpu, cuda; :func:`perception.device.resolve_device`).
     """
 
@@ -79,6 +90,7 @@ class PolicyConfig:
     num_threads: int = 2
     rigid_tolerance_m: float | None = 0.015
     rigid_candidates: int = 4
+    fixture_candidates: int = 2
     device: str = "cpu"
 
     def __post_init__(self) -> None:
@@ -103,6 +115,10 @@ class SeaNetPolicy:
             of its own (NaN elsewhere); a heightmap view places such keypoints on it.
         rigid_pairs: keypoints on one rigid body and their distance (read out together, see
             :class:`PolicyConfig`).
+        apart_pairs: keypoints on two fixtures and their least distance (read out together too).
+        fixture_tops: fixtures' top faces and their keypoints: in a view with world points, each face
+            is fitted to the depth image at its channels' peaks and the fixtures are told apart by
+            their shapes (:mod:`perception.fixture_fit`).
     """
 
     name = "seanet"
@@ -111,7 +127,8 @@ class SeaNetPolicy:
     def __init__(self, model: SeaNet, subtask_names: list[str], subtask_keypoints: list[list[int]],
                  image_hw: tuple[int, int], config: PolicyConfig = PolicyConfig(),
                  checkpoint_path: str | None = None, view: ViewSpec | None = None,
-                 keypoint_plane_z_m: np.ndarray | None = None, rigid_pairs: tuple[RigidPair, ...] = ()) -> None:
+                 keypoint_plane_z_m: np.ndarray | None = None, rigid_pairs: tuple[RigidPair, ...] = (),
+                 apart_pairs: tuple[ApartPair, ...] = (), fixture_tops: tuple[FixtureTop, ...] = ()) -> None:
         # channels-last lets oneDNN run the convolutions about 1.5x faster on this CPU (benchmarks/seanet_latency.py)
         self.device = resolve_device(config.device)
         self.model = model.eval().to(self.device, memory_format=torch.channels_last)
@@ -125,6 +142,8 @@ class SeaNetPolicy:
         self.keypoint_plane_z_m = (np.full(k, np.nan) if keypoint_plane_z_m is None
                                    else np.asarray(keypoint_plane_z_m, dtype=np.float64))
         self.rigid_pairs = tuple(rigid_pairs)
+        self.apart_pairs = tuple(apart_pairs)
+        self.fixture_tops = tuple(fixture_tops)
         torch.set_num_threads(config.num_threads)
 
     @torch.no_grad()
@@ -144,11 +163,13 @@ class SeaNetPolicy:
         c = int(probs.argmax())
         known = mass >= self.config.min_keypoint_mass
         if inp.view is not None and self.config.rigid_tolerance_m is not None:
-            for pair in self.rigid_pairs:
-                if self._read_rigid_pair(inp, logits[0], pair, uv, mass):
-                    # the body's distance vouches for the weaker of a pair whose stronger peak is known
-                    known[[pair.a, pair.b]] = max(mass[pair.a], mass[pair.b]) >= self.config.min_keypoint_mass
+            for pair in self._read_linked(inp, logits[0], uv, mass):
+                # the body's distance vouches for the weaker of a pair whose stronger peak is known
+                known[[pair.a, pair.b]] = max(mass[pair.a], mass[pair.b]) >= self.config.min_keypoint_mass
+        fixture_candidates = self._fixture_candidates(inp, logits[0]) if self.fixture_tops else None
         uv, world = inp.decision_points(np.where(known[:, None], uv, np.nan), self.keypoint_plane_z_m)
+        if world is not None and fixture_candidates is not None:
+            uv, world = self._fit_fixtures(inp, fixture_candidates, world)
         if c == len(self.subtask_names):
             return Decision(subtask=None, subtask_name=DONE, keypoints_uv=uv, keypoint_confidence=mass,
                             confidence=float(probs[c]), class_probs=probs, keypoints_world_m=world)
@@ -159,21 +180,71 @@ class SeaNetPolicy:
         return Decision(subtask=c, subtask_name=self.subtask_names[c], keypoints_uv=uv, keypoint_confidence=mass,
                         confidence=float(probs[c]), class_probs=probs, heatmap=heatmap, keypoints_world_m=world)
 
-    def _read_rigid_pair(self, inp: ViewedInput, logits: torch.Tensor, pair: RigidPair, uv: np.ndarray,
-                         mass: np.ndarray) -> bool:
-        """Overwrite ``uv`` and ``mass`` of a rigid pair's keypoints with the strongest pair of peaks
-        whose world points are the body's distance apart; False (left as they are) when none is."""
+    def _read_linked(self, inp: ViewedInput, logits: torch.Tensor, uv: np.ndarray, mass: np.ndarray
+                     ) -> list[RigidPair]:
+        """Overwrite ``uv`` and ``mass`` of each group of linked keypoints with the peaks
+        :func:`~perception.rigid_keypoints.best_joint_read` chooses (a group no choice of which keeps a
+        distance is left as it is); returns the rigid pairs the choices keep."""
+        tol = self.config.rigid_tolerance_m
+        rules = distance_rules(self.rigid_pairs, self.apart_pairs, tol)
         r = self.model.config.subpixel_radius or 0
-        cands = []
-        for k in (pair.a, pair.b):
-            prob = F.softmax(logits[k].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
-            c_uv, c_mass = peak_candidates(prob, self.config.rigid_candidates, r, suppress_px=2 * r + 1)
-            world = inp.decision_points(c_uv, np.full(len(c_uv), self.keypoint_plane_z_m[k]))[1]
-            cands.append((c_uv, c_mass, world))
-        (uv_a, m_a, w_a), (uv_b, m_b, w_b) = cands
-        best = best_rigid_pair(w_a, m_a, w_b, m_b, pair.distance_m, self.config.rigid_tolerance_m)
-        if best is not None:
-            i, j = best
-            uv[pair.a], mass[pair.a] = uv_a[i], m_a[i]
-            uv[pair.b], mass[pair.b] = uv_b[j], m_b[j]
-        return best is not None
+        kept: list[RigidPair] = []
+        for group in linked_groups(rules):
+            local = {k: i for i, k in enumerate(group)}
+            cands = []
+            for k in group:
+                prob = F.softmax(logits[k].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
+                c_uv, c_mass = peak_candidates(prob, self.config.rigid_candidates, r, suppress_px=2 * r + 1)
+                world = inp.decision_points(c_uv, np.full(len(c_uv), self.keypoint_plane_z_m[k]))[1]
+                cands.append((c_uv, c_mass, world))
+            mine = [(local[a], local[b], lo, hi) for a, b, lo, hi in rules if a in local]
+            choice = best_joint_read([c[2] for c in cands], [c[1] for c in cands], mine)
+            if choice is None:
+                continue
+            for k, (c_uv, c_mass, _), i in zip(group, cands, choice):
+                uv[k], mass[k] = c_uv[i], c_mass[i]
+            for p in self.rigid_pairs:
+                if p.a in local:
+                    a, b = cands[local[p.a]][2][choice[local[p.a]]], cands[local[p.b]][2][choice[local[p.b]]]
+                    if abs(float(np.linalg.norm(a - b)) - p.distance_m) <= tol:
+                        kept.append(p)
+        return kept
+
+    def _fixture_candidates(self, inp: ViewedInput, logits: torch.Tensor) -> np.ndarray | None:
+        """(N, 2) world x, y where the fixture-top channels peak (their two strongest peaks each, merged)."""
+        if inp.view is None or self.config.fixture_candidates < 1:
+            return None
+        r = self.model.config.subpixel_radius or 0
+        found = []
+        for top in self.fixture_tops:
+            prob = F.softmax(logits[top.center].reshape(-1).float(), 0).reshape(logits.shape[-2:]).numpy()
+            c_uv, _ = peak_candidates(prob, self.config.fixture_candidates, r, suppress_px=2 * r + 1)
+            found.append(inp.decision_points(c_uv, np.full(len(c_uv), top.shape.z_m))[1][:, :2])
+        return merge_candidates(np.concatenate(found), MERGE_CANDIDATES_M)
+
+    def _fit_fixtures(self, inp: ViewedInput, candidates_xy: np.ndarray, world: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """The decision's (camera pixels, world points) with each fixture's face keypoints put where its
+        shape fits the depth image best (a fixture none of whose fits scores :data:`MIN_TOP_SCORE` keeps
+        the network's read-out)."""
+        obs = inp.observation
+        if len(candidates_xy) < len(self.fixture_tops):
+            return obs.camera.project(world)[0], world
+        fits = [[fit_top(obs.depth_m, obs.camera, np.r_[c, top.shape.z_m], top.shape) for c in candidates_xy]
+                for top in self.fixture_tops]
+        world = world.copy()
+        for top, row, c in zip(self.fixture_tops, fits, assign_tops(fits)):
+            fit = row[c]
+            if fit.score < MIN_TOP_SCORE:
+                continue
+            centre = np.r_[fit.center_xy_m, top.shape.z_m]
+            world[top.center] = centre
+            period = top.shape.yaw_period_rad or 2.0 * np.pi
+            for k, offset in top.on_face:
+                # the copy of the point (the face's symmetric turns) nearest the network's own read-out
+                turns = [fit.yaw_rad + n * period for n in range(int(round(2.0 * np.pi / period)))]
+                copies = [centre + np.r_[np.cos(t) * offset[0] - np.sin(t) * offset[1],
+                                         np.sin(t) * offset[0] + np.cos(t) * offset[1], 0.0] for t in turns]
+                seen = world[k] if np.all(np.isfinite(world[k])) else centre
+                world[k] = min(copies, key=lambda p: float(np.linalg.norm(p - seen)))
+        return obs.camera.project(world)[0], world

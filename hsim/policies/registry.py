@@ -88,7 +88,8 @@ def _seanet(model: Any, meta: dict[str, Any], path: Path, task: Task, settings: 
     view = _view(model, meta, path)
     return SeaNetPolicy(model, list(task.subtask_names), subtask_keypoints, (task.camera.height, task.camera.width),
                         settings, checkpoint_path=str(path), view=view,
-                        keypoint_plane_z_m=task.keypoint_plane_z_m, rigid_pairs=task.rigid_pairs)
+                        keypoint_plane_z_m=task.keypoint_plane_z_m, rigid_pairs=task.rigid_pairs,
+                        apart_pairs=task.apart_pairs, fixture_tops=task.fixture_tops)
 
 
 def _transporter(model: Any, meta: dict[str, Any], path: Path, task: Task, settings: Any) -> PerceptionPolicy:
