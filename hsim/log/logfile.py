@@ -117,11 +117,17 @@ class LogFile:
             _failed_open -= 1
 
 
+#: foxglove-sdk's word for a write refused because an earlier one failed: always after a failure hsim reported.
+_AFTER_FAILURE = "AttemptedWriteAfterFailure"
+
+
 class _DropWhileFailed(logging.Filter):
-    """Drops foxglove-sdk's records while a LogFile of this process has failed (hsim reports it itself)."""
+    """Drops foxglove-sdk's records while a LogFile of this process has failed (hsim reports it itself), and
+    its refusals of writes after a failure whenever they come (one can come after that file was closed: a
+    race a CI run with two workers met)."""
 
     def filter(self, record: logging.LogRecord) -> bool:
-        return _failed_open <= 0
+        return _failed_open <= 0 and _AFTER_FAILURE not in record.getMessage()
 
 
 _FILTER = _DropWhileFailed()
