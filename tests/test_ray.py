@@ -26,6 +26,7 @@ import pytest
 
 from hsim.failures import FailureKind
 from hsim.log.reader import read_episode
+from hsim.loop.ray_cluster import WORKER_NICENESS
 from hsim.loop.workers import CRASH_ENV
 
 from .conftest import NUT_SCENE, REPO
@@ -45,7 +46,8 @@ def _env(**extra: str) -> dict[str, str]:
 def ray_instance():
     """One local two-CPU Ray instance for the in-process tests (runs reuse it and leave it up)."""
     os.environ["PYTHONPATH"] = _env()["PYTHONPATH"]  # the workers import this checkout
-    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
+             _system_config={"worker_niceness": WORKER_NICENESS})  # as a run's own instance: on a busy host too
     yield ray
     ray.shutdown()
 
