@@ -312,5 +312,10 @@ def test_a_second_node_with_its_own_temporary_folder_delivers_every_file(tmp_pat
         for n in nodes:  # (ray start --block can hang on SIGTERM)
             _end_group(n.pid, signal.SIGKILL)
             n.wait(timeout=30)
+        deadline = time.time() + 30  # a process forked as its group was killed: killed in turn
+        while time.time() < deadline and any(_group(n.pid) for n in nodes):
+            for n in nodes:
+                _end_group(n.pid, signal.SIGKILL)
+            time.sleep(0.2)
         assert not any(_group(n.pid) for n in nodes)
         shutil.rmtree(head_tmp, ignore_errors=True)
