@@ -102,7 +102,7 @@ class TopFit:
 
 
 def top_face_pixels(depth_m: np.ndarray, camera: CameraModel, center_world_m: np.ndarray, radius_m: float,
-                    z_m: float) -> tuple[np.ndarray, np.ndarray, float]:
+                    z_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pixels around a candidate: their rays' points on the plane ``z_m`` and whether their depth lies on it.
 
     Returns:
