@@ -71,6 +71,24 @@ def R_world_grip_topdown(yaw_rad: float) -> np.ndarray:
     return np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
 
 
+def R_world_grip_tilted(yaw_rad: float, tilt_rad: float) -> np.ndarray:
+    """:func:`R_world_grip_topdown` turned by ``tilt_rad`` about its own x axis (the closing direction): the
+    approach leans in the vertical plane across the fingers, whose pads stay parallel to a bar they close on.
+    With the x axis at ``yaw_rad``, a positive tilt puts the hand above +y (the fingertips towards -y). (3, 3).
+    ``tilt_rad`` 0 gives exactly :func:`R_world_grip_topdown`."""
+    R = R_world_grip_topdown(yaw_rad)
+    if tilt_rad == 0.0:
+        return R
+    c, s = math.cos(tilt_rad), math.sin(tilt_rad)
+    return R @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def fingertip_depth_tilted_m(fingertip_depth_m: float, fingertip_half_width_m: float, tilt_rad: float) -> float:
+    """How far the lowest fingertip corner reaches below the grip site when the hand is tilted by
+    ``tilt_rad`` about its closing axis (the fingertip a box ``2 * fingertip_half_width_m`` wide across it)."""
+    return fingertip_depth_m * math.cos(tilt_rad) + fingertip_half_width_m * abs(math.sin(tilt_rad))
+
+
 def grip_yaw_rad(R_world_grip: np.ndarray) -> float:
     """Azimuth of the grip frame's x axis in the world xy plane, rad."""
     return math.atan2(R_world_grip[1, 0], R_world_grip[0, 0])
@@ -137,6 +155,8 @@ class PrimitiveConfig:
         fingertip_depth_m: how far the fingertips reach below the grip site (~9 mm on the
             Panda gripper); with a workspace, the grasp is kept ``fingertip_depth_m + 2 mm``
             above its floor (the table) whatever the perceived height.
+        fingertip_half_width_m: half the fingertips' width across the closing direction (a tilted
+            hand's lower corner reaches that much further down, times the tilt's sine).
         lift_height_m: grip site height above the grasp point after lifting.
         close_s / open_s: time the arm holds still while the fingers close / open.
         peg_clearance_m: nut centre height above the peg-top keypoint before descending.
@@ -150,6 +170,7 @@ class PrimitiveConfig:
     approach_height_m: float = 0.10
     grasp_height_m: float = 0.004
     fingertip_depth_m: float = 0.0092
+    fingertip_half_width_m: float = 0.012
     lift_height_m: float = 0.17
     close_s: float = 0.5
     open_s: float = 0.3
@@ -166,6 +187,8 @@ class PrimitiveConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InvalidConfig(f"PrimitiveConfig.{name} must be a positive number, got {v!r}")
+        if not (math.isfinite(self.fingertip_half_width_m) and self.fingertip_half_width_m >= 0):
+            raise InvalidConfig(f"PrimitiveConfig.fingertip_half_width_m must be >= 0, got {self.fingertip_half_width_m!r}")
         for name in ("grasp_height_m", "fingertip_depth_m", "release_depth_m", "place_handle_yaw_world_rad", "q7_margin_rad"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
@@ -180,11 +203,14 @@ class GraspRecord:
         center_grip_m: (3,) perceived object centre in the grip-site frame, m.
         handle_dir_grip: (3,) unit centre -> handle direction in the grip-site frame.
         opening_m: finger opening after closing, m.
+        tilt_rad: the hand's tilt about its closing axis at the grasp (:func:`R_world_grip_tilted`); a place
+            keeps it, so the object goes down level as it was picked.
     """
 
     center_grip_m: np.ndarray
     handle_dir_grip: np.ndarray
     opening_m: float
+    tilt_rad: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -196,6 +222,7 @@ class PickPlan:
         p_grasp: (3,) where the grip site closes, world m.
         R: (3, 3) the hand's orientation.
         q_pre / q_grasp / q_lift: arm configurations above, at and after the grasp, rad.
+        tilt_rad: the hand's tilt about its closing axis (0: straight down).
     """
 
     center: np.ndarray
@@ -205,11 +232,12 @@ class PickPlan:
     q_pre: np.ndarray
     q_grasp: np.ndarray
     q_lift: np.ndarray
+    tilt_rad: float = 0.0
 
     def grasp_record(self) -> GraspRecord:
         """The record a pick on this plan would make, were the hand exactly at its target."""
         return GraspRecord(center_grip_m=self.R.T @ (self.center - self.p_grasp), handle_dir_grip=self.R.T @ self.u,
-                           opening_m=0.0)
+                           opening_m=0.0, tilt_rad=self.tilt_rad)
 
 
 @dataclass(eq=False)
@@ -311,10 +339,12 @@ class MotionPrimitives:
         d_yaw = wrap_pi(yaw_rad - grip_yaw_rad(R_s))
         return float(q_seed[0] + d_q1), float(q_seed[-1] + d_q1 - d_yaw)
 
-    def _solve_branches(self, pos_world_m: np.ndarray, yaw_rad: float, q_seed: np.ndarray) -> list[IKResult]:
-        """Converged top-down IK solutions, one per admissible wrist branch (seeded from ``q_seed``)."""
+    def _solve_branches(self, pos_world_m: np.ndarray, yaw_rad: float, q_seed: np.ndarray,
+                        tilt_rad: float = 0.0) -> list[IKResult]:
+        """Converged IK solutions for the hand at ``yaw_rad`` tilted by ``tilt_rad`` (:func:`R_world_grip_tilted`),
+        one per admissible wrist branch (seeded from ``q_seed``)."""
         q1, q7 = self._q7_guess(q_seed, pos_world_m, yaw_rad)
-        R = R_world_grip_topdown(yaw_rad)
+        R = R_world_grip_tilted(yaw_rad, tilt_rad)
         out = []
         last: IKResult | None = None
         for q7_b in branches_rad(q7, self._q7_lo, self._q7_hi, self.config.q7_margin_rad):
@@ -329,8 +359,9 @@ class MotionPrimitives:
         if not out:
             detail = (f"residual {last.position_error_m * 1e3:.1f} mm, {last.rotation_error_deg:.2f} deg"
                       if last is not None else "no wrist branch inside the joint-7 limits")
+            tilt = "" if tilt_rad == 0.0 else f" tilted {math.degrees(tilt_rad):.0f} deg"
             raise TargetUnreachable(
-                f"no IK solution for a top-down grip at {np.round(pos_world_m, 4).tolist()} with hand yaw "
+                f"no IK solution for a top-down grip{tilt} at {np.round(pos_world_m, 4).tolist()} with hand yaw "
                 f"{math.degrees(yaw_rad):.1f} deg: {detail}"
             )
         return out
@@ -390,8 +421,11 @@ class MotionPrimitives:
 
     def plan_pick(self, q_now: np.ndarray, handle_world_m: np.ndarray, center_world_m: np.ndarray,
                   grasp_offset_m: float, place_hint_world_m: np.ndarray | None = None,
-                  res: PrimitiveResult | None = None) -> PickPlan:
+                  res: PrimitiveResult | None = None, lean_rad: float = 0.0) -> PickPlan:
         """The joint configurations of :meth:`pick` from ``q_now`` (IK only, nothing moves).
+
+        ``lean_rad`` tilts the hand about its closing axis so that it leans out along centre -> handle
+        (negative: in, over the object); 0 grasps straight down.
 
         Raises:
             InvalidTarget / WorkspaceViolation: keypoints that make no grasp.
@@ -403,6 +437,8 @@ class MotionPrimitives:
         center = _finite3(center_world_m, "centre keypoint")
         if not math.isfinite(grasp_offset_m):
             raise InvalidTarget(f"grasp offset {grasp_offset_m!r} is not finite")
+        if not (math.isfinite(lean_rad) and abs(lean_rad) < math.pi / 2):
+            raise InvalidTarget(f"lean {lean_rad!r} rad is not within +-90 degrees")
         if np.linalg.norm((handle - center)[:2]) < cfg.min_handle_distance_m:
             raise InvalidTarget(
                 f"handle {np.round(handle, 4).tolist()} and centre {np.round(center, 4).tolist()} keypoints "
@@ -412,7 +448,9 @@ class MotionPrimitives:
         p_grasp[2] = 0.5 * (handle[2] + center[2]) + cfg.grasp_height_m
         if self.ik.workspace is not None:
             self.ik.workspace.check(p_grasp)
-            p_grasp[2] = max(p_grasp[2], self.ik.workspace.min_z_world_m + cfg.fingertip_depth_m + 0.002)
+            depth = (cfg.fingertip_depth_m if lean_rad == 0.0 else
+                     fingertip_depth_tilted_m(cfg.fingertip_depth_m, cfg.fingertip_half_width_m, lean_rad))
+            p_grasp[2] = max(p_grasp[2], self.ik.workspace.min_z_world_m + depth + 0.002)
         p_pre = p_grasp + np.array([0.0, 0.0, cfg.approach_height_m])
         p_lift = p_grasp + np.array([0.0, 0.0, cfg.lift_height_m])
         if self.ik.workspace is not None:
@@ -424,8 +462,8 @@ class MotionPrimitives:
         errors: list[str] = []
         for side in (+1.0, -1.0):
             yaw = phi_u + side * math.pi / 2.0
-            try:
-                sols = self._solve_branches(p_pre, yaw, q_now)
+            try:  # the grip's y axis is side * u: a tilt of side * lean leans the hand out along u
+                sols = self._solve_branches(p_pre, yaw, q_now, side * lean_rad)
             except TargetUnreachable as exc:
                 errors.append(str(exc))
                 continue
@@ -439,11 +477,13 @@ class MotionPrimitives:
         q_pre = best.ik.q
         q_grasp = self._chain(p_grasp, R, q_pre, res)
         q_lift = self._chain(p_lift, R, q_grasp, res)
-        return PickPlan(center=center, u=u, p_grasp=p_grasp, R=R, q_pre=q_pre, q_grasp=q_grasp, q_lift=q_lift)
+        tilt = 0.0 if lean_rad == 0.0 else math.atan2(-R[2, 1], -R[2, 2])  # about the grip x axis, from R
+        return PickPlan(center=center, u=u, p_grasp=p_grasp, R=R, q_pre=q_pre, q_grasp=q_grasp, q_lift=q_lift,
+                        tilt_rad=tilt)
 
     def pick(self, data: mujoco.MjData, handle_world_m: np.ndarray, center_world_m: np.ndarray,
              grasp_offset_m: float, object_body_id: int | None = None, hook: StepHook | None = None,
-             place_hint_world_m: np.ndarray | None = None) -> PrimitiveResult:
+             place_hint_world_m: np.ndarray | None = None, lean_rad: float = 0.0) -> PrimitiveResult:
         """Grasp an object by its handle and lift it.
 
         Args:
@@ -455,6 +495,7 @@ class MotionPrimitives:
             hook: step hook, see :mod:`controllers.tracking`.
             place_hint_world_m: (3,) roughly where the object will be placed, used only to choose
                 the wrist branch (default: assume the base yaw at placing equals the grasp's).
+            lean_rad: the hand's lean out along centre -> handle (see :meth:`plan_pick`; 0: straight down).
 
         Returns:
             A :class:`PrimitiveResult` with ``grasp`` set on success. On a missed grasp
@@ -466,7 +507,7 @@ class MotionPrimitives:
 
         def body(res: PrimitiveResult) -> None:
             plan = self.plan_pick(r.arm_q(data), handle_world_m, center_world_m, grasp_offset_m,
-                                  place_hint_world_m, res)
+                                  place_hint_world_m, res, lean_rad)
             center, u, q_pre, q_grasp, q_lift = plan.center, plan.u, plan.q_pre, plan.q_grasp, plan.q_lift
 
             self._move(data, q_pre, r.open_ctrl, hook, res)
@@ -480,7 +521,7 @@ class MotionPrimitives:
                 raise GraspFailed(state.reason)
             p_grip, R_grip = r.grip_pose(data)
             record = GraspRecord(center_grip_m=R_grip.T @ (center - p_grip), handle_dir_grip=R_grip.T @ u,
-                                 opening_m=state.opening_m)
+                                 opening_m=state.opening_m, tilt_rad=plan.tilt_rad)
             self._move(data, q_lift, r.closed_ctrl, hook, res)
             state = check_grasp(r, data, object_body_id, self.grasp_config)
             res.grasp_state = state
@@ -525,7 +566,7 @@ class MotionPrimitives:
         errors: list[str] = []
         for turn in place_turns_rad(target_yaw_rad, yaw_period_rad):
             yaw = cfg.place_handle_yaw_world_rad + a + turn
-            R = R_world_grip_topdown(yaw)
+            R = R_world_grip_tilted(yaw, grasp.tilt_rad)
             c_above = peg + np.array([0.0, 0.0, cfg.peg_clearance_m])
             c_release = peg - np.array([0.0, 0.0, cfg.release_depth_m])
             p_above = c_above - R @ c_grip
@@ -536,7 +577,7 @@ class MotionPrimitives:
                     self.ik.workspace.check(p)
             trial = PrimitiveResult("place")
             try:
-                sols = self._solve_branches(p_above, yaw, q_now)
+                sols = self._solve_branches(p_above, yaw, q_now, grasp.tilt_rad)
                 best = min(sols, key=lambda sol: abs(sol.q[-1] - q_now[-1]))
                 trial.ik.append(best)
                 q_release = self._chain(p_release, R, best.q, trial)

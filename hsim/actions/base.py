@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     import mujoco
 
     from controllers import GraspRecord, MotionPrimitives, PrimitiveResult
+    from controllers.clearance import HandClearance
     from hsim.targets import Targets3D
     from hsim.task import ObjectSpec, SubtaskSpec, Task
 
@@ -51,6 +52,7 @@ class ActionContext:
             the object will go).
         run_primitive: runs one primitive call with the loop's logging and figures.
         event: logs an ``/hsim/event``.
+        clearance: the task's fixtures (pegs) as obstacles a hand keeps clear of (None: the task has none).
     """
 
     data: mujoco.MjData
@@ -65,6 +67,7 @@ class ActionContext:
     back_project: Callable[[tuple[str, ...]], Targets3D]
     run_primitive: Callable[[str, Callable[[], PrimitiveResult], np.ndarray | None], PrimitiveResult]
     event: Callable[..., None]
+    clearance: HandClearance | None = None
 
 
 @dataclass(frozen=True)

@@ -1,17 +1,27 @@
 """The ``pick`` primitive: grasp an object by a handle keypoint, using its centre keypoint for the yaw.
 
 Keypoints (in the sub-task's order): the handle, then the object's centre.
-A missed grasp is retried with a fresh look; the grasp record (where the
-perceived centre sits in the hand) is what a later place uses.
+The hand goes straight down when it can; otherwise it leans
+(:func:`controllers.pick_choice.choose_pick`), with the pegs where perception
+sees them as the obstacles its hand keeps clear of and the place that follows
+(the object's next sub-task, where it is seen) solved too. A missed grasp is
+retried with a fresh look; the grasp record (where the perceived centre sits in
+the hand, and the hand's lean) is what a later place uses.
 """
 
 from __future__ import annotations
 
+import math
 from typing import ClassVar
 
-from hsim.actions.base import ActionBase, ActionContext, ActionOutcome
+import numpy as np
+
+from controllers import ControllerError
+from controllers.pick_choice import PlaceGoal, choose_pick
+from hsim.actions.base import ActionBase, ActionContext, ActionOutcome, ObjectState
+from hsim.actions.place import target_yaw_and_period
 from hsim.failures import Failure, FailureKind
-from hsim.actions.base import ObjectState
+from hsim.placement import yaw_quat_wxyz
 
 GRASP_FAILED = "GraspFailed"  # controllers' exception class name for a missed grasp
 
@@ -27,11 +37,13 @@ class Pick(ActionBase):
     def run(self, ctx: ActionContext) -> ActionOutcome:
         st, obj = ctx.subtask, ctx.obj
         handle, center = ctx.targets[st.keypoints[0]], ctx.targets[st.keypoints[1]]
-        hint = self._place_hint(ctx)
+        hint, goal = self._place_hint(ctx)
+        lean = self._lean(ctx, handle, center, goal)
         res = ctx.run_primitive("pick", lambda: ctx.primitives.pick(
             ctx.data, handle, center, obj.grasp_offset_m, object_body_id=ctx.object_body_id, hook=ctx.hook,
-            place_hint_world_m=hint), handle)
-        ctx.event("grasp", object=st.object, success=res.success, reason=res.failure)
+            place_hint_world_m=hint, lean_rad=lean), handle)
+        ctx.event("grasp", object=st.object, success=res.success, reason=res.failure,
+                  lean_deg=round(math.degrees(lean), 1))
         if res.success and res.grasp is not None:
             return ActionOutcome(res, grasp=res.grasp)
         if res.failure_kind == GRASP_FAILED:
@@ -39,13 +51,56 @@ class Pick(ActionBase):
         return ActionOutcome(res, Failure(FailureKind.PICK_FAILED, f"pick failed: {res.failure}"))
 
     @staticmethod
-    def _place_hint(ctx: ActionContext):  # noqa: ANN205
+    def _place_hint(ctx: ActionContext) -> tuple[np.ndarray | None, PlaceGoal | None]:
         """Where the object will go: the first keypoint of the next sub-task of the same object, if seen now
-        (only used to choose the wrist branch)."""
+        (the wrist branch is chosen for it), and, when that sub-task is a place, its goal."""
         subtasks = ctx.task.subtasks
         i = subtasks.index(ctx.subtask)
         for st in subtasks[i + 1:]:
             if st.object == ctx.subtask.object:
                 t = ctx.back_project(st.keypoints)
-                return t.pos_world_m[0] if t.all_valid else None
-        return None
+                if not t.all_valid:
+                    return None, None
+                if st.primitive != "place":
+                    return t.pos_world_m[0], None
+                yaw, period = target_yaw_and_period(ctx.task, st.keypoints, {n: t[n] for n in st.keypoints})
+                return t.pos_world_m[0], PlaceGoal(t.pos_world_m[0], yaw, period)
+        return None, None
+
+    @staticmethod
+    def _lean(ctx: ActionContext, handle: np.ndarray, center: np.ndarray, goal: PlaceGoal | None) -> float:
+        """The lean :func:`~controllers.pick_choice.choose_pick` finds from here, with the pegs where this
+        decision sees them; straight down (0) when it finds none, as the pick always went."""
+        if ctx.clearance is not None:
+            ctx.clearance.set_poses(perceived_fixture_poses(ctx))
+        try:
+            return choose_pick(ctx.primitives, ctx.primitives.robot.arm_q(ctx.data), handle, center,
+                               ctx.obj.grasp_offset_m, goal, ctx.clearance).lean_rad
+        except ControllerError:
+            return 0.0
+
+
+def perceived_fixture_poses(ctx: ActionContext) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The task's fixtures (pegs) where this decision sees them: body -> (origin (3,) world m, quaternion (4,)),
+    from each fixture's first keypoint given as a body offset and the yaw of the place onto it (0 without a
+    yaw keypoint, or unseen). A fixture whose keypoint is unseen is left out (it keeps its last pose)."""
+    task = ctx.task
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for f in task.fixtures:
+        kp = next((k for k in task.keypoints if k.body == f.body and k.site is None), None)
+        if kp is None:
+            continue
+        t = ctx.back_project((kp.name,))
+        if not t.all_valid:
+            continue
+        yaw = 0.0
+        place = next((s for s in task.subtasks if s.primitive == "place" and s.keypoints[0] == kp.name), None)
+        if place is not None and len(place.keypoints) > 1:
+            pts = ctx.back_project(place.keypoints)
+            if pts.all_valid:
+                yaw, _ = target_yaw_and_period(task, place.keypoints, {n: pts[n] for n in place.keypoints})
+        c, s = math.cos(yaw), math.sin(yaw)
+        off = np.asarray(kp.offset_m, dtype=float)
+        origin = t.pos_world_m[0] - np.array([c * off[0] - s * off[1], s * off[0] + c * off[1], off[2]])
+        out[f.body] = (origin, yaw_quat_wxyz(yaw))
+    return out

@@ -91,6 +91,7 @@ class EventMessage:
         wall_s: wall time, seconds (primitive_end).
         confidence: the decision's confidence (look_again).
         phase: the expert's sub-task count so far (expert_phase; demonstrations' self-check).
+        lean_deg: the hand's lean out along the handle, degrees (grasp; 0: straight down).
 
     A fault of ``hsim run --faults`` (:mod:`hsim.faults`) reports itself too: ``frame_dropped`` (a camera frame
     that did not arrive) and ``push`` (its ``object`` and ``reason``, the impulse).
@@ -108,6 +109,7 @@ class EventMessage:
     wall_s: float | None = None
     confidence: float | None = None
     phase: int | None = None
+    lean_deg: float | None = None
 
 
 @dataclass(frozen=True)

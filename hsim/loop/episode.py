@@ -34,6 +34,7 @@ import mujoco
 import numpy as np
 
 from controllers import Workspace, bind
+from controllers.clearance import HandClearance
 from controllers.gripper import opening_fraction
 from controllers.primitives import GraspRecord, MotionPrimitives, PrimitiveResult
 from hsim.actions import ActionContext, action
@@ -155,6 +156,8 @@ class Resources:
         self.scene.reset(data, 0)
         self.robot = bind(t.robot, self.scene.model)
         self.primitives = MotionPrimitives(self.robot, Workspace.for_robot(self.robot, data, t.table_top_z_m))
+        # the pegs a reset moves, which a pick's hand must keep clear of where perception sees them
+        self.clearance = HandClearance(self.robot, [f.body for f in t.fixtures]) if t.fixtures else None
         self._config = config
         self._log_writer = None
         if config.log and uses_log_process(config, t):
@@ -470,7 +473,7 @@ class Episode:
             obj=task.object(sub.object), object_body_id=self.scene.body_id(task.object(sub.object).body),
             targets=targets, grasp=grasps.get(sub.object),
             back_project=lambda names: back_project_keypoints(decision, task, self.camera, obs.depth_m, names),
-            run_primitive=self.run_primitive, event=self.event)
+            run_primitive=self.run_primitive, event=self.event, clearance=self.resources.clearance)
         t_ik = time.perf_counter()
         out = act.run(ctx)
         res = out.result
@@ -567,7 +570,7 @@ def run_episode(config: RunConfig, seed: int, resources: Resources | None = None
             ep.logger = stack.enter_context(open_episode_log(config, resources, ep, checkpoint))
             ep.log_start()
         apply_faults(stack, ep, resources)
-        rejected = unreachable_reason(ep.model, ep.data, ep.task, resources.primitives)
+        rejected = unreachable_reason(ep.model, ep.data, ep.task, resources.primitives, resources.clearance)
         if rejected is not None:  # a wide reset's sample the arm cannot do: recorded, not run
             failure = Failure(FailureKind.UNREACHABLE_SAMPLE, rejected)
         else:

@@ -1,0 +1,99 @@
+"""How to pick an object so that its place can follow: straight down when the arm can, else leaning.
+
+A top-down grasp of a handle fails in two ways on a wide reset: the object lies
+beyond the arm's top-down reach, or the open hand, coming down across the handle,
+would hit a peg beside it. Leaning the hand about its closing axis
+(:meth:`controllers.MotionPrimitives.plan_pick`'s ``lean_rad``) keeps the pads
+flat on the handle's sides and moves the wrist along the handle: towards the
+robot for a far object, away from a peg for a blocked one. The place keeps the
+lean (the object goes down level, as it was picked), so a lean is only chosen
+when the place it leads to has an IK solution and a clear hand too.
+
+:func:`choose_pick` tries :data:`LEANS_RAD` in order and returns the first whose
+pick and place waypoints all solve and whose descents keep clear of the
+obstacles; straight down comes first, so wherever it works nothing changes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.clearance import HandClearance
+from controllers.errors import TargetUnreachable
+from controllers.primitives import MotionPrimitives, PickPlan
+
+#: The hand's leans tried, in order, rad (positive: out along centre -> handle, the wrist above the handle's
+#: end; negative: in, the wrist above the object).
+LEANS_RAD: tuple[float, ...] = tuple(math.radians(d) for d in (0.0, 20.0, -20.0, 35.0, -35.0))
+
+
+@dataclass(frozen=True, eq=False)
+class PlaceGoal:
+    """Where the picked object goes next (:meth:`controllers.MotionPrimitives.plan_place`'s target).
+
+    Attributes:
+        peg_top_world_m: (3,) the target keypoint, world m.
+        yaw_rad: the target's yaw about world z.
+        period_rad: the turn the target looks the same at (None: one yaw only).
+    """
+
+    peg_top_world_m: np.ndarray
+    yaw_rad: float = 0.0
+    period_rad: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class PickChoice:
+    """The pick chosen: its lean and its solved waypoints."""
+
+    lean_rad: float
+    plan: PickPlan
+
+
+def choose_pick(primitives: MotionPrimitives, q_now: np.ndarray, handle_world_m: np.ndarray,
+                center_world_m: np.ndarray, grasp_offset_m: float, place: PlaceGoal | None = None,
+                clearance: HandClearance | None = None, leans_rad: Sequence[float] = LEANS_RAD) -> PickChoice:
+    """The first lean of ``leans_rad`` whose pick (and, given ``place``, the place after it) solves at every
+    waypoint and keeps the open hand clear of ``clearance``'s obstacles on the way down.
+
+    Raises:
+        InvalidTarget / WorkspaceViolation: keypoints that make no grasp at all.
+        TargetUnreachable: no lean works; the message gives each lean's reason.
+    """
+    hint = None if place is None else place.peg_top_world_m
+    reasons: list[str] = []
+    for lean in leans_rad:
+        label = "straight down" if lean == 0.0 else f"leaning {math.degrees(lean):+.0f} deg"
+        try:
+            plan = primitives.plan_pick(q_now, handle_world_m, center_world_m, grasp_offset_m, hint, lean_rad=lean)
+        except TargetUnreachable as exc:
+            reasons.append(f"{label}: no grasp ({_first(exc)})")
+            continue
+        hit = None if clearance is None else clearance.hit_along(plan.q_pre, plan.q_grasp)
+        if hit is not None:
+            reasons.append(f"{label}: the hand would hit {hit} on the way down to the grasp")
+            continue
+        if place is not None:
+            try:
+                q_above, q_release, _ = primitives.plan_place(plan.q_lift, place.peg_top_world_m, plan.grasp_record(),
+                                                              place.yaw_rad, place.period_rad)
+            except TargetUnreachable as exc:
+                reasons.append(f"{label}: no place ({_first(exc)})")
+                continue
+            hit = None if clearance is None else clearance.hit_along(q_above, q_release)
+            if hit is not None:
+                reasons.append(f"{label}: the hand would hit {hit} on the way down to the release")
+                continue
+        return PickChoice(lean_rad=lean, plan=plan)
+    raise TargetUnreachable("; ".join(reasons))
+
+
+def _first(exc: Exception) -> str:
+    return str(exc).split(";")[0].strip()[:160]
+
+
+__all__ = ["LEANS_RAD", "PickChoice", "PlaceGoal", "choose_pick"]
