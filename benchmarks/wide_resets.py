@@ -4,7 +4,7 @@ For each wide-reset scene and perception, one run of N episodes on evaluation se
 (from 10000; the demonstrations used seeds 0-49), through :func:`hsim.loop.run_episodes`
 like ``hsim run``. A sample the arm cannot do is rejected and not run (:mod:`hsim.reach`);
 the figures are success over the accepted samples and over all samples, each with its 95%
-Wilson interval, the rejection rate (no collision-free IK solution for a grasp or a place)
+Wilson interval, the rejection rate (no pick, straight down or leaning, that its place can follow)
 and the share of placement draws redrawn for an overlap. Writes ``OUT/wide_resets.json`` and
 ``wide_resets.md`` (default OUT: docs/results), beside the published one-nut anchors, and
 prints the table.
@@ -77,6 +77,17 @@ def cell_key(c: dict[str, Any]) -> tuple:
     return c["level"], c["perception"], c.get("demonstrations"), c["checkpoint"]
 
 
+def rejection_reason(why: str) -> str:
+    """A rejected sample's reason in a few words: what stopped the hand straight down (and no lean did
+    better; :func:`controllers.pick_choice.choose_pick` lists every lean's reason)."""
+    first = why.split("straight down:", 1)[-1].split(";", 1)[0]
+    if "hit" in first or "collision-free" in first:
+        return "grasp blocked by a peg"
+    if "no place" in first:
+        return "place out of reach"
+    return "grasp out of reach"
+
+
 def cell_from_summary(level: str, perception: str, s: dict[str, Any]) -> dict[str, Any]:
     """A cell's figures from its run's summary.json."""
     from hsim.evaluation import rate
@@ -86,9 +97,7 @@ def cell_from_summary(level: str, perception: str, s: dict[str, Any]) -> dict[st
     reasons: dict[str, int] = {}
     for e in eps:
         if not e.get("accepted", True):
-            why = e["failure"] or ""
-            key = ("grasp: the hand would hit a peg" if "collision-free" in why else
-                   "grasp: no IK solution" if "grasp" in why else "place: no IK solution")
+            key = rejection_reason(e["failure"] or "")
             reasons[key] = reasons.get(key, 0) + 1
     failures = {}
     for e in accepted:
@@ -115,11 +124,13 @@ def markdown(cells: list[dict[str, Any]], args: argparse.Namespace) -> str:
         "`python benchmarks/wide_resets.py`: each cell's seeds are listed in `wide_resets.json` (from 10000; no "
         "demonstration used them), 2 workers, the 2-core machine. "
         "Two nuts and two pegs (robosuite's NutAssembly), MimicGen's `Square_D1` / `Square_D2` ranges, "
-        "pegs moved and (D2) turned. A sample the arm has no collision-free IK solution for (a grasp or a "
-        "place) is rejected and not run; success is given over the accepted samples and over all of them, "
+        "pegs moved and (D2) turned. A sample is rejected and not run when an object has no pick (straight "
+        "down, or leaning about the closing axis) with IK solutions and the open hand clear of the pegs from "
+        "which its place solves too (`hsim/reach.py`); the reason given is what stopped the hand straight "
+        "down, no lean doing better. Success is given over the accepted samples and over all of them, "
         "with 95% Wilson intervals.",
         "",
-        "| reset | perception | success, accepted samples | success, all samples | rejected (no IK) | "
+        "| reset | perception | success, accepted samples | success, all samples | rejected | "
         "why rejected | overlap redraws | failures (accepted) |",
         "|---|---|---|---|---|---|---|---|",
     ]
@@ -180,8 +191,8 @@ def main() -> int:
         done = {cell_key(c) for c in cells}
         kept = json.loads((args.out / "wide_resets.json").read_text())["cells"]
         for c in kept:  # cells written before they recorded their demonstrations
-            c.setdefault("demonstrations", demonstrations(c["level"], c["checkpoint"])
-                         if c["perception"] == "seanet" else None)
+            if "demonstrations" not in c:  # (not setdefault: it would read every checkpoint, kept or not)
+                c["demonstrations"] = demonstrations(c["level"], c["checkpoint"]) if c["perception"] == "seanet" else None
         kept = [c for c in kept if cell_key(c) not in done]
         order = {(lv, p): i for i, (lv, p) in enumerate((lv, p) for lv in SCENES for p in ("oracle", "seanet"))}
         cells = sorted(kept + cells, key=lambda c: order.get((c["level"], c["perception"]), 99))

@@ -19,7 +19,7 @@ import numpy as np
 from controllers.errors import InvalidConfig, InvalidTarget
 from controllers.robot import BoundRobot
 
-#: A hand that comes closer than this to an obstacle is taken as hitting it.
+#: A hand that comes closer than this to an obstacle is taken as hitting it (the default).
 CLEARANCE_M = 0.005
 
 
@@ -69,6 +69,16 @@ class HandClearance:
             self.model.body_pos[self.bodies[name]] = p
             self.model.body_quat[self.bodies[name]] = qt
 
+    def top_z_m(self) -> float:
+        """The highest point of any obstacle where it now stands, world z, m (from each geom's bounding box)."""
+        mujoco.mj_kinematics(self.model, self.data)
+        top = -np.inf
+        for g, _ in self.obstacle_geoms:
+            centre, half = self.model.geom_aabb[g, :3], self.model.geom_aabb[g, 3:]
+            R = self.data.geom_xmat[g].reshape(3, 3)
+            top = max(top, float(self.data.geom_xpos[g, 2] + R[2] @ centre + np.abs(R[2]) @ half))
+        return top
+
     def hit(self, q_arm_rad: np.ndarray) -> str | None:
         """The obstacle the open hand at arm configuration ``q_arm_rad`` comes within the clearance of, or None."""
         self.data.qpos[self.robot.arm_qpos_adr] = q_arm_rad
@@ -80,12 +90,12 @@ class HandClearance:
                     return name
         return None
 
-    def hit_along(self, q_from: np.ndarray, q_to: np.ndarray, steps: int = 4) -> str | None:
-        """The first obstacle the hand hits on the joint-space move from ``q_from`` to ``q_to`` (``steps``
-        configurations, the last ``q_to``), or None."""
-        q_from, q_to = np.asarray(q_from, dtype=float), np.asarray(q_to, dtype=float)
-        for i in range(1, steps + 1):
-            hit = self.hit(q_from + (q_to - q_from) * (i / steps))
+    def hit_path(self, q_path_rad: np.ndarray, stride: int = 2) -> str | None:
+        """The first obstacle the hand hits along a path of arm configurations ((N, n_arm): every ``stride``-th
+        row, and the last), or None."""
+        q_path_rad = np.asarray(q_path_rad, dtype=float)
+        for i in [*range(0, len(q_path_rad) - 1, stride), len(q_path_rad) - 1]:
+            hit = self.hit(q_path_rad[i])
             if hit is not None:
                 return hit
         return None

@@ -11,7 +11,11 @@ when the place it leads to has an IK solution and a clear hand too.
 
 :func:`choose_pick` tries :data:`LEANS_RAD` in order and returns the first whose
 pick and place waypoints all solve and whose descents keep clear of the
-obstacles; straight down comes first, so wherever it works nothing changes.
+obstacles; straight down comes first, so wherever it works nothing changes. The
+descents are checked along the trajectories the primitives will track: with
+``straight_descent`` (what a task with obstacles uses), the straight joint-space
+line; without, ruckig's time-synchronised profiles, which bow the hand several
+millimetres off that line.
 """
 
 from __future__ import annotations
@@ -25,10 +29,14 @@ import numpy as np
 from controllers.clearance import HandClearance
 from controllers.errors import TargetUnreachable
 from controllers.primitives import MotionPrimitives, PickPlan
+from controllers.trajectory import plan as plan_trajectory
+
+#: With obstacles, the pre-grasp's fingertips come this far above the highest obstacle, m.
+ABOVE_OBSTACLES_M = 0.03
 
 #: The hand's leans tried, in order, rad (positive: out along centre -> handle, the wrist above the handle's
 #: end; negative: in, the wrist above the object).
-LEANS_RAD: tuple[float, ...] = tuple(math.radians(d) for d in (0.0, 20.0, -20.0, 35.0, -35.0))
+LEANS_RAD: tuple[float, ...] = tuple(math.radians(d) for d in (0.0, 15.0, -15.0, 25.0, -25.0, 35.0, -35.0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,17 +56,31 @@ class PlaceGoal:
 
 @dataclass(frozen=True, eq=False)
 class PickChoice:
-    """The pick chosen: its lean and its solved waypoints."""
+    """The pick chosen: its lean, its solved waypoints and the least pre-grasp height they used (None: the
+    primitive's own)."""
 
     lean_rad: float
     plan: PickPlan
+    pre_grasp_min_z_m: float | None = None
+
+
+def pre_grasp_min_z_m(primitives: MotionPrimitives, clearance: HandClearance | None) -> float | None:
+    """How high a pre-grasp must be for the fingertips to pass :data:`ABOVE_OBSTACLES_M` over every obstacle
+    where it now stands (None without obstacles): over the pegs, then straight down between them."""
+    if clearance is None:
+        return None
+    return clearance.top_z_m() + ABOVE_OBSTACLES_M + primitives.config.fingertip_depth_m
 
 
 def choose_pick(primitives: MotionPrimitives, q_now: np.ndarray, handle_world_m: np.ndarray,
                 center_world_m: np.ndarray, grasp_offset_m: float, place: PlaceGoal | None = None,
-                clearance: HandClearance | None = None, leans_rad: Sequence[float] = LEANS_RAD) -> PickChoice:
+                clearance: HandClearance | None = None, leans_rad: Sequence[float] = LEANS_RAD,
+                straight_descent: bool = True) -> PickChoice:
     """The first lean of ``leans_rad`` whose pick (and, given ``place``, the place after it) solves at every
-    waypoint and keeps the open hand clear of ``clearance``'s obstacles on the way down.
+    waypoint and keeps the open hand clear of ``clearance``'s obstacles on its way there and down (from
+    ``q_now`` to the pre-grasp as the primitives move between waypoints, and the descents as
+    :meth:`~controllers.MotionPrimitives.pick` and :meth:`~controllers.MotionPrimitives.place` move with
+    ``straight_descent``).
 
     Raises:
         InvalidTarget / WorkspaceViolation: keypoints that make no grasp at all.
@@ -66,16 +88,29 @@ def choose_pick(primitives: MotionPrimitives, q_now: np.ndarray, handle_world_m:
     """
     hint = None if place is None else place.peg_top_world_m
     reasons: list[str] = []
+    pre_z = pre_grasp_min_z_m(primitives, clearance)
+
+    def hit(q_from: np.ndarray, q_to: np.ndarray, straight: bool) -> str | None:
+        if clearance is None:
+            return None
+        path = plan_trajectory(q_from, q_to, primitives.trajectory_config, straight=straight)
+        return clearance.hit_path(path.q_rad)
+
     for lean in leans_rad:
         label = "straight down" if lean == 0.0 else f"leaning {math.degrees(lean):+.0f} deg"
         try:
-            plan = primitives.plan_pick(q_now, handle_world_m, center_world_m, grasp_offset_m, hint, lean_rad=lean)
+            plan = primitives.plan_pick(q_now, handle_world_m, center_world_m, grasp_offset_m, hint, lean_rad=lean,
+                                        pre_grasp_min_z_m=pre_z)
         except TargetUnreachable as exc:
             reasons.append(f"{label}: no grasp ({_first(exc)})")
             continue
-        hit = None if clearance is None else clearance.hit_along(plan.q_pre, plan.q_grasp)
-        if hit is not None:
-            reasons.append(f"{label}: the hand would hit {hit} on the way down to the grasp")
+        blocked = hit(q_now, plan.q_pre, False)
+        if blocked is not None:
+            reasons.append(f"{label}: the hand would hit {blocked} on its way to the pre-grasp")
+            continue
+        blocked = hit(plan.q_pre, plan.q_grasp, straight_descent)
+        if blocked is not None:
+            reasons.append(f"{label}: the hand would hit {blocked} on the way down to the grasp")
             continue
         if place is not None:
             try:
@@ -84,11 +119,11 @@ def choose_pick(primitives: MotionPrimitives, q_now: np.ndarray, handle_world_m:
             except TargetUnreachable as exc:
                 reasons.append(f"{label}: no place ({_first(exc)})")
                 continue
-            hit = None if clearance is None else clearance.hit_along(q_above, q_release)
-            if hit is not None:
-                reasons.append(f"{label}: the hand would hit {hit} on the way down to the release")
+            blocked = hit(q_above, q_release, straight_descent)
+            if blocked is not None:
+                reasons.append(f"{label}: the hand would hit {blocked} on the way down to the release")
                 continue
-        return PickChoice(lean_rad=lean, plan=plan)
+        return PickChoice(lean_rad=lean, plan=plan, pre_grasp_min_z_m=pre_z)
     raise TargetUnreachable("; ".join(reasons))
 
 
@@ -96,4 +131,4 @@ def _first(exc: Exception) -> str:
     return str(exc).split(";")[0].strip()[:160]
 
 
-__all__ = ["LEANS_RAD", "PickChoice", "PlaceGoal", "choose_pick"]
+__all__ = ["ABOVE_OBSTACLES_M", "LEANS_RAD", "PickChoice", "PlaceGoal", "choose_pick", "pre_grasp_min_z_m"]

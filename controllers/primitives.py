@@ -378,8 +378,8 @@ class MotionPrimitives:
         return r.q
 
     def _move(self, data: mujoco.MjData, q_goal: np.ndarray, gripper_ctrl: np.ndarray, hook: StepHook | None,
-              res: PrimitiveResult) -> None:
-        traj = plan(self.robot.arm_q(data), q_goal, self.trajectory_config)
+              res: PrimitiveResult, straight: bool = False) -> None:
+        traj = plan(self.robot.arm_q(data), q_goal, self.trajectory_config, straight=straight)
         res.ruckig_wall_s.append(traj.plan_wall_s)
         res.segment_durations_s.append(traj.duration_s)
         res.tracking.merge(self.tracker.track(data, traj, gripper_ctrl, hook))
@@ -421,11 +421,14 @@ class MotionPrimitives:
 
     def plan_pick(self, q_now: np.ndarray, handle_world_m: np.ndarray, center_world_m: np.ndarray,
                   grasp_offset_m: float, place_hint_world_m: np.ndarray | None = None,
-                  res: PrimitiveResult | None = None, lean_rad: float = 0.0) -> PickPlan:
+                  res: PrimitiveResult | None = None, lean_rad: float = 0.0,
+                  pre_grasp_min_z_m: float | None = None) -> PickPlan:
         """The joint configurations of :meth:`pick` from ``q_now`` (IK only, nothing moves).
 
         ``lean_rad`` tilts the hand about its closing axis so that it leans out along centre -> handle
-        (negative: in, over the object); 0 grasps straight down.
+        (negative: in, over the object); 0 grasps straight down. ``pre_grasp_min_z_m`` raises the
+        pre-grasp to at least that height (the fingertips above the tops of pegs around), from where the
+        hand comes straight down.
 
         Raises:
             InvalidTarget / WorkspaceViolation: keypoints that make no grasp.
@@ -452,6 +455,10 @@ class MotionPrimitives:
                      fingertip_depth_tilted_m(cfg.fingertip_depth_m, cfg.fingertip_half_width_m, lean_rad))
             p_grasp[2] = max(p_grasp[2], self.ik.workspace.min_z_world_m + depth + 0.002)
         p_pre = p_grasp + np.array([0.0, 0.0, cfg.approach_height_m])
+        if pre_grasp_min_z_m is not None:
+            if not math.isfinite(pre_grasp_min_z_m):
+                raise InvalidTarget(f"pre-grasp height {pre_grasp_min_z_m!r} is not finite")
+            p_pre[2] = max(p_pre[2], pre_grasp_min_z_m)
         p_lift = p_grasp + np.array([0.0, 0.0, cfg.lift_height_m])
         if self.ik.workspace is not None:
             for p in (p_grasp, p_pre, p_lift):
@@ -483,7 +490,8 @@ class MotionPrimitives:
 
     def pick(self, data: mujoco.MjData, handle_world_m: np.ndarray, center_world_m: np.ndarray,
              grasp_offset_m: float, object_body_id: int | None = None, hook: StepHook | None = None,
-             place_hint_world_m: np.ndarray | None = None, lean_rad: float = 0.0) -> PrimitiveResult:
+             place_hint_world_m: np.ndarray | None = None, lean_rad: float = 0.0,
+             straight_descent: bool = False, pre_grasp_min_z_m: float | None = None) -> PrimitiveResult:
         """Grasp an object by its handle and lift it.
 
         Args:
@@ -496,6 +504,10 @@ class MotionPrimitives:
             place_hint_world_m: (3,) roughly where the object will be placed, used only to choose
                 the wrist branch (default: assume the base yaw at placing equals the grasp's).
             lean_rad: the hand's lean out along centre -> handle (see :meth:`plan_pick`; 0: straight down).
+            straight_descent: the moves down to the grasp, up to the lift and back after a miss follow the
+                straight joint-space line (:func:`controllers.trajectory.plan`'s ``straight``), as a
+                clearance check along that line assumes.
+            pre_grasp_min_z_m: the pre-grasp at least this high (see :meth:`plan_pick`).
 
         Returns:
             A :class:`PrimitiveResult` with ``grasp`` set on success. On a missed grasp
@@ -507,22 +519,22 @@ class MotionPrimitives:
 
         def body(res: PrimitiveResult) -> None:
             plan = self.plan_pick(r.arm_q(data), handle_world_m, center_world_m, grasp_offset_m,
-                                  place_hint_world_m, res, lean_rad)
+                                  place_hint_world_m, res, lean_rad, pre_grasp_min_z_m)
             center, u, q_pre, q_grasp, q_lift = plan.center, plan.u, plan.q_pre, plan.q_grasp, plan.q_lift
 
             self._move(data, q_pre, r.open_ctrl, hook, res)
-            self._move(data, q_grasp, r.open_ctrl, hook, res)
+            self._move(data, q_grasp, r.open_ctrl, hook, res, straight_descent)
             self._hold(data, q_grasp, cfg.close_s, r.closed_ctrl, hook, res)
             state = check_grasp(r, data, object_body_id, self.grasp_config)
             res.grasp_state = state
             if not state.grasped:
                 self._hold(data, q_grasp, cfg.open_s, r.open_ctrl, hook, res)
-                self._move(data, q_pre, r.open_ctrl, hook, res)
+                self._move(data, q_pre, r.open_ctrl, hook, res, straight_descent)
                 raise GraspFailed(state.reason)
             p_grip, R_grip = r.grip_pose(data)
             record = GraspRecord(center_grip_m=R_grip.T @ (center - p_grip), handle_dir_grip=R_grip.T @ u,
                                  opening_m=state.opening_m, tilt_rad=plan.tilt_rad)
-            self._move(data, q_lift, r.closed_ctrl, hook, res)
+            self._move(data, q_lift, r.closed_ctrl, hook, res, straight_descent)
             state = check_grasp(r, data, object_body_id, self.grasp_config)
             res.grasp_state = state
             if not state.grasped:
@@ -591,7 +603,8 @@ class MotionPrimitives:
 
     def place(self, data: mujoco.MjData, peg_top_world_m: np.ndarray, grasp: GraspRecord,
               object_body_id: int | None = None, hook: StepHook | None = None,
-              target_yaw_rad: float = 0.0, yaw_period_rad: float | None = None) -> PrimitiveResult:
+              target_yaw_rad: float = 0.0, yaw_period_rad: float | None = None,
+              straight_descent: bool = False) -> PrimitiveResult:
         """Put the held object's centre over the peg, lower it down the peg, release, retreat.
 
         The handle points at ``place_handle_yaw_world_rad`` turned by the peg's yaw. A peg the object fits
@@ -609,6 +622,7 @@ class MotionPrimitives:
             hook: step hook.
             target_yaw_rad: the peg's perceived yaw about world z (0: as robosuite places it).
             yaw_period_rad: the turn that leaves the peg as it was (None: the object goes on at one yaw only).
+            straight_descent: the moves down to the release and up from it follow the straight joint-space line.
         """
         cfg = self.config
         r = self.robot
@@ -624,8 +638,8 @@ class MotionPrimitives:
             if not state.grasped:
                 res.grasp_state = state
                 raise GraspFailed(f"object lost on the way to the place: {state.reason}")
-            self._move(data, q_release, r.closed_ctrl, hook, res)
+            self._move(data, q_release, r.closed_ctrl, hook, res, straight_descent)
             self._hold(data, q_release, cfg.open_s, r.open_ctrl, hook, res)
-            self._move(data, q_retreat, r.open_ctrl, hook, res)
+            self._move(data, q_retreat, r.open_ctrl, hook, res, straight_descent)
 
         return self._run("place", data, body)

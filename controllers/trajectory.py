@@ -128,13 +128,17 @@ class JointTrajectory:
 
 
 def plan(q_start: np.ndarray, q_goal: np.ndarray, config: TrajectoryConfig | None = None,
-         qd_start: np.ndarray | None = None, qdd_start: np.ndarray | None = None) -> JointTrajectory:
+         qd_start: np.ndarray | None = None, qdd_start: np.ndarray | None = None,
+         straight: bool = False) -> JointTrajectory:
     """Time-optimal jerk-limited trajectory from a state to rest at ``q_goal``.
 
     Args:
         q_start / q_goal: (n,) joint positions, rad.
         config: limits and the sampling rate.
         qd_start / qdd_start: (n,) initial velocity / acceleration (default rest).
+        straight: follow the straight joint-space line from rest (:func:`plan_straight`; default: ruckig's
+            time synchronisation, every joint arriving together on its own profile, which bows the path
+            off the line).
 
     Returns:
         The trajectory sampled every ``1 / rate_hz`` s, with the exact end state
@@ -144,6 +148,10 @@ def plan(q_start: np.ndarray, q_goal: np.ndarray, config: TrajectoryConfig | Non
         InvalidTarget: non-finite or wrongly shaped input; ruckig rejects the input.
     """
     cfg = config or TrajectoryConfig()
+    if straight:
+        if any(v is not None and np.any(np.asarray(v, dtype=float) != 0.0) for v in (qd_start, qdd_start)):
+            raise InvalidTarget("a straight trajectory starts at rest")
+        return plan_straight(q_start, q_goal, cfg)
     n = cfg.dofs
     arrays = []
     for name, v in (("q_start", q_start), ("q_goal", q_goal), ("qd_start", qd_start), ("qdd_start", qdd_start)):
@@ -173,6 +181,50 @@ def plan(q_start: np.ndarray, q_goal: np.ndarray, config: TrajectoryConfig | Non
         # Time scaling by k slows velocities by k, accelerations by k^2, jerks by k^3.
         slow *= 0.98 * cfg.max_speed_sum_rad_s / peak
     return out
+
+
+def plan_straight(q_start: np.ndarray, q_goal: np.ndarray, config: TrajectoryConfig | None = None) -> JointTrajectory:
+    """Rest-to-rest jerk-limited trajectory along the straight joint-space line from ``q_start`` to ``q_goal``.
+
+    ruckig plans the path parameter s in [0, 1] (one degree of freedom) with the tightest of each joint's
+    limits divided by its share of the move (and the bound on sum_i |qd_i|); q = q_start + s (q_goal - q_start)
+    then meets every joint's limit. The community ruckig's phase synchronisation does not give this.
+
+    Raises:
+        InvalidTarget: non-finite or wrongly shaped input.
+    """
+    cfg = config or TrajectoryConfig()
+    n = cfg.dofs
+    q0, q1 = (np.asarray(v, dtype=float) for v in (q_start, q_goal))
+    for name, a in (("q_start", q0), ("q_goal", q1)):
+        if a.shape != (n,) or not np.all(np.isfinite(a)):
+            raise InvalidTarget(f"trajectory {name} {a!r} is not {n} finite values")
+    d = q1 - q0
+    moving = np.abs(d) > 1e-12
+    if not moving.any():
+        z = np.zeros((1, n))
+        return JointTrajectory(t_s=np.zeros(1), q_rad=q1[None].copy(), qd_rad_s=z, qdd_rad_s2=z.copy(),
+                               duration_s=0.0, plan_wall_s=0.0)
+    share = np.abs(d[moving])
+    v = float(np.min(cfg.qd_limit_rad_s[moving] / share))
+    if cfg.max_speed_sum_rad_s is not None:
+        v = min(v, cfg.max_speed_sum_rad_s / float(np.sum(np.abs(d))))
+    inp = ruckig.InputParameter(1)
+    inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [0.0], [0.0]
+    inp.target_position, inp.target_velocity, inp.target_acceleration = [1.0], [0.0], [0.0]
+    inp.max_velocity = [v]
+    inp.max_acceleration = [float(np.min(cfg.qdd_limit_rad_s2[moving] / share))]
+    inp.max_jerk = [float(np.min(cfg.qddd_limit_rad_s3[moving] / share))]
+    traj = ruckig.Trajectory(1)
+    t0 = time.perf_counter()
+    result = ruckig.Ruckig(1).calculate(inp, traj)
+    wall = time.perf_counter() - t0
+    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+        raise InvalidTarget(f"ruckig could not plan the straight path from {np.round(q0, 4).tolist()} to "
+                            f"{np.round(q1, 4).tolist()}: {result}")
+    s = sample(traj, cfg.rate_hz, wall)
+    return JointTrajectory(t_s=s.t_s, q_rad=q0 + s.q_rad * d, qd_rad_s=s.qd_rad_s * d, qdd_rad_s2=s.qdd_rad_s2 * d,
+                           duration_s=s.duration_s, plan_wall_s=wall)
 
 
 def _calculate(inp: ruckig.InputParameter, cfg: TrajectoryConfig, slow: float, q0: np.ndarray,

@@ -17,6 +17,7 @@ from controllers import InvalidConfig, InvalidTarget, MotionPrimitives, TargetUn
 from controllers.clearance import HandClearance
 from controllers.pick_choice import PlaceGoal, choose_pick
 from controllers.primitives import R_world_grip_tilted, R_world_grip_topdown, fingertip_depth_tilted_m
+from controllers.trajectory import TrajectoryConfig, plan
 from hsim.actions.place import target_yaw_and_period
 from hsim.loop import RunConfig, run_episodes
 from hsim.scene import load
@@ -114,7 +115,7 @@ def test_choose_pick_leans_only_where_straight_down_is_blocked(d1) -> None:
         choose_pick(prims, q0, handle, center, 0.0095, goal, clearance, leans_rad=(0.0,))
     choice = choose_pick(prims, q0, handle, center, 0.0095, goal, clearance)
     assert choice.lean_rad != 0.0
-    assert clearance.hit_along(choice.plan.q_pre, choice.plan.q_grasp) is None
+    assert clearance.hit_path(plan(choice.plan.q_pre, choice.plan.q_grasp, prims.trajectory_config, straight=True).q_rad) is None
     data, handle, center, goal, clearance = _sample(scene, robot, 10000, "SquareNut")
     assert choose_pick(prims, q0, handle, center, 0.0075, goal, clearance).lean_rad == 0.0
 
@@ -161,3 +162,39 @@ def test_a_sample_straight_down_cannot_do_is_accepted_and_solved_leaning(tmp_pat
         leans = {d["object"]: d["lean_deg"] for _, _, m in make_reader(f).iter_messages(topics=["/hsim/event"])
                  if (d := json.loads(m.data))["kind"] == "grasp" and d["success"]}
     assert leans[nut] != 0.0  # the loop, from what it saw, leaned too
+
+
+def test_a_straight_trajectory_keeps_to_the_joint_space_line_and_a_time_synchronised_one_need_not() -> None:
+    q0 = np.array([0.0, -0.9, 0.0, -2.67, 0.0, 1.9, 0.79])
+    q1 = q0 + np.array([0.3, 0.25, -0.1, 0.4, 0.05, -0.35, 0.6])
+    d = q1 - q0
+
+    def off_line(traj):
+        s = (traj.q_rad - q0) @ d / (d @ d)
+        return float(np.max(np.linalg.norm(traj.q_rad - (q0 + s[:, None] * d), axis=1)))
+
+    straight, timed = plan(q0, q1, straight=True), plan(q0, q1)
+    assert off_line(straight) < 1e-6
+    assert off_line(timed) > 1e-3
+    np.testing.assert_allclose(straight.q_end, q1, atol=1e-9)
+    cfg = TrajectoryConfig()  # and within every limit the time-synchronised plan keeps
+    assert np.all(np.abs(straight.qd_rad_s) <= cfg.qd_limit_rad_s + 1e-9)
+    assert np.all(np.abs(straight.qdd_rad_s2) <= cfg.qdd_limit_rad_s2 + 1e-9)
+    assert np.max(np.sum(np.abs(straight.qd_rad_s), axis=1)) <= cfg.max_speed_sum_rad_s + 1e-9
+    with pytest.raises(InvalidTarget, match="at rest"):
+        plan(q0, q1, qd_start=np.full(7, 0.1), straight=True)
+
+
+def test_the_pre_grasp_rises_over_the_pegs_tops(d1) -> None:
+    scene, robot, prims = d1
+    _, handle, center, goal, clearance = _sample(scene, robot, 10000, "SquareNut")
+    assert clearance.top_z_m() == pytest.approx(0.95, abs=1e-6)  # the pegs' tops, from their geoms
+    q0 = np.array(scene.task.robot.init_qpos)
+    low = prims.plan_pick(q0, handle, center, 0.0075, goal.peg_top_world_m)
+    high = prims.plan_pick(q0, handle, center, 0.0075, goal.peg_top_world_m, pre_grasp_min_z_m=1.0)
+    np.testing.assert_allclose(high.p_grasp, low.p_grasp)
+    data = mujoco.MjData(scene.model)
+    for plan_, z in ((low, low.p_grasp[2] + prims.config.approach_height_m), (high, 1.0)):
+        data.qpos[robot.arm_qpos_adr] = plan_.q_pre
+        mujoco.mj_kinematics(scene.model, data)
+        assert robot.grip_pose(data)[0][2] == pytest.approx(z, abs=2e-3)

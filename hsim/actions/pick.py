@@ -4,7 +4,9 @@ Keypoints (in the sub-task's order): the handle, then the object's centre.
 The hand goes straight down when it can; otherwise it leans
 (:func:`controllers.pick_choice.choose_pick`), with the pegs where perception
 sees them as the obstacles its hand keeps clear of and the place that follows
-(the object's next sub-task, where it is seen) solved too. A missed grasp is
+(the object's next sub-task, where it is seen) solved too. Where there are pegs
+to keep clear of, the descents follow the straight joint-space line the check
+assumed. A missed grasp is
 retried with a fresh look; the grasp record (where the perceived centre sits in
 the hand, and the hand's lean) is what a later place uses.
 """
@@ -17,7 +19,7 @@ from typing import ClassVar
 import numpy as np
 
 from controllers import ControllerError
-from controllers.pick_choice import PlaceGoal, choose_pick
+from controllers.pick_choice import PlaceGoal, choose_pick, pre_grasp_min_z_m
 from hsim.actions.base import ActionBase, ActionContext, ActionOutcome, ObjectState
 from hsim.actions.place import target_yaw_and_period
 from hsim.failures import Failure, FailureKind
@@ -38,10 +40,11 @@ class Pick(ActionBase):
         st, obj = ctx.subtask, ctx.obj
         handle, center = ctx.targets[st.keypoints[0]], ctx.targets[st.keypoints[1]]
         hint, goal = self._place_hint(ctx)
-        lean = self._lean(ctx, handle, center, goal)
+        lean, pre_z = self._choose(ctx, handle, center, goal)
         res = ctx.run_primitive("pick", lambda: ctx.primitives.pick(
             ctx.data, handle, center, obj.grasp_offset_m, object_body_id=ctx.object_body_id, hook=ctx.hook,
-            place_hint_world_m=hint, lean_rad=lean), handle)
+            place_hint_world_m=hint, lean_rad=lean, straight_descent=ctx.clearance is not None,
+            pre_grasp_min_z_m=pre_z), handle)
         ctx.event("grasp", object=st.object, success=res.success, reason=res.failure,
                   lean_deg=round(math.degrees(lean), 1))
         if res.success and res.grasp is not None:
@@ -68,16 +71,21 @@ class Pick(ActionBase):
         return None, None
 
     @staticmethod
-    def _lean(ctx: ActionContext, handle: np.ndarray, center: np.ndarray, goal: PlaceGoal | None) -> float:
-        """The lean :func:`~controllers.pick_choice.choose_pick` finds from here, with the pegs where this
-        decision sees them; straight down (0) when it finds none, as the pick always went."""
+    def _choose(ctx: ActionContext, handle: np.ndarray, center: np.ndarray,
+                goal: PlaceGoal | None) -> tuple[float, float | None]:
+        """The lean and least pre-grasp height :func:`~controllers.pick_choice.choose_pick` finds from here,
+        with the pegs where this decision sees them; straight down (over the pegs, if any) when it finds
+        none, as the pick always went."""
         if ctx.clearance is not None:
             ctx.clearance.set_poses(perceived_fixture_poses(ctx))
+        pre_z = pre_grasp_min_z_m(ctx.primitives, ctx.clearance)
         try:
-            return choose_pick(ctx.primitives, ctx.primitives.robot.arm_q(ctx.data), handle, center,
-                               ctx.obj.grasp_offset_m, goal, ctx.clearance).lean_rad
+            choice = choose_pick(ctx.primitives, ctx.primitives.robot.arm_q(ctx.data), handle, center,
+                                 ctx.obj.grasp_offset_m, goal, ctx.clearance,
+                                 straight_descent=ctx.clearance is not None)
         except ControllerError:
-            return 0.0
+            return 0.0, pre_z
+        return choice.lean_rad, choice.pre_grasp_min_z_m
 
 
 def perceived_fixture_poses(ctx: ActionContext) -> dict[str, tuple[np.ndarray, np.ndarray]]:

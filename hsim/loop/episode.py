@@ -121,6 +121,12 @@ def refresh_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
     mujoco.mj_camlight(model, data)
 
 
+#: How close the hand may come to a peg: in the rejection test (to the true pegs) and in the loop (to the
+#: pegs it sees), m.
+REACH_CLEARANCE_M = 0.005
+LOOP_CLEARANCE_M = 0.002
+
+
 def uses_log_process(config: RunConfig, task: Task) -> bool:
     """Whether a run logs through a writer process (see ``RunConfig.log_process``).
 
@@ -156,8 +162,11 @@ class Resources:
         self.scene.reset(data, 0)
         self.robot = bind(t.robot, self.scene.model)
         self.primitives = MotionPrimitives(self.robot, Workspace.for_robot(self.robot, data, t.table_top_z_m))
-        # the pegs a reset moves, which a pick's hand must keep clear of where perception sees them
-        self.clearance = HandClearance(self.robot, [f.body for f in t.fixtures]) if t.fixtures else None
+        # The pegs a reset moves: the rejection test's hand keeps 5 mm clear of where they are, the loop's
+        # 2 mm of where it sees them, which leaves a sample accepted by a hair some room for perception's error.
+        pegs = [f.body for f in t.fixtures]
+        self.reach_clearance = HandClearance(self.robot, pegs, REACH_CLEARANCE_M) if pegs else None
+        self.clearance = HandClearance(self.robot, pegs, LOOP_CLEARANCE_M) if pegs else None
         self._config = config
         self._log_writer = None
         if config.log and uses_log_process(config, t):
@@ -570,7 +579,7 @@ def run_episode(config: RunConfig, seed: int, resources: Resources | None = None
             ep.logger = stack.enter_context(open_episode_log(config, resources, ep, checkpoint))
             ep.log_start()
         apply_faults(stack, ep, resources)
-        rejected = unreachable_reason(ep.model, ep.data, ep.task, resources.primitives, resources.clearance)
+        rejected = unreachable_reason(ep.model, ep.data, ep.task, resources.primitives, resources.reach_clearance)
         if rejected is not None:  # a wide reset's sample the arm cannot do: recorded, not run
             failure = Failure(FailureKind.UNREACHABLE_SAMPLE, rejected)
         else:
