@@ -327,6 +327,11 @@ class MotionPrimitives:
         self._q7_lo = float(robot.arm_q_min_rad[-1])
         self._q7_hi = float(robot.arm_q_max_rad[-1])
 
+    @property
+    def base_xy_world_m(self) -> np.ndarray:
+        """(2,) where the arm's first joint axis meets the floor plane, world m (azimuths are taken about it)."""
+        return self._base_xy.copy()
+
     # -- helpers ---------------------------------------------------------------------------
     def _az(self, pos_world_m: np.ndarray) -> float:
         return azimuth_rad(np.asarray(pos_world_m)[:2] - self._base_xy)

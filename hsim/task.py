@@ -71,7 +71,11 @@ class CameraSpec:
 
 @dataclass(frozen=True)
 class PlacementSpec:
-    """robosuite's UniformRandomSampler for one object (metres, radians, world frame)."""
+    """robosuite's UniformRandomSampler for one object (metres, radians, world frame).
+
+    ``rest_z_m``: the object's body height once it rests on its surface (default: 1 cm above the reference
+    surface, a nut's); an object more than 2 cm above it next to the gripper counts as held.
+    """
 
     x_range_m: tuple[float, float]
     y_range_m: tuple[float, float]
@@ -81,6 +85,12 @@ class PlacementSpec:
     bottom_offset_z_m: float
     top_offset_z_m: float
     horizontal_radius_m: float
+    rest_z_m: float | None = None
+
+    @property
+    def resting_z_m(self) -> float:
+        """The body's height at rest (see ``rest_z_m``)."""
+        return self.reference_pos_m[2] + 0.01 if self.rest_z_m is None else self.rest_z_m
 
 
 @dataclass(frozen=True)
@@ -265,6 +275,7 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
                 bottom_offset_z_m=float(p["bottom_offset_z_m"]),
                 top_offset_z_m=float(p["top_offset_z_m"]),
                 horizontal_radius_m=float(p["horizontal_radius_m"]),
+                rest_z_m=None if p.get("rest_z_m") is None else float(p["rest_z_m"]),
             )
             objects.append(
                 ObjectSpec(name=str(o["name"]), body=str(o["body"]), joint=str(o["joint"]), placement=placement,

@@ -169,7 +169,7 @@ def object_states(model: mujoco.MjModel, data: mujoco.MjData, task: Task) -> dic
     out: dict[str, ObjectState] = {}
     for obj in task.objects:
         p = world.objects[obj.name]
-        rest_z = obj.placement.reference_pos_m[2] + 0.01
+        rest_z = obj.placement.resting_z_m
         held = p[2] > rest_z + HELD_MIN_LIFT_M and np.linalg.norm(world.grip_world_m - p) < HELD_MAX_GRIP_DIST_M
         out[obj.name] = (ObjectState.PLACED if placed.get(obj.name) else
                          ObjectState.HELD if held else ObjectState.FREE)
