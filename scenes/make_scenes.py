@@ -23,6 +23,8 @@ import re
 import sys
 from pathlib import Path
 
+import numpy as np
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 SCENES_DIR = Path(__file__).resolve().parent
@@ -45,10 +47,18 @@ WIDE_CAMERA = (
 )
 WIDE_TARGET = '<body name="hsim_perception_target" pos="-0.02 0 0.82"/>'
 
+# PickPlaceCan: the can starts in bin1 (x -0.02..0.22, y -0.42..-0.08) and goes to the near quadrant of bin2
+# (x 0.10..0.295, y 0.28..0.525); a camera opposite the robot, high enough to see both (README, "More tasks").
+CAN_CAMERA = (
+    '<camera name="hsim_perception" mode="targetbody" target="hsim_perception_target" '
+    'pos="0.6 -0.03 1.9" fovy="50"/>'
+)
+CAN_TARGET = '<body name="hsim_perception_target" pos="0.1 -0.03 0.82"/>'
+
 # robosuite environment, file written, (target body, camera)
 SCENES = (
     ("NutAssembly", "nut_assembly.xml", (PERCEPTION_TARGET, PERCEPTION_CAMERA)),
-    ("PickPlaceCan", "pick_place_can.xml", (PERCEPTION_TARGET, PERCEPTION_CAMERA)),
+    ("PickPlaceCan", "pick_place_can.xml", (CAN_TARGET, CAN_CAMERA)),
     ("NutAssembly", "nut_assembly_d1.xml", (WIDE_TARGET, WIDE_CAMERA)),
     ("NutAssembly", "nut_assembly_d2.xml", (WIDE_TARGET, WIDE_CAMERA)),
 )
@@ -67,6 +77,18 @@ def _robosuite_xml(env_name: str) -> str:
     )
     env.reset()
     xml = env.sim.model.get_xml()
+    # Objects robosuite parks out of the scene at reset (PickPlaceCan's milk, bread and cereal at (10, 10, 10),
+    # through their free joints' qpos) start there in the file too: a free body starts at its body pos.
+    model, data = env.sim.model, env.sim.data
+    for j in range(model.njnt):
+        body = model.jnt_bodyid[j]
+        if model.jnt_type[j] == 0 and float(np.linalg.norm(data.body_xpos[body])) > 5.0:
+            name = model.body_id2name(body)
+            pos = " ".join(f"{v:g}" for v in data.body_xpos[body])
+            element = re.compile(rf'<body name="{re.escape(name)}"( pos="[^"]*")?')
+            xml, n = element.subn(f'<body name="{name}" pos="{pos}"', xml)
+            if n != 1:
+                raise SystemExit(f"cannot park {name}: its body element was not found once")
     env.close()
     return xml
 
@@ -92,8 +114,11 @@ def _add_camera(xml: str, target: str, camera: str) -> str:
 
 
 def main() -> int:
+    only = set(sys.argv[1:])  # e.g. pick_place_can.xml: regenerate only the files named
     compiled: dict[str, str] = {}
     for env_name, out_name, (target, camera) in SCENES:
+        if only and out_name not in only:
+            continue
         if env_name not in compiled:
             compiled[env_name] = _portable(_robosuite_xml(env_name))
         xml = _add_camera(compiled[env_name], target, camera)

@@ -166,8 +166,8 @@
     <camera name="frontview" pos="1.6 0 1.45" quat="0.560842 0.430646 0.430646 0.560842"/>
     <camera name="birdview" pos="-0.2 0 3" quat="0.707107 0 0 0.707107"/>
     <camera name="agentview" pos="1 0 1.75" quat="0.653098 0.271041 0.271041 0.653098"/>
-    <body name="hsim_perception_target" pos="0.03 0 0.82"/>
-    <camera name="hsim_perception" mode="targetbody" target="hsim_perception_target" pos="0.42 0 1.52" fovy="44"/>
+    <body name="hsim_perception_target" pos="0.1 -0.03 0.82"/>
+    <camera name="hsim_perception" mode="targetbody" target="hsim_perception_target" pos="0.6 -0.03 1.9" fovy="50"/>
     <light pos="1 1 1.5" dir="-0.19245 -0.19245 -0.96225" type="directional" castshadow="false"/>
     <body name="bin1" pos="0.1 -0.25 0.8">
       <geom size="0.2 0.25 0.02" type="box" rgba="0.5 0.5 0 1"/>
@@ -379,19 +379,19 @@
       <geom name="VisualCan_g0" type="mesh" contype="0" conaffinity="0" group="1" mass="0" rgba="0.8 0.8 0.8 0.3" mesh="VisualCan_can_mesh"/>
       <site name="VisualCan_default_site" pos="0 0 0" size="0.002" rgba="1 0 0 0"/>
     </body>
-    <body name="Milk_main">
+    <body name="Milk_main" pos="10 10 10">
       <joint name="Milk_joint0" type="free" damping="0.0005"/>
       <geom name="Milk_g0" type="mesh" condim="4" friction="0.95 0.3 0.1" solref="0.001" solimp="0.998 0.998" density="100" rgba="0.5 0 0 1" mesh="Milk_milk_mesh"/>
       <geom name="Milk_g0_visual" type="mesh" contype="0" conaffinity="0" condim="4" group="1" friction="0.95 0.3 0.1" solref="0.001" solimp="0.998 0.998" mass="0" material="Milk_ceramic" mesh="Milk_milk_mesh"/>
       <site name="Milk_default_site" pos="0 0 0" size="0.002" rgba="1 0 0 0"/>
     </body>
-    <body name="Bread_main">
+    <body name="Bread_main" pos="10 10 10">
       <joint name="Bread_joint0" type="free" damping="0.0005"/>
       <geom name="Bread_g0" type="mesh" condim="4" friction="0.95 0.3 0.1" solref="0.001" solimp="0.998 0.998" density="50" rgba="0.5 0 0 1" mesh="Bread_bread_mesh"/>
       <geom name="Bread_g0_visual" type="mesh" contype="0" conaffinity="0" condim="4" group="1" friction="0.95 0.3 0.1" solref="0.001" solimp="0.998 0.998" mass="0" material="Bread_bread" mesh="Bread_bread_mesh"/>
       <site name="Bread_default_site" pos="0 0 0" size="0.002" rgba="1 0 0 0"/>
     </body>
-    <body name="Cereal_main">
+    <body name="Cereal_main" pos="10 10 10">
       <joint name="Cereal_joint0" type="free" damping="0.0005"/>
       <geom name="Cereal_g0" type="mesh" condim="4" friction="0.95 0.3 0.1" solref="0.001" solimp="0.998 0.998" density="150" rgba="0.5 0 0 1" mesh="Cereal_cereal_mesh"/>
       <geom name="Cereal_g0_visual" type="mesh" contype="0" conaffinity="0" condim="4" group="1" friction="0.95 0.3 0.1" solref="0.001" solimp="0.998 0.998" mass="0" material="Cereal_cereal" mesh="Cereal_cereal_mesh"/>

@@ -10,13 +10,14 @@ from typing import TYPE_CHECKING
 
 from hsim.actions.base import Action, ActionContext, ActionOutcome
 from hsim.actions.pick import Pick
+from hsim.actions.pick_upright import PickUpright
 from hsim.actions.place import Place
 from hsim.errors import InvalidTask
 
 if TYPE_CHECKING:
     from hsim.task import Task
 
-ACTIONS: dict[str, Action] = {a.name: a for a in (Pick(), Place())}
+ACTIONS: dict[str, Action] = {a.name: a for a in (Pick(), PickUpright(), Place())}
 
 
 def action(name: str) -> Action:

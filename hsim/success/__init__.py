@@ -12,10 +12,12 @@ from typing import Any, Callable
 
 from hsim.errors import InvalidTask
 from hsim.success.base import SuccessRule, WorldPoints
+from hsim.success.objects_in_bins import ObjectsInBins
 from hsim.success.objects_on_targets import ObjectsOnTargets
 
 SUCCESS_RULES: dict[str, Callable[[Mapping[str, Any], str], SuccessRule]] = {
     ObjectsOnTargets.name: ObjectsOnTargets.from_dict,
+    ObjectsInBins.name: ObjectsInBins.from_dict,
 }
 
 
