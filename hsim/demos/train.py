@@ -236,6 +236,11 @@ def train_from_demos(request: TrainRequest, config: Any = None, progress: bool =
     try:
         scene = load(request.scene)
         task = scene.task
+        classes = len(task.subtasks) + 1
+        if config.model != "transporter" and len(task.keypoints) < classes:  # before any rendering
+            raise HsimError(f"{task.source}: SEA Net's class head reads one logit per keypoint channel, and the "
+                            f"task has {len(task.keypoints)} keypoints for {classes} classes (its sub-tasks and "
+                            "done): give it at least as many keypoints")
         view = view_for(task, config)
         files = demo_files(request.demos)
         ok = [f for f in files if _succeeded(f)]
