@@ -113,3 +113,18 @@ def test_the_drop_keypoint_is_over_the_reachable_corner_of_the_quadrant(can_scen
     kp = next(k for k in can_scene.task.keypoints if k.name == "bin2_drop")
     p = keypoint_pos_world(model, data, kp)
     assert 0.10 + 0.025 + 0.01 < p[0] < 0.295 - 0.025 and 0.28 + 0.025 + 0.01 < p[1] < 0.525 - 0.025
+
+
+def test_training_a_task_with_fewer_keypoints_than_classes_is_refused_in_one_line(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    task = json.loads((REPO / "scenes" / "pick_place_can.task.json").read_text())
+    task["keypoints"] = [k for k in task["keypoints"] if k["name"] != "Can_top"]
+    shutil.copy(CAN, tmp_path / "pick_place_can.xml")
+    (tmp_path / "pick_place_can.task.json").write_text(json.dumps(task))
+    proc = subprocess.run([sys.executable, "-m", "hsim", "train", str(tmp_path / "pick_place_can.xml"), "--demos",
+                           str(tmp_path / "no_demos"), "--out", str(tmp_path / "x.pt")],
+                          capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode != 0 and len(lines) == 1 and "2 keypoints for 3 classes" in lines[0], proc.stderr
