@@ -39,7 +39,7 @@ class Pick(ActionBase):
     def run(self, ctx: ActionContext) -> ActionOutcome:
         st, obj = ctx.subtask, ctx.obj
         handle, center = ctx.targets[st.keypoints[0]], ctx.targets[st.keypoints[1]]
-        hint, goal = self._place_hint(ctx)
+        hint, goal = place_hint(ctx)
         lean, pre_z = self._choose(ctx, handle, center, goal)
         res = ctx.run_primitive("pick", lambda: ctx.primitives.pick(
             ctx.data, handle, center, obj.grasp_offset_m, object_body_id=ctx.object_body_id, hook=ctx.hook,
@@ -52,23 +52,6 @@ class Pick(ActionBase):
         if res.failure_kind == GRASP_FAILED:
             return ActionOutcome(res, Failure(FailureKind.GRASP_FAILED, f"grasp failed: {res.failure}"), retry=True)
         return ActionOutcome(res, Failure(FailureKind.PICK_FAILED, f"pick failed: {res.failure}"))
-
-    @staticmethod
-    def _place_hint(ctx: ActionContext) -> tuple[np.ndarray | None, PlaceGoal | None]:
-        """Where the object will go: the first keypoint of the next sub-task of the same object, if seen now
-        (the wrist branch is chosen for it), and, when that sub-task is a place, its goal."""
-        subtasks = ctx.task.subtasks
-        i = subtasks.index(ctx.subtask)
-        for st in subtasks[i + 1:]:
-            if st.object == ctx.subtask.object:
-                t = ctx.back_project(st.keypoints)
-                if not t.all_valid:
-                    return None, None
-                if st.primitive != "place":
-                    return t.pos_world_m[0], None
-                yaw, period = target_yaw_and_period(ctx.task, st.keypoints, {n: t[n] for n in st.keypoints})
-                return t.pos_world_m[0], PlaceGoal(t.pos_world_m[0], yaw, period)
-        return None, None
 
     @staticmethod
     def _choose(ctx: ActionContext, handle: np.ndarray, center: np.ndarray,
@@ -86,6 +69,23 @@ class Pick(ActionBase):
         except ControllerError:
             return 0.0, pre_z
         return choice.lean_rad, choice.pre_grasp_min_z_m
+
+
+def place_hint(ctx: ActionContext) -> tuple[np.ndarray | None, PlaceGoal | None]:
+    """Where the picked object will go: the first keypoint of the next sub-task of the same object, if this
+    decision sees it (the wrist branch is chosen for it), and, when that sub-task is a place, its goal."""
+    subtasks = ctx.task.subtasks
+    i = subtasks.index(ctx.subtask)
+    for st in subtasks[i + 1:]:
+        if st.object == ctx.subtask.object:
+            t = ctx.back_project(st.keypoints)
+            if not t.all_valid:
+                return None, None
+            if st.primitive != "place":
+                return t.pos_world_m[0], None
+            yaw, period = target_yaw_and_period(ctx.task, st.keypoints, {n: t[n] for n in st.keypoints})
+            return t.pos_world_m[0], PlaceGoal(t.pos_world_m[0], yaw, period)
+    return None, None
 
 
 def perceived_fixture_poses(ctx: ActionContext) -> dict[str, tuple[np.ndarray, np.ndarray]]:

@@ -14,7 +14,7 @@ from typing import ClassVar
 import numpy as np
 
 from hsim.actions.base import ActionBase, ActionContext, ActionOutcome, ObjectState
-from hsim.actions.pick import GRASP_FAILED, Pick
+from hsim.actions.pick import GRASP_FAILED, place_hint
 from hsim.failures import Failure, FailureKind
 
 #: How far the stand-in handle point lies from the axis (the pick needs a direction; it grasps back on the axis).
@@ -32,7 +32,7 @@ class PickUpright(ActionBase):
     def run(self, ctx: ActionContext) -> ActionOutcome:
         st = ctx.subtask
         axis_point = ctx.targets[st.keypoints[0]]
-        hint, _goal = Pick._place_hint(ctx)
+        hint, _goal = place_hint(ctx)
         base = ctx.primitives.base_xy_world_m
         radial = np.append(np.asarray(axis_point[:2], dtype=float) - base, 0.0)
         radial /= max(float(np.linalg.norm(radial)), 1e-9)
