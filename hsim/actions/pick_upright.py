@@ -18,7 +18,7 @@ from hsim.actions.pick import GRASP_FAILED, place_hint
 from hsim.failures import Failure, FailureKind
 
 #: How far the stand-in handle point lies from the axis (the pick needs a direction; it grasps back on the axis).
-AXIS_ARM_M = 0.03
+AXIS_ARM_M = 0.025
 
 
 class PickUpright(ActionBase):
