@@ -38,8 +38,8 @@ def unreachable_reason(model: mujoco.MjModel, data: mujoco.MjData, task: Task, p
         return keypoint_pos_world(model, data, kp[name])
 
     clearance = clearance or HandClearance(primitives.robot, [f.body for f in task.fixtures])
-    clearance.set_poses({f.body: (data.xpos[b].copy(), data.xquat[b].copy())
-                         for f in task.fixtures if (b := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.body))})
+    bodies = {f.body: model.body(f.body).id for f in task.fixtures}  # the scene's load checked the names
+    clearance.set_poses({name: (data.xpos[b].copy(), data.xquat[b].copy()) for name, b in bodies.items()})
     for i, st in enumerate(task.subtasks):
         if st.primitive != "pick":
             continue
