@@ -43,6 +43,25 @@ class SuccessRule(Protocol):
     def judge(self, world: WorldPoints, table_top_z_m: float) -> dict[str, bool]: ...
 
 
+def reach_constants(raw: Mapping[str, Any], where: str) -> dict[str, float]:
+    """robosuite's gripper-clearance term's two constants from a ``success`` block: ``reach_scale_per_m`` and
+    ``max_reach_reward``, both positive (InvalidTask naming a missing or bad one)."""
+    return {k: finite(require(raw, k, where), f"{where}: {k}", positive=True)
+            for k in ("reach_scale_per_m", "max_reach_reward")}
+
+
+def gripper_clear(grip_world_m: np.ndarray, object_world_m: np.ndarray, scale_per_m: float,
+                  max_reward: float) -> bool:
+    """robosuite's reach term: ``1 - tanh(scale_per_m * d) < max_reward``, d the grip-object distance."""
+    d = float(np.linalg.norm(np.asarray(grip_world_m, dtype=float) - np.asarray(object_world_m, dtype=float)))
+    return 1.0 - math.tanh(scale_per_m * d) < max_reward
+
+
+def clearance_for_reach_m(scale_per_m: float, max_reward: float) -> float:
+    """The grip-object distance above which :func:`gripper_clear` holds, m."""
+    return math.atanh(1.0 - max_reward) / scale_per_m
+
+
 def require(raw: Mapping[str, Any], key: str, where: str) -> Any:
     if key not in raw:
         raise InvalidTask(f"{where}: missing field {key!r}")

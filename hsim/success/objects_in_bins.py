@@ -10,7 +10,6 @@ the only code that reads them.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -18,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from hsim.errors import InvalidTask
-from hsim.success.base import WorldPoints, finite, require
+from hsim.success.base import WorldPoints, clearance_for_reach_m, finite, gripper_clear, reach_constants, require
 
 NAME = "robosuite_objects_in_bins"
 
@@ -71,10 +70,7 @@ class ObjectsInBins:
             raise InvalidTask(f"{where}: bins must name at least one object")
         return cls(
             regions=tuple(regions),
-            reach_scale_per_m=finite(require(raw, "reach_scale_per_m", where), f"{where}: reach_scale_per_m",
-                                     positive=True),
-            max_reach_reward=finite(require(raw, "max_reach_reward", where), f"{where}: max_reach_reward",
-                                    positive=True),
+            **reach_constants(raw, where),
         )
 
     # -- what the rule reads ---------------------------------------------------------
@@ -90,7 +86,7 @@ class ObjectsInBins:
     @property
     def min_gripper_clearance_m(self) -> float:
         """The gripper-object distance above which the reach term is below its limit."""
-        return math.atanh(1.0 - self.max_reach_reward) / self.reach_scale_per_m
+        return clearance_for_reach_m(self.reach_scale_per_m, self.max_reach_reward)
 
     # -- judging (pure functions of world positions) ---------------------------------------
     def placed(self, world: WorldPoints, table_top_z_m: float) -> dict[str, bool]:
@@ -100,9 +96,6 @@ class ObjectsInBins:
 
     def judge(self, world: WorldPoints, table_top_z_m: float) -> dict[str, bool]:
         """Object name -> placed with the gripper clear of it (robosuite's ``_check_success`` per object)."""
-        grip = np.asarray(world.grip_world_m, dtype=float)
-        out = {}
-        for obj, inside in self.placed(world, table_top_z_m).items():
-            d = float(np.linalg.norm(grip - np.asarray(world.objects[obj], dtype=float)))
-            out[obj] = bool(inside and 1.0 - math.tanh(self.reach_scale_per_m * d) < self.max_reach_reward)
-        return out
+        return {obj: inside and gripper_clear(world.grip_world_m, world.objects[obj], self.reach_scale_per_m,
+                                       self.max_reach_reward)
+                for obj, inside in self.placed(world, table_top_z_m).items()}
