@@ -61,13 +61,12 @@ class Pick(ActionBase):
         none, as the pick always went."""
         if ctx.clearance is not None:
             ctx.clearance.set_poses(perceived_fixture_poses(ctx))
-        pre_z = pre_grasp_min_z_m(ctx.primitives, ctx.clearance)
         try:
             choice = choose_pick(ctx.primitives, ctx.primitives.robot.arm_q(ctx.data), handle, center,
                                  ctx.obj.grasp_offset_m, goal, ctx.clearance,
                                  straight_descent=ctx.clearance is not None)
         except ControllerError:
-            return 0.0, pre_z
+            return 0.0, pre_grasp_min_z_m(ctx.primitives, ctx.clearance)
         return choice.lean_rad, choice.pre_grasp_min_z_m
 
 
