@@ -47,7 +47,7 @@ def unreachable_reason(model: mujoco.MjModel, data: mujoco.MjData, task: Task, p
         goal = None
         if place is not None:
             yaw, period = target_yaw_and_period(task, place.keypoints, {n: point(n) for n in place.keypoints})
-            goal = PlaceGoal(point(place.keypoints[0]), yaw, period)
+            goal = PlaceGoal(place.target_world_m(point(place.keypoints[0])), yaw, period)
         center = point(st.keypoints[1])
         try:
             choose_pick(primitives, q0, point(st.keypoints[0]), center, task.object(st.object).grasp_offset_m, goal,

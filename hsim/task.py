@@ -159,6 +159,10 @@ class SubtaskSpec:
         park_after: whether the arm goes back to its parking posture after the step succeeds (None: as the
             primitive does by default; a pick does not, a place does). A wide reset parks after a pick too, so
             that the hand holding the nut does not hide the peg from the camera.
+        target_offset_m: where the step acts, from its first keypoint, world frame, m (default: at it). A
+            drop over an empty bin quadrant is seen at a feature the camera can find (the crossing of the
+            bin's dividers) and released this far from it. Only a primitive that declares it takes one
+            (:func:`hsim.actions.check_task`).
     """
 
     name: str
@@ -166,10 +170,18 @@ class SubtaskSpec:
     object: str
     keypoints: tuple[str, ...]
     park_after: bool | None = None
+    target_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         if not self.keypoints:
             raise InvalidTask(f"sub-task {self.name!r}: names no keypoints")
+        if len(self.target_offset_m) != 3 or not all(math.isfinite(v) for v in self.target_offset_m):
+            raise InvalidTask(f"sub-task {self.name!r}: target_offset_m must be 3 finite numbers, "
+                              f"got {list(self.target_offset_m)}")
+
+    def target_world_m(self, keypoint_world_m: np.ndarray) -> np.ndarray:
+        """(3,) world m: the point this step acts at, given its first keypoint's world point."""
+        return np.asarray(keypoint_world_m, dtype=float) + np.asarray(self.target_offset_m, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -293,7 +305,8 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
         subtasks = tuple(
             SubtaskSpec(name=str(s["name"]), primitive=str(s["primitive"]), object=str(s["object"]),
                         keypoints=tuple(str(k) for k in s["keypoints"]),
-                        park_after=None if s.get("park_after") is None else bool(s["park_after"]))
+                        park_after=None if s.get("park_after") is None else bool(s["park_after"]),
+                        target_offset_m=tuple(float(v) for v in s.get("target_offset_m", (0.0, 0.0, 0.0))))  # type: ignore[arg-type]
             for s in _require(raw, "subtasks", where)
         )
         success = success_rule_from_dict(_require(raw, "success", where), where)

@@ -179,6 +179,21 @@ def test_task_naming_missing_body(tmp_path) -> None:
         load(_scene_copy(tmp_path, task_edit=edit))
 
 
+def test_target_offset_moves_a_place_and_is_refused_elsewhere(tmp_path) -> None:
+    def offset(i, value):
+        return lambda task: task["subtasks"][i].update(target_offset_m=value)
+
+    scene = load(_scene_copy(tmp_path, task_edit=offset(1, [0.01, -0.02, 0.03])))
+    place = scene.task.subtasks[1]
+    assert place.primitive == "place"
+    np.testing.assert_allclose(place.target_world_m(np.array([0.1, 0.2, 0.9])), [0.11, 0.18, 0.93])
+    assert not any(scene.task.subtasks[0].target_offset_m)  # absent: the step acts at its keypoint
+    with pytest.raises(InvalidTask, match="takes no target_offset_m"):
+        load(_scene_copy(tmp_path, task_edit=offset(0, [0.0, 0.0, 0.01])))  # a pick
+    with pytest.raises(InvalidTask, match="3 finite numbers"):
+        load(_scene_copy(tmp_path, task_edit=offset(1, [0.0, 0.01])))
+
+
 def test_missing_task_file(tmp_path) -> None:
     shutil.copy(NUT_SCENE, tmp_path / "lonely.xml")
     with pytest.raises(SceneNotFound, match="task"):

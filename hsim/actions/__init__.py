@@ -26,7 +26,8 @@ def action(name: str) -> Action:
 
 
 def check_task(task: Task) -> None:
-    """Every sub-task names a known primitive with as many keypoints as it takes (InvalidTask otherwise)."""
+    """Every sub-task names a known primitive with as many keypoints as it takes, and a target offset only
+    where the primitive takes one (InvalidTask otherwise)."""
     for st in task.subtasks:
         if st.primitive not in ACTIONS:
             raise InvalidTask(f"{task.source}: sub-task {st.name!r}: primitive {st.primitive!r} is not one of "
@@ -37,6 +38,9 @@ def check_task(task: Task) -> None:
             takes = f"{need}" if not extra else f"{need} to {need + extra}"
             raise InvalidTask(f"{task.source}: sub-task {st.name!r}: primitive {st.primitive!r} takes {takes} "
                               f"keypoints, got {len(st.keypoints)}")
+        if any(st.target_offset_m) and not ACTIONS[st.primitive].takes_target_offset:
+            raise InvalidTask(f"{task.source}: sub-task {st.name!r}: primitive {st.primitive!r} acts at its "
+                              f"keypoint and takes no target_offset_m")
 
 
 __all__ = ["ACTIONS", "Action", "ActionContext", "ActionOutcome", "action", "check_task"]

@@ -100,6 +100,7 @@ class Action(Protocol):
     leaves: ClassVar[ObjectState]
     park_after: ClassVar[bool]
     keypoints: ClassVar[int]
+    takes_target_offset: ClassVar[bool]
 
     def ready(self, state: ObjectState, holding: str | None) -> bool: ...
 
@@ -117,6 +118,7 @@ class ActionBase:
     leaves: ClassVar[ObjectState]
     park_after: ClassVar[bool]
     keypoints: ClassVar[int]
+    takes_target_offset: ClassVar[bool] = False  # whether a sub-task's target_offset_m applies
 
     def ready(self, state: ObjectState, holding: str | None) -> bool:
         return state is self.requires and (holding is None or not self.needs_empty_hand)

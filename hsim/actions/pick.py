@@ -80,10 +80,11 @@ def place_hint(ctx: ActionContext) -> tuple[np.ndarray | None, PlaceGoal | None]
             t = ctx.back_project(st.keypoints)
             if not t.all_valid:
                 return None, None
+            target = st.target_world_m(t.pos_world_m[0])
             if st.primitive != "place":
-                return t.pos_world_m[0], None
+                return target, None
             yaw, period = target_yaw_and_period(ctx.task, st.keypoints, {n: t[n] for n in st.keypoints})
-            return t.pos_world_m[0], PlaceGoal(t.pos_world_m[0], yaw, period)
+            return target, PlaceGoal(target, yaw, period)
     return None, None
 
 

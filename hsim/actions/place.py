@@ -5,7 +5,8 @@ Keypoints: the target point, and optionally a second keypoint on the target's bo
 the body frame, taken modulo the turn the second keypoint's ``symmetry_order`` declares (a square: 90
 degrees), since perception may name any of its symmetric copies. The target keypoint's own
 ``symmetry_order`` says at which turns the object fits on it (a square peg 4, a round one any: 8 tried);
-1 (the default) places at the one yaw. Uses the grasp record of the pick that holds the object. An object
+1 (the default) places at the one yaw. The sub-task's ``target_offset_m`` moves the release point off the
+target keypoint (a drop into a bin quadrant, seen at the bin's divider crossing). Uses the grasp record of the pick that holds the object. An object
 that slipped out of the hand on the way (the fingers closed on nothing above the peg) is a retryable miss:
 the loop looks again and picks it anew.
 """
@@ -66,10 +67,11 @@ class Place(ActionBase):
     park_after: ClassVar[bool] = True
     keypoints: ClassVar[int] = 1
     optional_keypoints: ClassVar[int] = 1  # the target's yaw
+    takes_target_offset: ClassVar[bool] = True  # a drop released over a quadrant, seen at the bin's dividers
 
     def run(self, ctx: ActionContext) -> ActionOutcome:
         names = ctx.subtask.keypoints
-        peg = ctx.targets[names[0]]
+        peg = ctx.subtask.target_world_m(ctx.targets[names[0]])
         yaw, period = target_yaw_and_period(ctx.task, names, {n: ctx.targets[n] for n in names})
         res = ctx.run_primitive("place", lambda: ctx.primitives.place(
             ctx.data, peg, ctx.grasp, object_body_id=ctx.object_body_id, hook=ctx.hook, target_yaw_rad=yaw,
