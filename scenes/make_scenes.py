@@ -63,6 +63,9 @@ SCENES = (
     ("NutAssembly", "nut_assembly_d2.xml", (WIDE_TARGET, WIDE_CAMERA)),
 )
 
+#: Per robosuite env, the visual-only marker bodies parked at (10, 10, 10) (see _robosuite_xml).
+MARKER_BODIES = {"PickPlaceCan": ("VisualMilk_main", "VisualBread_main", "VisualCereal_main", "VisualCan_main")}
+
 
 def _robosuite_xml(env_name: str) -> str:
     import robosuite
@@ -89,6 +92,14 @@ def _robosuite_xml(env_name: str) -> str:
             xml, n = element.subn(f'<body name="{name}" pos="{pos}"', xml)
             if n != 1:
                 raise SystemExit(f"cannot park {name}: its body element was not found once")
+    # robosuite's marker bodies, visual only (no joint, no collision, no mass), that show in bin2 where each
+    # object goes: robosuite 1.5.1 leaves all four there after reset. They are parked with the unused objects,
+    # so that the camera sees one can, not the real one and a translucent ghost in the quadrant.
+    for name in MARKER_BODIES.get(env_name, ()):
+        element = re.compile(rf'<body name="{re.escape(name)}"( pos="[^"]*")?')
+        xml, n = element.subn(f'<body name="{name}" pos="10 10 10"', xml)
+        if n != 1:
+            raise SystemExit(f"cannot park {name}: its body element was not found once")
     env.close()
     return xml
 

@@ -363,19 +363,19 @@
         </body>
       </body>
     </body>
-    <body name="VisualMilk_main" pos="0.0025 0.1575 0.885">
+    <body name="VisualMilk_main" pos="10 10 10">
       <geom name="VisualMilk_g0" type="mesh" contype="0" conaffinity="0" group="1" mass="0" rgba="0.8 0.8 0.8 0.3" mesh="VisualMilk_milk_mesh"/>
       <site name="VisualMilk_default_site" pos="0 0 0" size="0.002" rgba="1 0 0 0"/>
     </body>
-    <body name="VisualBread_main" pos="0.1975 0.1575 0.845">
+    <body name="VisualBread_main" pos="10 10 10">
       <geom name="VisualBread_g0" type="mesh" contype="0" conaffinity="0" group="1" mass="0" rgba="0.8 0.8 0.8 0.3" mesh="VisualBread_bread_mesh"/>
       <site name="VisualBread_default_site" pos="0 0 0" size="0.002" rgba="1 0 0 0"/>
     </body>
-    <body name="VisualCereal_main" pos="0.0025 0.4025 0.9">
+    <body name="VisualCereal_main" pos="10 10 10">
       <geom name="VisualCereal_g0" type="mesh" contype="0" conaffinity="0" group="1" mass="0" rgba="0.8 0.8 0.8 0.3" mesh="VisualCereal_cereal_mesh"/>
       <site name="VisualCereal_default_site" pos="0 0 0" size="0.002" rgba="1 0 0 0"/>
     </body>
-    <body name="VisualCan_main" pos="0.1975 0.4025 0.86">
+    <body name="VisualCan_main" pos="10 10 10">
       <geom name="VisualCan_g0" type="mesh" contype="0" conaffinity="0" group="1" mass="0" rgba="0.8 0.8 0.8 0.3" mesh="VisualCan_can_mesh"/>
       <site name="VisualCan_default_site" pos="0 0 0" size="0.002" rgba="1 0 0 0"/>
     </body>

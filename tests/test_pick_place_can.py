@@ -105,14 +105,27 @@ def test_oracle_episodes_succeed_and_the_log_alone_agrees(tmp_path) -> None:
         assert report["success_from_tf"]["success"] is True
 
 
-def test_the_drop_keypoint_is_over_the_reachable_corner_of_the_quadrant(can_scene) -> None:
-    """The place keypoint lies over the can's quadrant, clear of its dividers by more than the can's radius."""
+def test_the_drop_is_over_the_reachable_corner_of_the_quadrant_seen_at_the_dividers(can_scene) -> None:
+    """The place keypoint is the crossing of bin2's dividers (their top, a feature in the heightmap); the
+    release point it gives lies over the can's quadrant, clear of the dividers by more than the can's radius."""
     model = can_scene.model
     data = mujoco.MjData(model)
     can_scene.reset(data, 0)
-    kp = next(k for k in can_scene.task.keypoints if k.name == "bin2_drop")
-    p = keypoint_pos_world(model, data, kp)
+    place = next(s for s in can_scene.task.subtasks if s.primitive == "place")
+    kp = next(k for k in can_scene.task.keypoints if k.name == place.keypoints[0])
+    cross = keypoint_pos_world(model, data, kp)
+    np.testing.assert_allclose(cross, [0.1, 0.28, 0.9], atol=1e-9)  # bin2's origin, the dividers' top
+    p = place.target_world_m(cross)
     assert 0.10 + 0.025 + 0.01 < p[0] < 0.295 - 0.025 and 0.28 + 0.025 + 0.01 < p[1] < 0.525 - 0.025
+
+
+def test_robosuite_markers_are_parked(can_scene) -> None:
+    """robosuite's translucent Visual* markers would show a second can in bin2: the scene parks them."""
+    data = mujoco.MjData(can_scene.model)
+    can_scene.reset(data, 0)
+    mujoco.mj_forward(can_scene.model, data)
+    for name in ("VisualCan_main", "VisualMilk_main", "VisualBread_main", "VisualCereal_main"):
+        assert np.linalg.norm(data.body(name).xpos) > 5.0
 
 
 def test_training_a_task_with_fewer_keypoints_than_classes_is_refused_in_one_line(tmp_path) -> None:
