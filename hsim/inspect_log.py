@@ -17,6 +17,7 @@ truncated instead.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -25,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import mujoco
 import numpy as np
 
 from hsim.errors import HsimError, McapReadError, OutputError
@@ -82,13 +84,41 @@ def success_from_log(log: EpisodeLog, task: Any, ee_frame: str = EE_FRAME) -> di
     try:
         world = WorldPoints(objects={o.name: poses[o.body].pos_m for o in task.objects},
                             bodies={b: poses[b].pos_m for b in task.success.target_bodies},
-                            grip_world_m=None if grip is None else grip.pos_m)
+                            grip_world_m=None if grip is None else grip.pos_m,
+                            object_bodies={o.name: o.body for o in task.objects},
+                            finger_bodies=tuple(task.robot.finger_bodies))
     except KeyError:
         return None
     if grip is None:
         return None
+    if task.success.needs_contacts:
+        contacts = contacts_from_log(log, task)
+        if contacts is None:
+            return None
+        world = dataclasses.replace(world, contacts=contacts)
     per_object = task.success.judge(world, task.table_top_z_m)
     return {"success": all(per_object.values()), "objects": per_object}
+
+
+def contacts_from_log(log: EpisodeLog, task: Any) -> frozenset[tuple[str, str]] | None:
+    """The contacts of the last logged state: the logged scene compiled, the last ``/joint_states`` and the
+    objects' ``/tf`` of one instant written into it, forwarded (MuJoCo's collision finds the same contacts the
+    run's own state had). None when the scene file or such a state is missing."""
+    from hsim.demos.rerender import kinematic_states, set_state
+    from hsim.scene import load
+    from hsim.truth import contact_pairs
+
+    states = kinematic_states(log, task)
+    scene_path = log.outcome.scene if log.outcome else None
+    if not states or not scene_path or not Path(str(scene_path)).is_file():
+        return None
+    try:
+        scene = load(str(scene_path))
+    except (HsimError, OSError, ValueError):
+        return None
+    data = mujoco.MjData(scene.model)
+    set_state(scene, data, states[max(states)])
+    return contact_pairs(scene.model, data)
 
 
 def _task_for(scene: Any) -> Any:

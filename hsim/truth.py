@@ -153,12 +153,22 @@ def _body_pos(model: mujoco.MjModel, data: mujoco.MjData, body: str) -> np.ndarr
     return data.xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)].copy()
 
 
+def contact_pairs(model: mujoco.MjModel, data: mujoco.MjData) -> frozenset[tuple[str, str]]:
+    """The body-name pairs (each sorted) of every contact MuJoCo lists in ``data`` (after a forward or step)."""
+    bodies = model.geom_bodyid[data.contact.geom[:data.ncon]]
+    names = [model.body(int(b)).name for b in range(model.nbody)]
+    return frozenset((min(names[a], names[b]), max(names[a], names[b])) for a, b in bodies)
+
+
 def world_points(model: mujoco.MjModel, data: mujoco.MjData, task: Task) -> WorldPoints:
     """What the task's success rule reads, from the simulator's current state."""
     sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, task.robot.grip_site)
     return WorldPoints(objects={o.name: _body_pos(model, data, o.body) for o in task.objects},
                        bodies={b: _body_pos(model, data, b) for b in task.success.target_bodies},
-                       grip_world_m=data.site_xpos[sid].copy())
+                       grip_world_m=data.site_xpos[sid].copy(),
+                       contacts=contact_pairs(model, data) if task.success.needs_contacts else frozenset(),
+                       object_bodies={o.name: o.body for o in task.objects},
+                       finger_bodies=tuple(task.robot.finger_bodies))
 
 
 def object_states(model: mujoco.MjModel, data: mujoco.MjData, task: Task) -> dict[str, ObjectState]:

@@ -194,6 +194,33 @@ def test_target_offset_moves_a_place_and_is_refused_elsewhere(tmp_path) -> None:
         load(_scene_copy(tmp_path, task_edit=offset(1, [0.0, 0.01])))
 
 
+def test_contacts_are_body_pairs_and_a_grasp_needs_every_pad(nut_scene) -> None:
+    from hsim.truth import contact_pairs
+
+    model = nut_scene.model
+    data = mujoco.MjData(model)
+    nut_scene.reset(data, 0)
+    for _ in range(50):
+        mujoco.mj_step(model, data)
+    pairs = contact_pairs(model, data)
+    assert ("SquareNut_main", "table") in pairs and ("RoundNut_main", "table") in pairs
+    assert all(a <= b for a, b in pairs)
+    data.qpos[nut_scene.joint_qpos_adr(nut_scene.task.objects[0].joint) + 2] += 0.2  # lifted off the table
+    mujoco.mj_forward(model, data)
+    assert ("SquareNut_main", "table") not in contact_pairs(model, data)
+
+    pads = ("pad_l", "pad_r")
+    world = WorldPoints(objects={"A": np.zeros(3)}, bodies={}, grip_world_m=np.zeros(3),
+                        contacts=frozenset({("A_main", "pad_l"), ("B_main", "pad_r")}),
+                        object_bodies={"A": "A_main"}, finger_bodies=pads)
+    assert world.touching("pad_l", "A_main") and world.touching("A_main", "pad_l")
+    assert not world.grasped("A")  # one pad only
+    both = WorldPoints(objects=world.objects, bodies={}, grip_world_m=world.grip_world_m,
+                       contacts=world.contacts | {("A_main", "pad_r")}, object_bodies=world.object_bodies,
+                       finger_bodies=pads)
+    assert both.grasped("A")
+
+
 def test_missing_task_file(tmp_path) -> None:
     shutil.copy(NUT_SCENE, tmp_path / "lonely.xml")
     with pytest.raises(SceneNotFound, match="task"):

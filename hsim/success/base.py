@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -20,17 +20,34 @@ class WorldPoints:
         objects: task object name -> (3,) position of its body.
         bodies: body name -> (3,) position (the rule's target bodies).
         grip_world_m: (3,) position of the gripper's grip site.
+        contacts: the body-name pairs (each sorted) with a contact between their geoms, as MuJoCo lists them
+            (what robosuite's ``check_contact`` reads); filled for a rule that ``needs_contacts``.
+        object_bodies: task object name -> its body's name.
+        finger_bodies: the robot's finger pad bodies (robosuite's grasp test reads the pads).
     """
 
     objects: Mapping[str, np.ndarray]
     bodies: Mapping[str, np.ndarray]
     grip_world_m: np.ndarray
+    contacts: frozenset[tuple[str, str]] = frozenset()
+    object_bodies: Mapping[str, str] = field(default_factory=dict)
+    finger_bodies: tuple[str, ...] = ()
+
+    def touching(self, body_a: str, body_b: str) -> bool:
+        """Whether the two bodies have a contact."""
+        return (min(body_a, body_b), max(body_a, body_b)) in self.contacts
+
+    def grasped(self, obj: str) -> bool:
+        """robosuite's ``_check_grasp``: every finger pad touches the object."""
+        body = self.object_bodies[obj]
+        return bool(self.finger_bodies) and all(self.touching(f, body) for f in self.finger_bodies)
 
 
 class SuccessRule(Protocol):
     """A task's success rule (one module per rule, found by name in :mod:`hsim.success`)."""
 
     name: str
+    needs_contacts: bool  # the rule reads WorldPoints.contacts (the log alone is judged on a rebuilt state)
 
     @property
     def objects(self) -> tuple[str, ...]: ...

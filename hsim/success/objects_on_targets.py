@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -40,6 +40,7 @@ class ObjectsOnTargets:
     reach_scale_per_m: float
     max_reach_reward: float
     name: str = NAME
+    needs_contacts: ClassVar[bool] = False
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any], where: str) -> ObjectsOnTargets:
