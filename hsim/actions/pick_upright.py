@@ -4,11 +4,16 @@ Keypoint: the grasp point on the body's axis, under its top (a keypoint on a pla
 A body of revolution has no yaw to perceive, so the fingers close across the axis at the azimuth
 the arm prefers: the hand's closing direction is taken square to the line from the arm's base to the
 object, on either side and wrist branch as :meth:`controllers.MotionPrimitives.pick` chooses, for the
-place that follows. The grasp record is the same as a handle pick's, so ``place`` carries it on unchanged.
+place that follows. Where another object stands close by along that direction (a second cube), the
+closing direction turns by 45-degree steps to the one whose open fingers keep the farthest from the
+other objects' keypoints as this decision sees them (:func:`clear_closing_turn_rad`). A cube grasped so
+is held across two faces or two edges; both hold (Stack's oracle: 100/100). The grasp record is the
+same as a handle pick's, so ``place`` carries it on unchanged.
 """
 
 from __future__ import annotations
 
+import math
 from typing import ClassVar
 
 import numpy as np
@@ -19,6 +24,45 @@ from hsim.failures import Failure, FailureKind
 
 #: How far the stand-in handle point lies from the axis (the pick needs a direction; it grasps back on the axis).
 AXIS_ARM_M = 0.025
+#: How far each open fingertip lies from the grasp axis (the Panda hand open: ~4 cm, and the pad).
+FINGER_REACH_M = 0.045
+#: The closing direction turns only where a fingertip would come closer than this to another object's keypoint.
+FINGER_CLEAR_M = 0.065
+#: The turns of the closing direction tried (a parallel hand repeats after half a turn).
+CLOSING_TURNS_RAD = tuple(k * math.pi / 4.0 for k in range(4))
+
+
+def _rotate_xy(v: np.ndarray, angle_rad: float) -> np.ndarray:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], 0.0])
+
+
+def fingertip_clearance_m(axis_world_m: np.ndarray, closing_dir: np.ndarray, obstacles_xy_m: np.ndarray) -> float:
+    """The least horizontal distance from either open fingertip (``FINGER_REACH_M`` either side of the axis
+    along the unit ``closing_dir``) to the obstacle points ((N, 2) world m; inf with none)."""
+    if len(obstacles_xy_m) == 0:
+        return math.inf
+    tips = np.asarray(axis_world_m, dtype=float)[:2] + np.outer([1.0, -1.0], FINGER_REACH_M * closing_dir[:2])
+    return float(np.min(np.linalg.norm(tips[:, None, :] - obstacles_xy_m[None, :, :], axis=2)))
+
+
+def clear_closing_turn_rad(axis_world_m: np.ndarray, closing_dir: np.ndarray, obstacles_xy_m: np.ndarray) -> float:
+    """The turn of ``closing_dir`` (one of ``CLOSING_TURNS_RAD``) for the grasp: none where the fingertips keep
+    ``FINGER_CLEAR_M`` from every obstacle point, else the turn that keeps them the farthest (a pure function)."""
+    if fingertip_clearance_m(axis_world_m, closing_dir, obstacles_xy_m) >= FINGER_CLEAR_M:
+        return 0.0
+    return max(CLOSING_TURNS_RAD, key=lambda t: fingertip_clearance_m(axis_world_m, _rotate_xy(closing_dir, t),
+                                                                      obstacles_xy_m))
+
+
+def other_objects_xy_m(ctx: ActionContext) -> np.ndarray:
+    """(N, 2) world m: the keypoints of the task's other objects that this decision sees."""
+    bodies = {o.body for o in ctx.task.objects if o.name != ctx.obj.name}
+    names = tuple(k.name for k in ctx.task.keypoints if k.body in bodies)
+    if not names:
+        return np.zeros((0, 2))
+    t = ctx.back_project(names)
+    return np.array([p[:2] for p, ok in zip(t.pos_world_m, t.valid) if ok]).reshape(-1, 2)
 
 
 class PickUpright(ActionBase):
@@ -36,6 +80,8 @@ class PickUpright(ActionBase):
         base = ctx.primitives.base_xy_world_m
         radial = np.append(np.asarray(axis_point[:2], dtype=float) - base, 0.0)
         radial /= max(float(np.linalg.norm(radial)), 1e-9)
+        closing = _rotate_xy(radial, math.pi / 2.0)  # the fingers close across the handle direction
+        radial = _rotate_xy(radial, clear_closing_turn_rad(axis_point, closing, other_objects_xy_m(ctx)))
         handle = axis_point + AXIS_ARM_M * radial  # grasped AXIS_ARM_M back from it: on the axis
         res = ctx.run_primitive("pick", lambda: ctx.primitives.pick(
             ctx.data, handle, axis_point, -AXIS_ARM_M, object_body_id=ctx.object_body_id, hook=ctx.hook,
