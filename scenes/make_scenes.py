@@ -3,7 +3,7 @@
 Run from the repository root:  python scenes/make_scenes.py
 
 robosuite builds its task models in Python; this script asks robosuite for the
-compiled MJCF of its NutAssembly (and PickPlaceCan) task with a Panda arm and
+compiled MJCF of its NutAssembly (and PickPlaceCan, Stack) task with a Panda arm and
 writes it with every asset path made relative to robosuite's
 ``models/assets`` folder, so the files carry no absolute paths.
 ``hsim.scene.load`` points MuJoCo's ``meshdir``/``texturedir`` at the installed
@@ -55,10 +55,20 @@ CAN_CAMERA = (
 )
 CAN_TARGET = '<body name="hsim_perception_target" pos="0.1 -0.03 0.82"/>'
 
+# Stack: both cubes start within x, y in [-0.08, 0.08] of the table's centre, on its top at 0.80; a camera in
+# front of the table like nut assembly's, a little closer, so that a 4 cm cube spans ~14 pixels (README,
+# "More tasks").
+STACK_CAMERA = (
+    '<camera name="hsim_perception" mode="targetbody" target="hsim_perception_target" '
+    'pos="0.4 0 1.45" fovy="36"/>'
+)
+STACK_TARGET = '<body name="hsim_perception_target" pos="0 0 0.8"/>'
+
 # robosuite environment, file written, (target body, camera)
 SCENES = (
     ("NutAssembly", "nut_assembly.xml", (PERCEPTION_TARGET, PERCEPTION_CAMERA)),
     ("PickPlaceCan", "pick_place_can.xml", (CAN_TARGET, CAN_CAMERA)),
+    ("Stack", "stack.xml", (STACK_TARGET, STACK_CAMERA)),
     ("NutAssembly", "nut_assembly_d1.xml", (WIDE_TARGET, WIDE_CAMERA)),
     ("NutAssembly", "nut_assembly_d2.xml", (WIDE_TARGET, WIDE_CAMERA)),
 )

@@ -14,10 +14,12 @@ from hsim.errors import InvalidTask
 from hsim.success.base import SuccessRule, WorldPoints
 from hsim.success.objects_in_bins import ObjectsInBins
 from hsim.success.objects_on_targets import ObjectsOnTargets
+from hsim.success.stacked import Stacked
 
 SUCCESS_RULES: dict[str, Callable[[Mapping[str, Any], str], SuccessRule]] = {
     ObjectsOnTargets.name: ObjectsOnTargets.from_dict,
     ObjectsInBins.name: ObjectsInBins.from_dict,
+    Stacked.name: Stacked.from_dict,
 }
 
 
