@@ -9,11 +9,15 @@ from hsim.policies.checkpoints import default_checkpoint, load_for_task
 from hsim.policies.registry import PERCEPTION_OF_KIND
 from hsim.scene import load
 
-from .conftest import NUT_SCENE
+from .conftest import NUT_SCENE, REPO
 
 
-def test_default_checkpoint_is_shipped_small_and_for_this_task() -> None:
-    task = load(NUT_SCENE).task
+SCENES = [NUT_SCENE, REPO / "scenes" / "pick_place_can.xml", REPO / "scenes" / "stack.xml"]
+
+
+@pytest.mark.parametrize("scene", SCENES, ids=lambda p: p.stem)
+def test_default_checkpoint_is_shipped_small_and_for_this_task(scene) -> None:
+    task = load(scene).task
     path = default_checkpoint(task)
     assert path.is_file(), f"{path} missing: train it with the command in the README"
     assert path.stat().st_size < 25e6
@@ -23,11 +27,13 @@ def test_default_checkpoint_is_shipped_small_and_for_this_task() -> None:
 
 
 @pytest.mark.slow
-def test_seanet_solves_seeded_evaluation_episodes(tmp_path) -> None:
-    config = RunConfig(scene=NUT_SCENE, perception="seanet", episodes=2, seed=10000, out_dir=tmp_path)
+@pytest.mark.parametrize("scene", SCENES, ids=lambda p: p.stem)
+def test_seanet_solves_seeded_evaluation_episodes(tmp_path, scene) -> None:
+    config = RunConfig(scene=scene, perception="seanet", episodes=2, seed=10000, out_dir=tmp_path)
     summary = run_episodes(config, progress=False)
     assert summary["successes"] >= 1, [e["failure"] for e in summary["episodes_list"]]
-    assert all(e["stats"]["decisions"] >= 5 for e in summary["episodes_list"] if e["success"])
+    steps = len(load(scene).task.subtasks)  # a decision per sub-task, and the one that sees it done
+    assert all(e["stats"]["decisions"] >= steps + 1 for e in summary["episodes_list"] if e["success"])
 
 
 def test_latency_benchmark_refuses_a_missing_checkpoint_in_one_line(tmp_path) -> None:
