@@ -1,4 +1,4 @@
-"""robosuite's success rule for stacking one object on another (Stack: cubeA on cubeB).
+"""robosuite's success rule for stacking one object on another (Stack: the small cube on the large one).
 
 Each pair counts as placed when its object's body is more than ``min_lift_m`` above the table top and touches
 the body it goes on (a contact between their geoms); the task succeeds when every pair is placed and no object
