@@ -13,6 +13,16 @@ REPO = Path(__file__).resolve().parents[1]
 NUT_SCENE = REPO / "scenes" / "nut_assembly.xml"
 
 
+def scene_with_task_edit(folder: Path, scene: Path, edit) -> Path:
+    """A copy of ``scene`` in ``folder`` beside its task file as ``edit`` changed it (a dict, edited in place)."""
+    task_name = scene.name.removesuffix(".xml") + ".task.json"
+    task = json.loads(scene.with_name(task_name).read_text())
+    edit(task)
+    shutil.copy(scene, folder / scene.name)
+    (folder / task_name).write_text(json.dumps(task))
+    return folder / scene.name
+
+
 @pytest.fixture(scope="session")
 def nut_scene():
     from hsim.scene import load

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import json
 import math
-import shutil
 
 import mujoco
 import numpy as np
@@ -17,7 +15,7 @@ from hsim.scene import load
 from hsim.success.base import WorldPoints
 from hsim.truth import keypoint_pos_world, object_states, task_success
 
-from .conftest import REPO
+from .conftest import REPO, scene_with_task_edit
 
 CAN = REPO / "scenes" / "pick_place_can.xml"
 
@@ -85,12 +83,8 @@ def test_the_resting_can_is_free_not_held(can_scene) -> None:
     (lambda t: t["success"]["bins"][0].pop("bin_body"), "bin_body"),
 ])
 def test_bad_bin_regions_are_refused_in_one_line(tmp_path, edit, words) -> None:
-    task = json.loads((REPO / "scenes" / "pick_place_can.task.json").read_text())
-    edit(task)
-    shutil.copy(CAN, tmp_path / "pick_place_can.xml")
-    (tmp_path / "pick_place_can.task.json").write_text(json.dumps(task))
     with pytest.raises(InvalidTask, match=words) as info:
-        load(tmp_path / "pick_place_can.xml")
+        load(scene_with_task_edit(tmp_path, CAN, edit))
     assert "\n" not in str(info.value)
 
 
@@ -132,11 +126,11 @@ def test_training_a_task_with_fewer_keypoints_than_classes_is_refused_in_one_lin
     import subprocess
     import sys
 
-    task = json.loads((REPO / "scenes" / "pick_place_can.task.json").read_text())
-    task["keypoints"] = [k for k in task["keypoints"] if k["name"] != "Can_top"]
-    shutil.copy(CAN, tmp_path / "pick_place_can.xml")
-    (tmp_path / "pick_place_can.task.json").write_text(json.dumps(task))
-    proc = subprocess.run([sys.executable, "-m", "hsim", "train", str(tmp_path / "pick_place_can.xml"), "--demos",
+    def drop_can_top(task):
+        task["keypoints"] = [k for k in task["keypoints"] if k["name"] != "Can_top"]
+
+    scene = scene_with_task_edit(tmp_path, CAN, drop_can_top)
+    proc = subprocess.run([sys.executable, "-m", "hsim", "train", str(scene), "--demos",
                            str(tmp_path / "no_demos"), "--out", str(tmp_path / "x.pt")],
                           capture_output=True, text=True, timeout=120)
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import json
 import math
-import shutil
 
 import mujoco
 import numpy as np
@@ -18,7 +16,7 @@ from hsim.scene import load
 from hsim.success.base import WorldPoints
 from hsim.truth import object_states, task_success
 
-from .conftest import REPO
+from .conftest import REPO, scene_with_task_edit
 
 STACK = REPO / "scenes" / "stack.xml"
 PADS = ("gripper0_right_finger_joint1_tip", "gripper0_right_finger_joint2_tip")
@@ -112,12 +110,8 @@ def test_the_fingers_turn_away_from_a_neighbour_only_when_it_is_close() -> None:
     (lambda t: t["success"]["pairs"][0].pop("on"), "'on'"),
 ])
 def test_bad_stack_rules_are_refused_in_one_line(tmp_path, edit, words) -> None:
-    task = json.loads((REPO / "scenes" / "stack.task.json").read_text())
-    edit(task)
-    shutil.copy(STACK, tmp_path / "stack.xml")
-    (tmp_path / "stack.task.json").write_text(json.dumps(task))
     with pytest.raises(InvalidTask, match=words) as info:
-        load(tmp_path / "stack.xml")
+        load(scene_with_task_edit(tmp_path, STACK, edit))
     assert "\n" not in str(info.value)
 
 

@@ -6,9 +6,9 @@ the body frame, taken modulo the turn the second keypoint's ``symmetry_order`` d
 degrees), since perception may name any of its symmetric copies. The target keypoint's own
 ``symmetry_order`` says at which turns the object fits on it (a square peg 4, a round one any: 8 tried);
 1 (the default) places at the one yaw. The sub-task's ``target_offset_m`` moves the release point off the
-target keypoint (a drop into a bin quadrant, seen at the bin's divider crossing). Uses the grasp record of the pick that holds the object. An object
-that slipped out of the hand on the way (the fingers closed on nothing above the peg) is a retryable miss:
-the loop looks again and picks it anew.
+target keypoint (a drop into a bin quadrant, seen at the bin's divider crossing). Uses the grasp record of
+the pick that holds the object. An object that slipped out of the hand on the way (the fingers closed on
+nothing above the peg) is a retryable miss: the loop looks again and picks it anew.
 """
 
 from __future__ import annotations
