@@ -21,7 +21,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from controllers import RobotConfig, TrackingResult, Workspace, bind
+from controllers import RobotConfig, RobotIO, TrackingResult, Workspace, bind
 from controllers.primitives import MotionPrimitives, PrimitiveResult
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     robot = bind(cfg, model)
     scene.reset(data, 0)
     prims = MotionPrimitives(robot, Workspace.for_robot(robot, data, task["table"]["top_z_m"]))
+    io = RobotIO(robot, data)
     kp = {k["name"]: k for k in task["keypoints"]}
 
     noise_rng = np.random.default_rng(12345)
@@ -89,17 +90,16 @@ def main(argv: list[str] | None = None) -> int:
         results: list[PrimitiveResult] = []
         for obj_name, peg in PAIRS:
             obj = next(x for x in task["objects"] if x["name"] == obj_name)
-            body = model.body(obj["body"]).id
             for _attempt in range(1 + args.retries):
-                pick = prims.pick(data, keypoint(f"{obj_name}_handle"), keypoint(f"{obj_name}_center"),
-                                  obj["grasp_offset_m"], object_body_id=body, place_hint_world_m=keypoint(f"{peg}_top"))
+                pick = prims.pick(io, keypoint(f"{obj_name}_handle"), keypoint(f"{obj_name}_center"),
+                                  obj["grasp_offset_m"], place_hint_world_m=keypoint(f"{peg}_top"))
                 results.append(pick)
                 if pick.success or pick.failure_kind != "GraspFailed":
                     break
             if not pick.success:
                 failure = pick.failure
                 break
-            place = prims.place(data, keypoint(f"{peg}_top"), pick.grasp)
+            place = prims.place(io, keypoint(f"{peg}_top"), pick.grasp)
             results.append(place)
             if not place.success:
                 failure = place.failure

@@ -79,7 +79,7 @@ def main() -> int:
             times["infer_compare"].append(time.perf_counter() - t4)
         if decision.subtask is not None and targets.all_valid:
             p = targets.pos_world_m[0] + np.array([0.0, 0.0, 0.10])
-            q0 = res.robot.arm_q(data)
+            q0 = data.qpos[res.robot.arm_qpos_adr].copy()
             ik = res.primitives.ik.solve(p, R_world_grip_topdown(0.0), q0, raise_on_failure=False)
             times["ik"].append(ik.wall_s)
         times["render"].append(t1 - t0)

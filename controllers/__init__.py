@@ -1,5 +1,6 @@
 """Arm kinematics and motion for hsim: mink IK, ruckig trajectories, computed-torque
-tracking, gripper, pick / place primitives.
+tracking, gripper, pick / place primitives, over the robot's own sensors and
+actuators (:class:`RobotIO`).
 
 Knows nothing of cameras, networks or logging; targets come from the caller in
 world coordinates. Own exceptions under :class:`ControllerError`.
@@ -14,11 +15,12 @@ from controllers.errors import (
     TargetUnreachable,
     TrackingAborted,
 )
-from controllers.gripper import GraspCheckConfig, GraspState, check_grasp, finger_contacts, finger_opening_m
+from controllers.gripper import GraspCheckConfig, GraspState, check_grasp
 from controllers.ik import IKConfig, IKResult, IKSolver, Workspace
 from controllers.primitives import GraspRecord, MotionPrimitives, PrimitiveConfig, PrimitiveResult
 from controllers.robot import BoundRobot, RobotConfig, bind
-from controllers.tracking import StepHook, Tracker, TrackingConfig, TrackingResult
+from controllers.sensors import RobotIO, StepHook, TruthUnavailable
+from controllers.tracking import Tracker, TrackingConfig, TrackingResult
 from controllers.trajectory import (
     PANDA_QD_MAX_RAD_S,
     PANDA_QDD_MAX_RAD_S2,
@@ -33,7 +35,7 @@ __all__ = [
     "BoundRobot", "ControllerError", "GraspCheckConfig", "GraspFailed", "GraspRecord", "GraspState", "IKConfig",
     "IKResult", "MotionPrimitives", "PrimitiveConfig", "PrimitiveResult",
     "IKSolver", "InvalidConfig", "InvalidTarget", "Workspace", "JointTrajectory", "PANDA_QDDD_MAX_RAD_S3", "PANDA_QDD_MAX_RAD_S2",
-    "PANDA_QD_MAX_RAD_S", "RobotConfig", "SimulationDiverged", "StepHook", "TargetUnreachable", "Tracker",
+    "PANDA_QD_MAX_RAD_S", "RobotConfig", "RobotIO", "TruthUnavailable", "SimulationDiverged", "StepHook", "TargetUnreachable", "Tracker",
     "TrackingAborted", "TrackingConfig", "TrackingResult", "TrajectoryConfig", "bind", "check_grasp",
-    "finger_contacts", "finger_opening_m", "plan", "plan_chain",
+    "plan", "plan_chain",
 ]

@@ -1,10 +1,10 @@
-"""Gripper commands and grasp detection.
+"""Gripper commands and grasp detection from the robot's own senses.
 
-A grasp is judged from proprioception (the finger opening: fully closed means
-the fingers missed, still open means they did not close on anything) and, when
-the caller names the object's body, from contacts between finger geoms and
-that body. The body id is only used to *detect* contact; targets never come
-from the simulator.
+A grasp is judged from the finger encoders: fully closed means the fingers
+missed, still open means they did not close on anything, and a finger that
+closed to its end while the other stopped has nothing between them (one finger
+pushed the object, or touched a neighbour). What was grasped is not known here:
+the loop sees it with the camera after the lift (:mod:`hsim.loop.held`).
 """
 
 from __future__ import annotations
@@ -12,11 +12,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
 from controllers.errors import InvalidConfig
-from controllers.robot import BoundRobot
+from controllers.sensors import RobotIO
 
 
 @dataclass(frozen=True)
@@ -26,12 +25,13 @@ class GraspCheckConfig:
     Attributes:
         min_opening_m: total finger opening below which the gripper closed fully (missed).
         max_opening_m: opening above which the fingers did not close on anything.
-        require_contact: when an object body is given, require every finger to touch it.
+        min_finger_stop_m: each finger must have stopped at least this far short of its closed end
+            (a finger that closed all the way touches nothing).
     """
 
     min_opening_m: float = 0.006
     max_opening_m: float = 0.07
-    require_contact: bool = True
+    min_finger_stop_m: float = 0.001
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.min_opening_m) and math.isfinite(self.max_opening_m)
@@ -40,6 +40,9 @@ class GraspCheckConfig:
                 f"GraspCheckConfig needs 0 <= min_opening_m < max_opening_m, got "
                 f"{self.min_opening_m!r}, {self.max_opening_m!r}"
             )
+        if not (math.isfinite(self.min_finger_stop_m) and 0.0 <= self.min_finger_stop_m < self.min_opening_m):
+            raise InvalidConfig(f"GraspCheckConfig.min_finger_stop_m must be in [0, min_opening_m), "
+                                f"got {self.min_finger_stop_m!r}")
 
 
 @dataclass(frozen=True)
@@ -47,21 +50,18 @@ class GraspState:
     """Result of a grasp check.
 
     Attributes:
-        grasped: the object is judged held.
+        grasped: something is judged held between the fingers.
         opening_m: total finger opening, m.
-        finger_contacts: per finger body, whether it touches the object (empty when no body was given).
+        finger_stops_m: per finger, how far short of its closed end it stopped, m.
+        wrist_force_N: (3,) the wrist sensor's force at the check, N (zeros without a sensor).
         reason: why not grasped (None when grasped).
     """
 
     grasped: bool
     opening_m: float
-    finger_contacts: tuple[bool, ...]
+    finger_stops_m: tuple[float, ...]
+    wrist_force_N: tuple[float, ...]
     reason: str | None
-
-
-def finger_opening_m(robot: BoundRobot, data: mujoco.MjData) -> float:
-    """Total distance the fingers are apart from fully closed, m (sum of |finger joint|)."""
-    return float(np.sum(np.abs(data.qpos[robot.gripper_qpos_adr])))
 
 
 def opening_fraction(finger_qpos_m: np.ndarray, open_ctrl: np.ndarray) -> float:
@@ -69,30 +69,18 @@ def opening_fraction(finger_qpos_m: np.ndarray, open_ctrl: np.ndarray) -> float:
     return float(np.sum(np.abs(finger_qpos_m)) / np.sum(np.abs(open_ctrl)))
 
 
-def finger_contacts(robot: BoundRobot, data: mujoco.MjData, body_id: int) -> tuple[bool, ...]:
-    """Per finger body: whether any of its geoms is in contact with a geom of ``body_id``."""
-    model = robot.model
-    touching = [False] * len(robot.finger_body_ids)
-    finger_of = {int(g): i for i, geoms in enumerate(robot.finger_geom_ids) for g in geoms}
-    for c in data.contact[: data.ncon]:
-        g1, g2 = int(c.geom1), int(c.geom2)
-        for a, b in ((g1, g2), (g2, g1)):
-            if a in finger_of and model.geom_bodyid[b] == body_id:
-                touching[finger_of[a]] = True
-    return tuple(touching)
-
-
-def check_grasp(robot: BoundRobot, data: mujoco.MjData, body_id: int | None = None,
-                config: GraspCheckConfig | None = None) -> GraspState:
-    """Judge whether the closed gripper holds something (and, with ``body_id``, that object)."""
+def check_grasp(io: RobotIO, config: GraspCheckConfig | None = None) -> GraspState:
+    """Judge from the finger encoders whether the closed gripper holds something."""
     cfg = config or GraspCheckConfig()
-    opening = finger_opening_m(robot, data)
-    contacts = finger_contacts(robot, data, body_id) if body_id is not None and body_id >= 0 else ()
+    opening = io.finger_opening_m()
+    stops = tuple(float(v) for v in np.abs(io.finger_q_m()))
     reason = None
     if opening < cfg.min_opening_m:
         reason = f"grasp missed: the fingers closed fully (opening {opening * 1e3:.1f} mm)"
     elif opening > cfg.max_opening_m:
         reason = f"grasp missed: the fingers did not close (opening {opening * 1e3:.1f} mm)"
-    elif contacts and cfg.require_contact and not all(contacts):
-        reason = f"grasp missed: finger contacts with the object {contacts} (opening {opening * 1e3:.1f} mm)"
-    return GraspState(grasped=reason is None, opening_m=opening, finger_contacts=contacts, reason=reason)
+    elif min(stops) < cfg.min_finger_stop_m:
+        reason = (f"grasp missed: a finger closed to its end with nothing against it (fingers "
+                  f"{', '.join(f'{v * 1e3:.1f}' for v in stops)} mm from closed)")
+    return GraspState(grasped=reason is None, opening_m=opening, finger_stops_m=stops,
+                      wrist_force_N=tuple(float(v) for v in io.wrist_force_N()), reason=reason)

@@ -52,7 +52,8 @@ from controllers.errors import ControllerError, GraspFailed, InvalidConfig, Inva
 from controllers.gripper import GraspCheckConfig, GraspState, check_grasp
 from controllers.ik import IKConfig, IKResult, IKSolver, Workspace
 from controllers.robot import BoundRobot
-from controllers.tracking import StepHook, Tracker, TrackingConfig, TrackingResult
+from controllers.sensors import RobotIO, StepHook, TruthUnavailable
+from controllers.tracking import Tracker, TrackingConfig, TrackingResult
 from controllers.trajectory import TrajectoryConfig, plan
 
 TWO_PI = 2.0 * math.pi
@@ -205,12 +206,21 @@ class GraspRecord:
         opening_m: finger opening after closing, m.
         tilt_rad: the hand's tilt about its closing axis at the grasp (:func:`R_world_grip_tilted`); a place
             keeps it, so the object goes down level as it was picked.
+        q_grasp_rad / q_pre_rad: (n_arm,) the arm where the fingers closed and above it, rad (a put-back
+            returns there); None for a record made without moving.
+        grip_world_m: (3,) where the grip site was when the fingers closed, world m (forward kinematics).
+        wrist_load_N: how much the wrist sensor's force changed from before the close to after the lift, N
+            (the held object's weight, and more if it is caught on something; 0 without a sensor).
     """
 
     center_grip_m: np.ndarray
     handle_dir_grip: np.ndarray
     opening_m: float
     tilt_rad: float = 0.0
+    q_grasp_rad: np.ndarray | None = None
+    q_pre_rad: np.ndarray | None = None
+    grip_world_m: np.ndarray | None = None
+    wrist_load_N: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -382,34 +392,36 @@ class MotionPrimitives:
             )
         return r.q
 
-    def _move(self, data: mujoco.MjData, q_goal: np.ndarray, gripper_ctrl: np.ndarray, hook: StepHook | None,
+    def _move(self, io: RobotIO, q_goal: np.ndarray, gripper_ctrl: np.ndarray, hook: StepHook | None,
               res: PrimitiveResult, straight: bool = False) -> None:
-        traj = plan(self.robot.arm_q(data), q_goal, self.trajectory_config, straight=straight)
+        traj = plan(io.arm_q_rad(), q_goal, self.trajectory_config, straight=straight)
         res.ruckig_wall_s.append(traj.plan_wall_s)
         res.segment_durations_s.append(traj.duration_s)
-        res.tracking.merge(self.tracker.track(data, traj, gripper_ctrl, hook))
+        res.tracking.merge(self.tracker.track(io, traj, gripper_ctrl, hook))
 
-    def _hold(self, data: mujoco.MjData, q: np.ndarray, duration_s: float, gripper_ctrl: np.ndarray,
+    def _hold(self, io: RobotIO, q: np.ndarray, duration_s: float, gripper_ctrl: np.ndarray,
               hook: StepHook | None, res: PrimitiveResult) -> None:
-        res.tracking.merge(self.tracker.hold(data, q, duration_s, gripper_ctrl, hook))
+        res.tracking.merge(self.tracker.hold(io, q, duration_s, gripper_ctrl, hook))
 
-    def _run(self, name: str, data: mujoco.MjData, body: Callable[[PrimitiveResult], None]) -> PrimitiveResult:
+    def _run(self, name: str, io: RobotIO, body: Callable[[PrimitiveResult], None]) -> PrimitiveResult:
         """Run ``body`` (which fills ``res``); a ControllerError becomes a failed result with its reason."""
         res = PrimitiveResult(name=name)
-        t0, sim0 = time.perf_counter(), data.time
+        t0, sim0 = time.perf_counter(), io.time_s
         try:
             body(res)
             res.success = True
+        except TruthUnavailable:
+            raise  # a leak of ground truth is a bug, never a failed motion
         except ControllerError as exc:
             res.success = False
             res.failure = f"{name}: {exc}"
             res.failure_kind = type(exc).__name__
         res.wall_s = time.perf_counter() - t0
-        res.sim_s = data.time - sim0
+        res.sim_s = io.time_s - sim0
         return res
 
     # -- primitives ------------------------------------------------------------------------
-    def move_to_joints(self, data: mujoco.MjData, q: np.ndarray, gripper_ctrl: np.ndarray | None = None,
+    def move_to_joints(self, io: RobotIO, q: np.ndarray, gripper_ctrl: np.ndarray | None = None,
                        hook: StepHook | None = None) -> PrimitiveResult:
         """Move the arm to configuration ``q`` (n_arm,) rad, gripper ctrl held (default: as now)."""
 
@@ -419,10 +431,10 @@ class MotionPrimitives:
                 raise InvalidTarget(f"joint target {q!r} is not {self.robot.n_arm} finite values")
             if not self.robot.within_limits(qg):
                 raise InvalidTarget(f"joint target {np.round(qg, 4).tolist()} is outside the joint ranges")
-            g = data.ctrl[self.robot.gripper_actuator_ids].copy() if gripper_ctrl is None else gripper_ctrl
-            self._move(data, qg, np.asarray(g, dtype=float), hook, res)
+            g = io.gripper_command() if gripper_ctrl is None else gripper_ctrl
+            self._move(io, qg, np.asarray(g, dtype=float), hook, res)
 
-        return self._run("move_to_joints", data, body)
+        return self._run("move_to_joints", io, body)
 
     def plan_pick(self, q_now: np.ndarray, handle_world_m: np.ndarray, center_world_m: np.ndarray,
                   grasp_offset_m: float, place_hint_world_m: np.ndarray | None = None,
@@ -493,18 +505,16 @@ class MotionPrimitives:
         return PickPlan(center=center, u=u, p_grasp=p_grasp, R=R, q_pre=q_pre, q_grasp=q_grasp, q_lift=q_lift,
                         tilt_rad=tilt)
 
-    def pick(self, data: mujoco.MjData, handle_world_m: np.ndarray, center_world_m: np.ndarray,
-             grasp_offset_m: float, object_body_id: int | None = None, hook: StepHook | None = None,
+    def pick(self, io: RobotIO, handle_world_m: np.ndarray, center_world_m: np.ndarray,
+             grasp_offset_m: float, hook: StepHook | None = None,
              place_hint_world_m: np.ndarray | None = None, lean_rad: float = 0.0,
              straight_descent: bool = False, pre_grasp_min_z_m: float | None = None) -> PrimitiveResult:
         """Grasp an object by its handle and lift it.
 
         Args:
-            data: live simulation state (stepped in place).
+            io: the robot's sensors and actuators (the physics is stepped through it).
             handle_world_m / center_world_m: (3,) perceived handle and object-centre keypoints, world, m.
             grasp_offset_m: how far beyond the handle keypoint along centre -> handle to grasp, m.
-            object_body_id: if given, the grasp check also requires finger contact with this body
-                (detection only).
             hook: step hook, see :mod:`controllers.tracking`.
             place_hint_world_m: (3,) roughly where the object will be placed, used only to choose
                 the wrist branch (default: assume the base yaw at placing equals the grasp's).
@@ -523,30 +533,32 @@ class MotionPrimitives:
         r = self.robot
 
         def body(res: PrimitiveResult) -> None:
-            plan = self.plan_pick(r.arm_q(data), handle_world_m, center_world_m, grasp_offset_m,
+            plan = self.plan_pick(io.arm_q_rad(), handle_world_m, center_world_m, grasp_offset_m,
                                   place_hint_world_m, res, lean_rad, pre_grasp_min_z_m)
             center, u, q_pre, q_grasp, q_lift = plan.center, plan.u, plan.q_pre, plan.q_grasp, plan.q_lift
 
-            self._move(data, q_pre, r.open_ctrl, hook, res)
-            self._move(data, q_grasp, r.open_ctrl, hook, res, straight_descent)
-            self._hold(data, q_grasp, cfg.close_s, r.closed_ctrl, hook, res)
-            state = check_grasp(r, data, object_body_id, self.grasp_config)
+            self._move(io, q_pre, r.open_ctrl, hook, res)
+            self._move(io, q_grasp, r.open_ctrl, hook, res, straight_descent)
+            force_open_N = io.wrist_force_N()
+            self._hold(io, q_grasp, cfg.close_s, r.closed_ctrl, hook, res)
+            state = check_grasp(io, self.grasp_config)
             res.grasp_state = state
             if not state.grasped:
-                self._hold(data, q_grasp, cfg.open_s, r.open_ctrl, hook, res)
-                self._move(data, q_pre, r.open_ctrl, hook, res, straight_descent)
+                self._hold(io, q_grasp, cfg.open_s, r.open_ctrl, hook, res)
+                self._move(io, q_pre, r.open_ctrl, hook, res, straight_descent)
                 raise GraspFailed(state.reason)
-            p_grip, R_grip = r.grip_pose(data)
-            record = GraspRecord(center_grip_m=R_grip.T @ (center - p_grip), handle_dir_grip=R_grip.T @ u,
-                                 opening_m=state.opening_m, tilt_rad=plan.tilt_rad)
-            self._move(data, q_lift, r.closed_ctrl, hook, res, straight_descent)
-            state = check_grasp(r, data, object_body_id, self.grasp_config)
+            p_grip, R_grip = io.grip_pose()
+            self._move(io, q_lift, r.closed_ctrl, hook, res, straight_descent)
+            state = check_grasp(io, self.grasp_config)
             res.grasp_state = state
             if not state.grasped:
                 raise GraspFailed(f"object lost while lifting: {state.reason}")
-            res.grasp = record
+            load = float(np.linalg.norm(io.wrist_force_N() - force_open_N))
+            res.grasp = GraspRecord(center_grip_m=R_grip.T @ (center - p_grip), handle_dir_grip=R_grip.T @ u,
+                                    opening_m=state.opening_m, tilt_rad=plan.tilt_rad, q_grasp_rad=q_grasp.copy(),
+                                    q_pre_rad=q_pre.copy(), grip_world_m=p_grip, wrist_load_N=load)
 
-        return self._run("pick", data, body)
+        return self._run("pick", io, body)
 
     def _branch_score(self, sol: IKResult, yaw: float, side: float, p_pre: np.ndarray,
                       place_hint_world_m: np.ndarray | None) -> float:
@@ -606,8 +618,8 @@ class MotionPrimitives:
             return best.q, q_release, q_retreat
         raise TargetUnreachable("; ".join(errors))
 
-    def place(self, data: mujoco.MjData, peg_top_world_m: np.ndarray, grasp: GraspRecord,
-              object_body_id: int | None = None, hook: StepHook | None = None,
+    def place(self, io: RobotIO, peg_top_world_m: np.ndarray, grasp: GraspRecord,
+              hook: StepHook | None = None,
               target_yaw_rad: float = 0.0, yaw_period_rad: float | None = None,
               straight_descent: bool = False) -> PrimitiveResult:
         """Put the held object's centre over the peg, lower it down the peg, release, retreat.
@@ -620,10 +632,9 @@ class MotionPrimitives:
         :class:`GraspFailed` (the hand still closed, ready for a fresh pick).
 
         Args:
-            data: live simulation state.
+            io: the robot's sensors and actuators.
             peg_top_world_m: (3,) perceived peg-top keypoint, world, m.
             grasp: the :class:`GraspRecord` of the pick that holds the object.
-            object_body_id: unused for targets; reserved for contact checks (detection only).
             hook: step hook.
             target_yaw_rad: the peg's perceived yaw about world z (0: as robosuite places it).
             yaw_period_rad: the turn that leaves the peg as it was (None: the object goes on at one yaw only).
@@ -631,20 +642,37 @@ class MotionPrimitives:
         """
         cfg = self.config
         r = self.robot
-        del object_body_id
 
         def body(res: PrimitiveResult) -> None:
-            q_above, q_release, q_retreat = self.plan_place(r.arm_q(data), peg_top_world_m, grasp, target_yaw_rad,
+            q_above, q_release, q_retreat = self.plan_place(io.arm_q_rad(), peg_top_world_m, grasp, target_yaw_rad,
                                                             yaw_period_rad, res)
 
-            self._move(data, q_above, r.closed_ctrl, hook, res)
+            self._move(io, q_above, r.closed_ctrl, hook, res)
             # Still holding it? An object that slipped out on the way is picked again, not placed blind.
-            state = check_grasp(r, data, None, self.grasp_config)
+            state = check_grasp(io, self.grasp_config)
             if not state.grasped:
                 res.grasp_state = state
                 raise GraspFailed(f"object lost on the way to the place: {state.reason}")
-            self._move(data, q_release, r.closed_ctrl, hook, res, straight_descent)
-            self._hold(data, q_release, cfg.open_s, r.open_ctrl, hook, res)
-            self._move(data, q_retreat, r.open_ctrl, hook, res, straight_descent)
+            self._move(io, q_release, r.closed_ctrl, hook, res, straight_descent)
+            self._hold(io, q_release, cfg.open_s, r.open_ctrl, hook, res)
+            self._move(io, q_retreat, r.open_ctrl, hook, res, straight_descent)
 
-        return self._run("place", data, body)
+        return self._run("place", io, body)
+
+    def put_back(self, io: RobotIO, grasp: GraspRecord, hook: StepHook | None = None) -> PrimitiveResult:
+        """Put the held object down where it was picked: straight back down to the arm's configuration at the
+        grasp, open, and up to the pre-grasp (the object was lifted straight up, so it lands where it stood).
+
+        Raises nothing: a record without the grasp's configuration fails the result (``InvalidTarget``).
+        """
+        cfg = self.config
+        r = self.robot
+
+        def body(res: PrimitiveResult) -> None:
+            if grasp.q_grasp_rad is None or grasp.q_pre_rad is None:
+                raise InvalidTarget("put_back needs the GraspRecord of a pick that moved the arm")
+            self._move(io, grasp.q_grasp_rad, r.closed_ctrl, hook, res, straight=True)
+            self._hold(io, grasp.q_grasp_rad, cfg.open_s, r.open_ctrl, hook, res)
+            self._move(io, grasp.q_pre_rad, r.open_ctrl, hook, res, straight=True)
+
+        return self._run("put_back", io, body)

@@ -151,19 +151,6 @@ class BoundRobot:
     def closed_ctrl(self) -> np.ndarray:
         return np.array(self.config.gripper_closed_ctrl)
 
-    def arm_q(self, data: mujoco.MjData) -> np.ndarray:
-        """Arm joint positions, rad, (n_arm,) copy."""
-        return data.qpos[self.arm_qpos_adr].copy()
-
-    def arm_qd(self, data: mujoco.MjData) -> np.ndarray:
-        """Arm joint velocities, rad/s, (n_arm,) copy."""
-        return data.qvel[self.arm_dof_adr].copy()
-
-    def grip_pose(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-        """(pos_world_m (3,), R_world_grip (3, 3)) of the grip site from ``data``'s last kinematics."""
-        i = self.grip_site_id
-        return data.site_xpos[i].copy(), data.site_xmat[i].reshape(3, 3).copy()
-
     def within_limits(self, q: np.ndarray, tol_rad: float = 0.0) -> bool:
         """Whether arm configuration ``q`` (n_arm,) lies inside the joint ranges (+ tol)."""
         return bool(np.all(q >= self.arm_q_min_rad - tol_rad) and np.all(q <= self.arm_q_max_rad + tol_rad))

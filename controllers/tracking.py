@@ -6,16 +6,17 @@ the arm torque is
     tau = M_aa(q) (qdd_des + Kp (q_des - q) + Kd (qd_des - qd)) + bias_a(q, qd)
 
 with ``M_aa`` the arm block of MuJoCo's joint-space inertia (``mj_fullM`` of
-``data.qM``, armature included) and ``bias_a`` the arm entries of
-``data.qfrc_bias`` (gravity, Coriolis, centrifugal) minus ``data.qfrc_passive``
-(joint damping and fluid drag), all as left by the last physics step. The
+``qM``, armature included) and ``bias_a`` the arm entries of ``qfrc_bias``
+(gravity, Coriolis, centrifugal) minus ``qfrc_passive`` (joint damping and
+fluid drag), all as left by the last physics step: the robot's own dynamics
+model, read through :meth:`controllers.sensors.RobotIO.arm_dynamics`. The
 fluid term matters: robosuite's scenes set air density 1.2 and its Panda
 fingertip bodies (0.01 kg with 0.01 kg m^2 inertia) get metre-sized
 equivalent fluid boxes, ~11 N m of drag on joint 7 (limit 12 N m) at 1.3 rad/s. Torques are clipped to the actuators' ctrlrange (each clipped
 control step is counted) and held for the physics steps of the control
 period; the gripper's ctrl is held at the commanded value.
 
-After every control step ``step_hook(data)`` is called, if given: the caller
+After every control step ``step_hook(io)`` is called, if given: the caller
 logs there, and returning ``False`` aborts with :class:`TrackingAborted`
 (e.g. on an episode time limit); an exception it raises propagates unchanged.
 """
@@ -26,15 +27,12 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
-from controllers.errors import InvalidConfig, SimulationDiverged, TrackingAborted
+from controllers.errors import InvalidConfig, TrackingAborted
 from controllers.robot import BoundRobot
+from controllers.sensors import RobotIO, StepHook
 from controllers.trajectory import JointTrajectory
-
-#: Called after every control step with the live MjData; return False to abort.
-StepHook = Callable[[mujoco.MjData], "bool | None"]
 
 
 @dataclass(frozen=True)
@@ -137,8 +135,6 @@ class Tracker:
             )
         self.dt_s = self.substeps * model.opt.timestep
         self._M = np.zeros((model.nv, model.nv))
-        dof = robot.arm_dof_adr
-        self._ix = np.ix_(dof, dof)
         self._lim = np.maximum(np.abs(robot.arm_ctrl_min), np.abs(robot.arm_ctrl_max))
         self.actuation: Callable[[np.ndarray], np.ndarray] | None = None
         """The motors between command and joint (None: the commanded torques are applied): called with each
@@ -146,15 +142,12 @@ class Tracker:
         after). A fault model (:class:`hsim.faults.Actuation`) sets it for an episode."""
 
     # -- one control step --------------------------------------------------------------
-    def _step(self, data: mujoco.MjData, q_des: np.ndarray, qd_des: np.ndarray, qdd_des: np.ndarray,
+    def _step(self, io: RobotIO, q_des: np.ndarray, qd_des: np.ndarray, qdd_des: np.ndarray,
               gripper_ctrl: np.ndarray, res: TrackingResult, hook: StepHook | None) -> np.ndarray:
         r = self.robot
-        model = r.model
-        q = data.qpos[r.arm_qpos_adr]
-        qd = data.qvel[r.arm_dof_adr]
-        mujoco.mj_fullM(model, self._M, data.qM)
-        bias = data.qfrc_bias[r.arm_dof_adr] - data.qfrc_passive[r.arm_dof_adr]
-        tau = computed_torque(self._M[self._ix], bias, q, qd, q_des, qd_des, qdd_des, self.config.kp, self.config.kd)
+        q, qd = io.arm_q_rad(), io.arm_qd_rad_s()
+        M_arm, bias = io.arm_dynamics(self._M)
+        tau = computed_torque(M_arm, bias, q, qd, q_des, qd_des, qdd_des, self.config.kp, self.config.kd)
         ratio = float(np.max(np.abs(tau) / self._lim))
         res.max_torque_ratio = max(res.max_torque_ratio, ratio)
         if ratio > 1.0:
@@ -162,28 +155,24 @@ class Tracker:
             tau = np.clip(tau, r.arm_ctrl_min, r.arm_ctrl_max)
         if self.actuation is not None:
             tau = np.clip(self.actuation(tau), r.arm_ctrl_min, r.arm_ctrl_max)
-        data.ctrl[r.arm_actuator_ids] = tau
-        data.ctrl[r.gripper_actuator_ids] = gripper_ctrl
-        for _ in range(self.substeps):
-            mujoco.mj_step(model, data)
+        io.command(tau, gripper_ctrl)
+        go_on = io.step(self.substeps, hook)
         res.control_steps += 1
         res.sim_s += self.dt_s
-        q = data.qpos[r.arm_qpos_adr]
-        if not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))):
-            raise SimulationDiverged(f"simulation state became non-finite at t = {data.time:.3f} s")
+        q = io.arm_q_rad()
         margin = float(min(np.min(q - r.arm_q_min_rad), np.min(r.arm_q_max_rad - q)))
         res.min_limit_margin_rad = min(res.min_limit_margin_rad, margin)
-        if hook is not None and hook(data) is False:
-            raise TrackingAborted(f"step hook stopped the motion at t = {data.time:.3f} s")
+        if not go_on:
+            raise TrackingAborted(f"step hook stopped the motion at t = {io.time_s:.3f} s")
         return q
 
     # -- public ------------------------------------------------------------------------
-    def track(self, data: mujoco.MjData, traj: JointTrajectory, gripper_ctrl: np.ndarray,
+    def track(self, io: RobotIO, traj: JointTrajectory, gripper_ctrl: np.ndarray,
               hook: StepHook | None = None, settle: bool = True) -> TrackingResult:
         """Follow ``traj`` (sampled at this tracker's rate) then hold its end until settled.
 
         Args:
-            data: live simulation state (stepped in place).
+            io: the robot's sensors and actuators (the physics is stepped through it).
             traj: planned trajectory; its samples are applied one per control step.
             gripper_ctrl: (n_grip,) ctrl held on the gripper actuators.
             hook: :data:`StepHook` called after every control step.
@@ -200,13 +189,13 @@ class Tracker:
             # Feedback on the reference at the current time; the feedforward acceleration is
             # the mean over the coming control period (the torque is held over it).
             qdd_ff = 0.5 * (traj.qdd_rad_s2[k] + traj.qdd_rad_s2[k + 1])
-            q = self._step(data, traj.q_rad[k], traj.qd_rad_s[k], qdd_ff, g, res, hook)
+            q = self._step(io, traj.q_rad[k], traj.qd_rad_s[k], qdd_ff, g, res, hook)
             res.max_error_rad = max(res.max_error_rad, float(np.max(np.abs(traj.q_rad[k + 1] - q))))
-        res.merge(self.hold(data, traj.q_end, self.config.settle_max_s if settle else 0.0, g, hook,
+        res.merge(self.hold(io, traj.q_end, self.config.settle_max_s if settle else 0.0, g, hook,
                             until_settled=True))
         return res
 
-    def hold(self, data: mujoco.MjData, q_goal: np.ndarray, duration_s: float, gripper_ctrl: np.ndarray,
+    def hold(self, io: RobotIO, q_goal: np.ndarray, duration_s: float, gripper_ctrl: np.ndarray,
              hook: StepHook | None = None, until_settled: bool = False) -> TrackingResult:
         """Hold the arm at ``q_goal`` (n_arm,) for ``duration_s`` of simulated time (e.g. while the
         gripper moves); with ``until_settled`` stop early once error and speed are within tolerance."""
@@ -217,13 +206,13 @@ class Tracker:
         cfg = self.config
         for _ in range(n):
             if until_settled:
-                e = float(np.max(np.abs(q_goal - data.qpos[self.robot.arm_qpos_adr])))
-                v = float(np.max(np.abs(data.qvel[self.robot.arm_dof_adr])))
+                e = float(np.max(np.abs(q_goal - io.arm_q_rad())))
+                v = float(np.max(np.abs(io.arm_qd_rad_s())))
                 if e <= cfg.settle_tol_rad and v <= cfg.settle_vel_tol_rad_s:
                     break
-            self._step(data, q_goal, zero, zero, g, res, hook)
-        q = self.robot.arm_q(data)
+            self._step(io, q_goal, zero, zero, g, res, hook)
+        q = io.arm_q_rad()
         res.final_error_rad = float(np.max(np.abs(q_goal - q)))
-        v = float(np.max(np.abs(self.robot.arm_qd(data))))
+        v = float(np.max(np.abs(io.arm_qd_rad_s())))
         res.settled = res.final_error_rad <= cfg.settle_tol_rad and v <= cfg.settle_vel_tol_rad_s
         return res

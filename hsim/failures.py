@@ -25,6 +25,9 @@ class FailureKind(str, Enum):
     """A keypoint the failed action used was more than a few pixels off (diagnosed)."""
     GRASP_FAILED = "grasp_failed"
     """The gripper missed its object more often than the retries allow."""
+    WRONG_OBJECT = "wrong_object"
+    """The look after a pick saw the meant object away from the hand (another one, or none, held) more often
+    than the retries allow, or the held one could not be put back (:mod:`hsim.loop.held`)."""
     PICK_FAILED = "pick_failed"
     """The pick could not be carried out (unreachable or nonsensical target)."""
     PLACE_FAILED = "place_failed"

@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers import InvalidConfig, InvalidTarget, MotionPrimitives, TargetUnreachable, Workspace, bind
+from controllers import InvalidConfig, InvalidTarget, MotionPrimitives, RobotIO, TargetUnreachable, Workspace, bind
 from controllers.clearance import HandClearance
 from controllers.pick_choice import PlaceGoal, choose_pick
 from controllers.primitives import R_world_grip_tilted, R_world_grip_topdown, fingertip_depth_tilted_m
@@ -99,7 +99,7 @@ def test_a_leaning_pick_places_the_object_level_with_its_centre_on_the_peg(d1) -
     _, q_release, _ = prims.plan_place(plan.q_lift, goal.peg_top_world_m, record, goal.yaw_rad, goal.period_rad)
     data.qpos[robot.arm_qpos_adr] = q_release
     mujoco.mj_kinematics(scene.model, data)
-    p, R = robot.grip_pose(data)
+    p, R = RobotIO(robot, data).grip_pose()
     turn = R @ plan.R.T  # the held object's rotation from the pick to the release: about world z only
     assert turn[2, 2] == pytest.approx(1.0, abs=1e-3)
     released = p + R @ record.center_grip_m
@@ -133,7 +133,7 @@ def test_hand_clearance_refuses_bad_input_and_sees_a_peg_at_the_hand(d1) -> None
     data = mujoco.MjData(scene.model)
     data.qpos[robot.arm_qpos_adr] = q
     mujoco.mj_kinematics(scene.model, data)
-    grip, _ = robot.grip_pose(data)
+    grip, _ = RobotIO(robot, data).grip_pose()
     clearance.set_poses({"peg1": (grip - np.array([0.0, 0.0, 0.05]), np.array([1.0, 0.0, 0.0, 0.0]))})  # up into the palm
     assert clearance.hit(q) == "peg1"
     clearance.set_poses({"peg1": (grip + np.array([0.0, 0.5, -0.1]), np.array([1.0, 0.0, 0.0, 0.0]))})
@@ -197,4 +197,4 @@ def test_the_pre_grasp_rises_over_the_pegs_tops(d1) -> None:
     for plan_, z in ((low, low.p_grasp[2] + prims.config.approach_height_m), (high, 1.0)):
         data.qpos[robot.arm_qpos_adr] = plan_.q_pre
         mujoco.mj_kinematics(scene.model, data)
-        assert robot.grip_pose(data)[0][2] == pytest.approx(z, abs=2e-3)
+        assert RobotIO(robot, data).grip_pose()[0][2] == pytest.approx(z, abs=2e-3)

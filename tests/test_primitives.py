@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers import RobotConfig, Workspace, bind
+from controllers import RobotConfig, RobotIO, Workspace, bind
 from controllers.primitives import MotionPrimitives, R_world_grip_topdown, grasp_point_world_m, grip_yaw_rad, wrap_pi
 
 NUTS = {"SquareNut": ("peg1", 0.0075), "RoundNut": ("peg2", 0.0095)}
@@ -48,13 +48,13 @@ def test_pick_lifts_the_nut(env, nut, seed):
     scene.reset(data, seed)
     handle, center, peg = _kp(model, data, nut)
     z0 = _nut_pos(model, data, nut)[2]
-    res = prims.pick(data, handle, center, NUTS[nut][1], object_body_id=model.body(f"{nut}_main").id,
+    res = prims.pick(RobotIO(robot, data), handle, center, NUTS[nut][1],
                      place_hint_world_m=peg)
     assert res.success, res.failure
     assert _nut_pos(model, data, nut)[2] > z0 + 0.1
     assert res.grasp is not None and 0.006 < res.grasp.opening_m < 0.07
     # The record is the perceived centre in the hand frame: it maps back onto the keypoint.
-    p, R = robot.grip_pose(data)
+    p, R = RobotIO(robot, data).grip_pose()
     assert np.linalg.norm((p + R @ res.grasp.center_grip_m)[:2] - _nut_pos(model, data, nut)[:2]) < 0.01
     assert all(r.converged and r.position_error_m < 2e-3 and r.rotation_error_deg < 1.0 for r in res.ik)
     assert len(res.ruckig_wall_s) == len(res.segment_durations_s) >= 3
@@ -70,10 +70,10 @@ def test_pick_and_place_both_nuts_meets_robosuite_rule(env, seed):
     scene.reset(data, seed)
     for nut, (peg_name, offset) in NUTS.items():
         handle, center, peg = _kp(model, data, nut)
-        pick = prims.pick(data, handle, center, offset, object_body_id=model.body(f"{nut}_main").id,
-                          place_hint_world_m=peg)
+        pick = prims.pick(RobotIO(robot, data), handle, center, offset,
+                     place_hint_world_m=peg)
         assert pick.success, pick.failure
-        place = prims.place(data, peg, pick.grasp)
+        place = prims.place(RobotIO(robot, data), peg, pick.grasp)
         assert place.success, place.failure
         p = _nut_pos(model, data, nut)
         q = data.xpos[model.body(peg_name).id]
@@ -90,11 +90,11 @@ def test_missed_grasp_is_reported_and_reopens(env):
     handle, center, _peg = _kp(model, data, "SquareNut")
     # Keypoints shifted 12 cm sideways onto bare table: the fingers close on nothing.
     shift = np.array([0.0, 0.12, 0.0])
-    res = prims.pick(data, handle + shift, center + shift, 0.0075)
+    res = prims.pick(RobotIO(robot, data), handle + shift, center + shift, 0.0075)
     assert not res.success and res.failure_kind == "GraspFailed"
     assert not res.grasp_state.grasped and res.grasp_state.opening_m < prims.grasp_config.min_opening_m  # closed fully
     assert np.sum(np.abs(data.qpos[robot.gripper_qpos_adr])) > 0.06  # reopened
-    p, _R = robot.grip_pose(data)
+    p, _R = RobotIO(robot, data).grip_pose()
     assert p[2] > handle[2] + 0.08  # back up at the pre-grasp height
 
 
@@ -107,17 +107,17 @@ def test_missed_grasp_is_reported_and_reopens(env):
 def test_nonsense_pick_targets_fail_with_a_reason(env, handle, kind):
     scene, robot, data, prims = env
     scene.reset(data, 2)
-    q0 = robot.arm_q(data)
+    q0 = RobotIO(robot, data).arm_q_rad()
     h = np.array(handle)
-    res = prims.pick(data, h, h - np.array([0.05, 0.0, 0.0]), 0.0075)
+    res = prims.pick(RobotIO(robot, data), h, h - np.array([0.05, 0.0, 0.0]), 0.0075)
     assert not res.success and res.failure_kind == kind and res.failure
-    np.testing.assert_allclose(robot.arm_q(data), q0, atol=1e-3)  # nothing moved
+    np.testing.assert_allclose(RobotIO(robot, data).arm_q_rad(), q0, atol=1e-3)  # nothing moved
 
 
 def test_place_rejects_nan_peg_and_missing_grasp(env):
     scene, robot, data, prims = env
     scene.reset(data, 2)
-    res = prims.place(data, np.array([math.nan, 0.0, 0.95]), None)
+    res = prims.place(RobotIO(robot, data), np.array([math.nan, 0.0, 0.95]), None)
     assert not res.success and res.failure_kind == "InvalidTarget"
 
 
@@ -127,7 +127,7 @@ def test_hook_abort_is_a_recorded_failure(env):
     scene.reset(data, 4)
     handle, center, _ = _kp(model, data, "RoundNut")
     t_limit = data.time + 0.5
-    res = prims.pick(data, handle, center, 0.0095, hook=lambda d: d.time < t_limit)
+    res = prims.pick(RobotIO(robot, data), handle, center, 0.0095, hook=lambda io: io.time_s < t_limit)
     assert not res.success and res.failure_kind == "TrackingAborted"
     assert data.time == pytest.approx(t_limit, abs=0.011)
 
@@ -137,9 +137,9 @@ def test_move_to_joints(env):
     scene.reset(data, 0)
     q = robot.init_qpos.copy()
     q[0] += 0.3
-    res = prims.move_to_joints(data, q)
-    assert res.success and np.max(np.abs(robot.arm_q(data) - q)) < 3e-3
-    bad = prims.move_to_joints(data, q + 10.0)
+    res = prims.move_to_joints(RobotIO(robot, data), q)
+    assert res.success and np.max(np.abs(RobotIO(robot, data).arm_q_rad() - q)) < 3e-3
+    bad = prims.move_to_joints(RobotIO(robot, data), q + 10.0)
     assert not bad.success and bad.failure_kind == "InvalidTarget"
 
 

@@ -12,6 +12,7 @@ from controllers import (
     InvalidConfig,
     IKSolver,
     RobotConfig,
+    RobotIO,
     Tracker,
     TrackingAborted,
     TrackingConfig,
@@ -50,12 +51,12 @@ def test_tracking_error_bound_and_torque_limits(setup):
     cfg = TrajectoryConfig(rate_hz=tracker.config.rate_hz)
     ctrl_seen = []
 
-    def hook(d):
-        ctrl_seen.append(d.ctrl[robot.arm_actuator_ids].copy())
+    def hook(_io):
+        ctrl_seen.append(data.ctrl[robot.arm_actuator_ids].copy())
 
     for q_goal in _free_space_goals(robot, 4, seed=0):
-        traj = plan(robot.arm_q(data), q_goal, cfg)
-        res = tracker.track(data, traj, robot.open_ctrl, hook)
+        traj = plan(RobotIO(robot, data).arm_q_rad(), q_goal, cfg)
+        res = tracker.track(RobotIO(robot, data), traj, robot.open_ctrl, hook)
         assert res.max_error_rad < 0.01          # ~0.6 deg on any joint while moving
         assert res.settled and res.final_error_rad < tracker.config.settle_tol_rad
         assert res.min_limit_margin_rad > 0
@@ -70,28 +71,28 @@ def test_hook_called_every_control_step_and_can_abort(setup):
     tracker = Tracker(robot)
     assert tracker.config.rate_hz >= 50.0  # hsim logs from the hook at >= 50 Hz
     (q_goal,) = _free_space_goals(robot, 1, seed=1)
-    traj = plan(robot.arm_q(data), q_goal, TrajectoryConfig(rate_hz=tracker.config.rate_hz))
+    traj = plan(RobotIO(robot, data).arm_q_rad(), q_goal, TrajectoryConfig(rate_hz=tracker.config.rate_hz))
     times = []
-    res = tracker.track(data, traj, robot.open_ctrl, lambda d: times.append(d.time))
+    res = tracker.track(RobotIO(robot, data), traj, robot.open_ctrl, lambda io: times.append(io.time_s))
     assert len(times) == res.control_steps
     np.testing.assert_allclose(np.diff(times), 1.0 / tracker.config.rate_hz, atol=1e-9)
 
     calls = []
 
-    def stop_after_10(d):
-        calls.append(d.time)
+    def stop_after_10(io):
+        calls.append(io.time_s)
         return len(calls) < 10
 
-    traj = plan(robot.arm_q(data), robot.init_qpos, TrajectoryConfig(rate_hz=tracker.config.rate_hz))
+    traj = plan(RobotIO(robot, data).arm_q_rad(), robot.init_qpos, TrajectoryConfig(rate_hz=tracker.config.rate_hz))
     with pytest.raises(TrackingAborted, match="step hook"):
-        tracker.track(data, traj, robot.open_ctrl, stop_after_10)
+        tracker.track(RobotIO(robot, data), traj, robot.open_ctrl, stop_after_10)
     assert len(calls) == 10
 
 
 def test_gripper_command_is_held(setup):
     robot, data = setup
     tracker = Tracker(robot)
-    tracker.hold(data, robot.arm_q(data), 0.5, robot.closed_ctrl)
+    tracker.hold(RobotIO(robot, data), RobotIO(robot, data).arm_q_rad(), 0.5, robot.closed_ctrl)
     np.testing.assert_allclose(data.ctrl[robot.gripper_actuator_ids], robot.closed_ctrl)
     assert np.sum(np.abs(data.qpos[robot.gripper_qpos_adr])) < 0.005
 

@@ -20,9 +20,7 @@ import numpy as np
 from hsim.failures import Failure
 
 if TYPE_CHECKING:
-    import mujoco
-
-    from controllers import GraspRecord, MotionPrimitives, PrimitiveResult
+    from controllers import GraspRecord, MotionPrimitives, PrimitiveResult, RobotIO, StepHook
     from controllers.clearance import HandClearance
     from hsim.targets import Targets3D
     from hsim.task import ObjectSpec, SubtaskSpec, Task
@@ -40,12 +38,15 @@ class ObjectState(str, Enum):
 class ActionContext:
     """What the loop hands an action for one sub-task.
 
+    Everything here is what the robot knows: its own sensors and actuators (``io``), the decision's
+    back-projected keypoints, its own record of the grasp. No simulation state: an action cannot read
+    an object's pose or the contact list.
+
     Attributes:
-        data: the live simulation state (stepped in place by the primitives).
+        io: the robot's encoders, efforts, wrist sensor and actuators (the primitives step through it).
         primitives: the controllers' pick / place / move primitives.
         hook: the loop's step hook (logging, checks, time limit).
         task, subtask, obj: the task, the chosen sub-task and its object.
-        object_body_id: the object's MuJoCo body id (contact checks only, never a target).
         targets: the sub-task's keypoints back-projected to world points.
         grasp: the robot's record of how it holds ``obj`` (None: not held).
         back_project: more keypoints of the same decision back-projected (e.g. a hint of where
@@ -55,13 +56,12 @@ class ActionContext:
         clearance: the task's fixtures (pegs) as obstacles a hand keeps clear of (None: the task has none).
     """
 
-    data: mujoco.MjData
+    io: RobotIO
     primitives: MotionPrimitives
-    hook: Callable[[mujoco.MjData], bool]
+    hook: StepHook
     task: Task
     subtask: SubtaskSpec
     obj: ObjectSpec
-    object_body_id: int
     targets: Targets3D
     grasp: GraspRecord | None
     back_project: Callable[[tuple[str, ...]], Targets3D]

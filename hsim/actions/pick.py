@@ -18,7 +18,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from controllers import ControllerError
+from controllers import ControllerError, PrimitiveResult
 from controllers.pick_choice import PlaceGoal, choose_pick, pre_grasp_min_z_m
 from hsim.actions.base import ActionBase, ActionContext, ActionOutcome, ObjectState
 from hsim.actions.place import target_yaw_and_period
@@ -42,10 +42,10 @@ class Pick(ActionBase):
         hint, goal = place_hint(ctx)
         lean, pre_z = self._choose(ctx, handle, center, goal)
         res = ctx.run_primitive("pick", lambda: ctx.primitives.pick(
-            ctx.data, handle, center, obj.grasp_offset_m, object_body_id=ctx.object_body_id, hook=ctx.hook,
+            ctx.io, handle, center, obj.grasp_offset_m, hook=ctx.hook,
             place_hint_world_m=hint, lean_rad=lean, straight_descent=ctx.clearance is not None,
             pre_grasp_min_z_m=pre_z), handle)
-        ctx.event("grasp", object=st.object, success=res.success, reason=res.failure,
+        ctx.event("grasp", object=st.object, success=res.success, reason=res.failure, **grasp_fields(res),
                   lean_deg=round(math.degrees(lean), 1))
         if res.success and res.grasp is not None:
             return ActionOutcome(res, grasp=res.grasp)
@@ -62,12 +62,22 @@ class Pick(ActionBase):
         if ctx.clearance is not None:
             ctx.clearance.set_poses(perceived_fixture_poses(ctx))
         try:
-            choice = choose_pick(ctx.primitives, ctx.primitives.robot.arm_q(ctx.data), handle, center,
+            choice = choose_pick(ctx.primitives, ctx.io.arm_q_rad(), handle, center,
                                  ctx.obj.grasp_offset_m, goal, ctx.clearance,
                                  straight_descent=ctx.clearance is not None)
         except ControllerError:
             return 0.0, pre_grasp_min_z_m(ctx.primitives, ctx.clearance)
         return choice.lean_rad, choice.pre_grasp_min_z_m
+
+
+def grasp_fields(res: PrimitiveResult) -> dict[str, float]:
+    """The ``grasp`` event's figures from the robot's own senses: the fingers' opening and the wrist's load."""
+    out: dict[str, float] = {}
+    if res.grasp_state is not None:
+        out["opening_mm"] = round(res.grasp_state.opening_m * 1e3, 2)
+    if res.grasp is not None:
+        out["wrist_load_N"] = round(res.grasp.wrist_load_N, 4)
+    return out
 
 
 def place_hint(ctx: ActionContext) -> tuple[np.ndarray | None, PlaceGoal | None]:

@@ -19,7 +19,7 @@ from typing import ClassVar
 import numpy as np
 
 from hsim.actions.base import ActionBase, ActionContext, ActionOutcome, ObjectState
-from hsim.actions.pick import GRASP_FAILED, place_hint
+from hsim.actions.pick import GRASP_FAILED, grasp_fields, place_hint
 from hsim.failures import Failure, FailureKind
 
 #: How far the stand-in handle point lies from the axis (the pick needs a direction; it grasps back on the axis).
@@ -84,9 +84,10 @@ class PickUpright(ActionBase):
         radial = _rotate_xy(radial, clear_closing_turn_rad(axis_point, closing, other_objects_xy_m(ctx)))
         handle = axis_point + AXIS_ARM_M * radial  # grasped AXIS_ARM_M back from it: on the axis
         res = ctx.run_primitive("pick", lambda: ctx.primitives.pick(
-            ctx.data, handle, axis_point, -AXIS_ARM_M, object_body_id=ctx.object_body_id, hook=ctx.hook,
+            ctx.io, handle, axis_point, -AXIS_ARM_M, hook=ctx.hook,
             place_hint_world_m=hint), axis_point)
-        ctx.event("grasp", object=st.object, success=res.success, reason=res.failure, lean_deg=0.0)
+        ctx.event("grasp", object=st.object, success=res.success, reason=res.failure, lean_deg=0.0,
+                  **grasp_fields(res))
         if res.success and res.grasp is not None:
             return ActionOutcome(res, grasp=res.grasp)
         if res.failure_kind == GRASP_FAILED:

@@ -74,7 +74,7 @@ class Place(ActionBase):
         peg = ctx.subtask.target_world_m(ctx.targets[names[0]])
         yaw, period = target_yaw_and_period(ctx.task, names, {n: ctx.targets[n] for n in names})
         res = ctx.run_primitive("place", lambda: ctx.primitives.place(
-            ctx.data, peg, ctx.grasp, object_body_id=ctx.object_body_id, hook=ctx.hook, target_yaw_rad=yaw,
+            ctx.io, peg, ctx.grasp, hook=ctx.hook, target_yaw_rad=yaw,
             yaw_period_rad=period, straight_descent=ctx.clearance is not None), peg)
         if not res.success and res.failure_kind == "GraspFailed":  # it slipped out on the way: pick it again
             return ActionOutcome(res, Failure(FailureKind.GRASP_FAILED, f"place: {res.failure}"), retry=True)

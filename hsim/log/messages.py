@@ -74,6 +74,7 @@ class EventKind(str, Enum):
     EXPERT_PHASE = "expert_phase"
     FRAME_DROPPED = "frame_dropped"
     PUSH = "push"
+    HELD_CHECK = "held_check"
 
 
 @dataclass(frozen=True)
@@ -92,6 +93,13 @@ class EventMessage:
         confidence: the decision's confidence (look_again).
         phase: the expert's sub-task count so far (expert_phase; demonstrations' self-check).
         lean_deg: the hand's lean out along the handle, degrees (grasp; 0: straight down).
+        opening_mm: the fingers' opening after closing, mm (grasp), from their encoders.
+        wrist_load_N: how much the wrist sensor's force changed from before the close to after the lift, N
+            (grasp).
+        held: held_check only: the object the camera sees in the hand after a pick (None: none seen there).
+
+    ``held_check`` is the look after a pick (:mod:`hsim.loop.held`): ``object`` the one the robot meant to
+    pick, ``held`` the one the camera places in its hand, ``success`` whether they agree.
 
     A fault of ``hsim run --faults`` (:mod:`hsim.faults`) reports itself too: ``frame_dropped`` (a camera frame
     that did not arrive) and ``push`` (its ``object`` and ``reason``, the impulse).
@@ -110,6 +118,9 @@ class EventMessage:
     confidence: float | None = None
     phase: int | None = None
     lean_deg: float | None = None
+    opening_mm: float | None = None
+    wrist_load_N: float | None = None
+    held: str | None = None
 
 
 @dataclass(frozen=True)

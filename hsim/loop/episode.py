@@ -33,7 +33,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from controllers import Workspace, bind
+from controllers import RobotIO, Workspace, bind
 from controllers.clearance import HandClearance
 from controllers.gripper import opening_fraction
 from controllers.primitives import GraspRecord, MotionPrimitives, PrimitiveResult
@@ -47,6 +47,7 @@ from hsim.loop.config import RunConfig
 from hsim.loop.decisions import gate_decision, order_decision
 from hsim.loop.drawings import primitive_drawings, static_drawings, targets_drawing
 from hsim.loop.diagnosis import DecisionCheck, check_decision, diagnose, unmet_at_end
+from hsim.loop.held import held_verdict, object_keypoint_names
 from hsim.reach import unreachable_reason
 from hsim.task import Task
 from hsim.loop.stats import EpisodeStats
@@ -88,12 +89,14 @@ class LoopState:
         placed: objects whose action left them placed.
         retries: retryable failures (missed grasps) so far.
         looks: consecutive looks without an actionable decision.
+        unchecked: the object of the last pick, until the look after it checked the hand (None: nothing to check).
     """
 
     grasps: dict[str, GraspRecord] = field(default_factory=dict)
     placed: list[str] = field(default_factory=list)
     retries: int = 0
     looks: int = 0
+    unchecked: str | None = None
 
     @property
     def holding(self) -> str | None:
@@ -215,6 +218,7 @@ class Episode:
         self.appearance, self.placement = scene.reset_episode(self.data, seed)
         self.camera = perception_camera(scene, self.data, config.calibration)
         self.robot = resources.robot
+        self.io = RobotIO(self.robot, self.data)  # all the actions and controllers get of the world
         self.primitives = resources.primitives
         self.renderer = resources.renderer
         self.stats = EpisodeStats()
@@ -255,8 +259,9 @@ class Episode:
                                   np.zeros(len(self.task.robot.gripper_joints))])
         self.logger.log_joint_states(t, self._joint_names, d.qpos[self._joint_qadr], d.qvel[self._joint_vadr], efforts)
 
-    def _hook(self, data: mujoco.MjData) -> bool:
-        """Called after every control step: checks, logging, time limit."""
+    def _hook(self, _io: RobotIO) -> bool:
+        """Called after every control step: checks, logging, time limit (on the loop's own simulation state)."""
+        data = self.data
         if self.faults is not None and self.faults.step(data) == "push":
             push = self.faults.push
             self.event(EventKind.PUSH, object=push.body,
@@ -298,7 +303,7 @@ class Episode:
             rgb, depth = self.faults.rgb(rgb), self.faults.depth_m(depth)
         t1 = time.perf_counter()
         seg = self.renderer.segmentation_body(self.data) if need_segmentation else None
-        opening = opening_fraction(self.data.qpos[self.robot.gripper_qpos_adr], self.robot.open_ctrl)
+        opening = opening_fraction(self.io.finger_q_m(), self.robot.open_ctrl)
         obs = Observation(rgb=rgb, depth_m=depth, time_s=float(self.data.time), segmentation_body=seg,
                           held_object=held_object, placed_objects=placed_objects, camera=self.camera,
                           gripper_opening=opening)
@@ -315,8 +320,8 @@ class Episode:
             self.event(EventKind.FRAME_DROPPED, reason=f"no frame ({dropped} in a row)")
             if dropped >= MAX_DROPPED_IN_A_ROW:
                 raise FramesLost(f"perception: the camera delivered no frame {dropped} times in a row")
-            g = self.data.ctrl[self.robot.gripper_actuator_ids].copy()
-            self.primitives.tracker.hold(self.data, self.robot.arm_q(self.data), CAMERA_PERIOD_S, g, self._hook)
+            g = self.io.gripper_command()
+            self.primitives.tracker.hold(self.io, self.io.arm_q_rad(), CAMERA_PERIOD_S, g, self._hook)
 
     def _log_decision(self, obs: Observation, decision: Decision, targets: Any) -> None:
         if self.logger is None:
@@ -392,7 +397,7 @@ class Episode:
     def park(self) -> PrimitiveResult:
         """Back to the initial posture (the camera's view is clear of the arm there)."""
         q = np.array(self.task.robot.init_qpos)
-        return self.run_primitive("park", lambda: self.primitives.move_to_joints(self.data, q, hook=self._hook), None)
+        return self.run_primitive("park", lambda: self.primitives.move_to_joints(self.io, q, hook=self._hook), None)
 
     # -- the loop ------------------------------------------------------------------
     def run(self, policy: PerceptionPolicy) -> Failure | None:
@@ -422,7 +427,7 @@ class Episode:
         self.loop_state = LoopState()
         open_res = self.run_primitive(
             "open_gripper",
-            lambda: self.primitives.move_to_joints(self.data, np.array(self.task.robot.init_qpos),
+            lambda: self.primitives.move_to_joints(self.io, np.array(self.task.robot.init_qpos),
                                                    self.robot.open_ctrl, hook=self._hook), None)
         if not open_res.success:
             return Failure(FailureKind.CONTROL_FAILED, str(open_res.failure))
@@ -457,6 +462,9 @@ class Episode:
         self._log_decision(obs, decision, targets)
         self.last_check = check_decision(self.model, self.data, task, self.camera, decision)
         self.stats.decision_checks.append(self.last_check)
+        wrong = self.check_hold(obs, decision)
+        if wrong is not None:
+            return wrong
         if decision.done:
             return StepOutcome(ended=True)
         if decision.confidence < config.min_confidence or not targets.all_valid:
@@ -478,9 +486,8 @@ class Episode:
             return StepOutcome(True, Failure(FailureKind.CLASS_WRONG, f"perception class wrong: {sub.name} chosen "
                                                                      f"while {act.not_ready_reason(sub.object, holding)}"))
         ctx = ActionContext(
-            data=self.data, primitives=self.primitives, hook=self._hook, task=task, subtask=sub,
-            obj=task.object(sub.object), object_body_id=self.scene.body_id(task.object(sub.object).body),
-            targets=targets, grasp=grasps.get(sub.object),
+            io=self.io, primitives=self.primitives, hook=self._hook, task=task, subtask=sub,
+            obj=task.object(sub.object), targets=targets, grasp=grasps.get(sub.object),
             back_project=lambda names: back_project_keypoints(decision, task, self.camera, obs.depth_m, names),
             run_primitive=self.run_primitive, event=self.event, clearance=self.resources.clearance)
         t_ik = time.perf_counter()
@@ -493,6 +500,7 @@ class Episode:
         if out.success:
             if act.leaves is ObjectState.HELD:
                 grasps[sub.object] = out.grasp
+                st.unchecked = sub.object
             elif act.leaves is ObjectState.PLACED:
                 placed.append(sub.object)
             self._expert_boundary(self._last_gripper_change_t)
@@ -508,6 +516,37 @@ class Episode:
             self.park()
             return StepOutcome(ended=False)
         return StepOutcome(True, out.failure)
+
+    def check_hold(self, obs: Observation, decision: Decision) -> StepOutcome | None:
+        """The look after a pick (:mod:`hsim.loop.held`): where this frame sees the picked object. Seen away
+        from the hand, the held thing is put back where it was picked and the loop looks again (a retry).
+        None when the camera agrees with the robot's record or cannot tell."""
+        st, task = self.loop_state, self.task
+        meant, st.unchecked = st.unchecked, None
+        if meant is None or meant not in st.grasps:
+            return None
+        points_of = {o.name: back_project_keypoints(decision, task, self.camera, obs.depth_m,
+                                                    object_keypoint_names(task, o.name)) for o in task.objects}
+        verdict = held_verdict(task, meant, points_of, self.io.grip_pose()[0])
+        if verdict.meant_distance_m is not None:
+            self.stats.held_distance_m.append(verdict.meant_distance_m)
+        self.event(EventKind.HELD_CHECK, object=meant, held=verdict.in_hand, success=not verdict.wrong)
+        if not verdict.wrong:
+            return None
+        self.stats.wrong_object += 1
+        grasp = st.grasps.pop(meant)
+        res = self.run_primitive("put_back", lambda: self.primitives.put_back(self.io, grasp, hook=self._hook),
+                                 grasp.grip_world_m)
+        seen = verdict.in_hand or "nothing it can see"
+        if not res.success:
+            return StepOutcome(True, Failure(FailureKind.WRONG_OBJECT, f"{meant} picked, {seen} held; the put-back "
+                                                                       f"failed: {res.failure}"))
+        st.retries += 1
+        if st.retries > self.config.max_grasp_failures:
+            return StepOutcome(True, Failure(FailureKind.WRONG_OBJECT, f"{meant} picked, {seen} held "
+                                                                       f"({st.retries} attempts)"))
+        self.park()
+        return StepOutcome(ended=False)
 
     def finish(self, failure: Failure | None) -> Failure | None:
         """The episode's verdict once the loop ended (with ``failure``, or None when the policy said done)."""

@@ -1,0 +1,151 @@
+"""The sensor boundary: while an episode runs, the actions and controllers know only the robot's own senses.
+
+The seal below stands in for the simulation state behind :class:`controllers.RobotIO`: it passes what a
+robot's encoders, motors and wrist sensor read, and raises :class:`controllers.TruthUnavailable` on any
+object pose or the contact list. SEA Net episodes run through it unchanged; a contact read slipped into
+the grasp check is caught; a pick sent to the other nut is noticed by the camera and undone.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import controllers.primitives as primitives_module
+import hsim.loop.episode as episode_module
+from controllers import RobotIO, TruthUnavailable
+from hsim.loop import RunConfig
+from hsim.loop.episode import Episode, Resources
+from hsim.policies.probe import WrongObjectProbe
+
+from .conftest import NUT_SCENE
+
+#: The simulation fields a robot reads through its own sensors and actuators (robot rows only where an
+#: array also holds the objects' state).
+ROBOT_ROWS = {"qpos": "qpos", "qvel": "dof", "qM": None, "qfrc_bias": "dof", "qfrc_passive": "dof",
+              "site_xpos": "site", "site_xmat": "site"}
+PASSED = {"time", "ctrl", "actuator_force", "sensordata"}
+
+
+class TruthSeal:
+    """The simulation state as the robot may see it: anything else raises :class:`TruthUnavailable`."""
+
+    def __init__(self, data, robot) -> None:
+        object.__setattr__(self, "_data", data)
+        rows = {"qpos": np.concatenate([robot.arm_qpos_adr, robot.gripper_qpos_adr]),
+                "dof": robot.arm_dof_adr, "site": np.array([robot.grip_site_id])}
+        object.__setattr__(self, "_rows", rows)
+
+    def __getattr__(self, name: str):
+        data = object.__getattribute__(self, "_data")
+        if name in PASSED:
+            return getattr(data, name)
+        if name in ROBOT_ROWS:
+            full = np.asarray(getattr(data, name))
+            kind = ROBOT_ROWS[name]
+            if kind is None:  # the mass matrix: the arm's block is what the robot's model gives
+                return full.copy()
+            out = np.full_like(full, np.nan)
+            idx = self._rows[kind]
+            out[idx] = full[idx]
+            out.setflags(write=False)
+            return out
+        raise TruthUnavailable(f"the sealed state has no {name!r} for the robot")
+
+
+class SealedRobotIO(RobotIO):
+    __slots__ = ()
+
+    def __init__(self, robot, data) -> None:
+        super().__init__(robot, data)
+        self._state = TruthSeal(data, robot)
+
+
+@pytest.fixture
+def sealed(monkeypatch):
+    monkeypatch.setattr(episode_module, "RobotIO", SealedRobotIO)
+
+
+def _episode(perception: str, seed: int, tmp_path, resources=None):
+    config = RunConfig(scene=NUT_SCENE, perception=perception, episodes=1, seed=seed, out_dir=tmp_path, log=False,
+                       workers=1)
+    resources = resources or Resources(config)
+    ep = Episode(config, resources, seed)
+    return config, resources, ep
+
+
+def test_robot_io_names_what_it_does_not_sense(nut_scene) -> None:
+    import mujoco
+
+    from controllers import bind
+
+    robot = bind(nut_scene.task.robot, nut_scene.model)
+    data = mujoco.MjData(nut_scene.model)
+    nut_scene.reset(data, 0)
+    io = RobotIO(robot, data)
+    for name in ("contact", "ncon", "xpos", "data"):
+        with pytest.raises(TruthUnavailable, match=name):
+            getattr(io, name)
+    assert io.has_wrist_sensor
+    np.testing.assert_array_equal(io.arm_q_rad(), data.qpos[robot.arm_qpos_adr])
+    # the seal keeps the robot's rows and hides the objects' (free joints' qpos)
+    seal = TruthSeal(data, robot)
+    q = seal.qpos
+    assert np.all(np.isnan(np.delete(q, np.concatenate([robot.arm_qpos_adr, robot.gripper_qpos_adr]))))
+    with pytest.raises(TruthUnavailable):
+        seal.contact  # noqa: B018
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [10000, 10003])
+def test_seanet_episodes_run_with_object_poses_and_contacts_sealed_off(sealed, tmp_path, seed) -> None:
+    _config, resources, ep = _episode("seanet", seed, tmp_path)
+    assert isinstance(ep.io, SealedRobotIO)
+    with resources:
+        failure = ep.run(resources.policy.for_episode(ep))
+    assert failure is None, failure
+    assert ep.stats.wrong_object == 0
+
+
+@pytest.mark.slow
+def test_a_contact_read_slipped_into_the_grasp_check_is_caught(sealed, monkeypatch, tmp_path) -> None:
+    real = primitives_module.check_grasp
+
+    def leaky(io, config=None):
+        _ = io._state.contact  # what the grasp check used to do: ask MuJoCo which body the fingers touch
+        return real(io, config)
+
+    monkeypatch.setattr(primitives_module, "check_grasp", leaky)
+    _config, resources, ep = _episode("seanet", 10000, tmp_path)
+    with resources, pytest.raises(TruthUnavailable, match="contact"):
+        ep.run(resources.policy.for_episode(ep))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [10000, 10001])
+def test_a_pick_sent_to_the_other_nut_is_seen_put_back_and_redone(tmp_path, seed) -> None:
+    """The probe: the first pick of the square nut gets the round nut's keypoints. The fingers close on the
+    round nut; the look after the lift sees the square nut still on the table, the round nut goes back
+    within 2 cm of where it stood, and the episode then succeeds."""
+    _config, resources, ep = _episode("oracle", seed, tmp_path)
+    round_id = ep.scene.body_id(ep.task.object("RoundNut").body)
+    before = ep.data.xpos[round_id].copy()
+    after: list[np.ndarray] = []
+    put_back = ep.primitives.put_back
+
+    def spy_put_back(*args, **kwargs):
+        res = put_back(*args, **kwargs)
+        after.append(ep.data.xpos[round_id].copy())
+        return res
+
+    with resources:
+        ep.primitives.put_back = spy_put_back
+        try:
+            probe = WrongObjectProbe(resources.policy.for_episode(ep), ep.task, "SquareNut", "RoundNut")
+            failure = ep.run(probe)
+        finally:
+            del ep.primitives.put_back
+    assert probe.swapped_at_s is not None
+    assert ep.stats.wrong_object == 1
+    assert len(after) == 1 and np.linalg.norm(after[0][:2] - before[:2]) < 0.02
+    assert failure is None, failure
