@@ -12,6 +12,7 @@ from gymnasium.utils.env_checker import check_env
 
 import hsim  # noqa: F401  (registers the ids)
 from hsim.envs import env_id, task_scenes
+from hsim.errors import HsimError
 from hsim.failures import FailureKind
 
 from .conftest import NUT_SCENE, REPO
@@ -41,9 +42,19 @@ def test_gymnasiums_checker_passes_without_a_warning(eid) -> None:
         env.close()
 
 
+def _start_state(env, obs: dict, info: dict, seed: int, decisions: int) -> None:
+    """Nothing held, nothing placed, the clock at 0, ``decisions`` made, the episode not over."""
+    assert obs in env.observation_space
+    assert obs["held"] == 0 and obs["placed"].tolist() == [0, 0] and obs["time_s"].tolist() == [0.0]
+    assert info == {"seed": seed, "sim_s": 0.0, "decisions": decisions, "success": False, "failure": None,
+                    "failure_kind": None}
+
+
 def test_random_decisions_end_as_failures_never_exceptions() -> None:
-    """Random actions (a random sub-task, or the right sub-task at random pixels) end in a typed failure."""
+    """Random actions (a random sub-task, or the right sub-task at random pixels) end in a typed failure, each of
+    the kind its mistake makes; deliberately wrong decisions end exactly as the loop's rules say."""
     env = gym.make(NUT_ID)
+    u = env.unwrapped
     env.action_space.seed(3)
     ended = []
     try:
@@ -56,14 +67,55 @@ def test_random_decisions_end_as_failures_never_exceptions() -> None:
                 obs, reward, terminated, truncated, info = env.step(action)
                 assert obs in env.observation_space
                 if terminated or truncated:
-                    ended.append((reward, info))
+                    ended.append((action["subtask"], reward, terminated, truncated, info))
                     break
+        assert len(ended) == 4
+        for subtask, reward, terminated, truncated, info in ended:
+            assert reward == 0.0 and not info["success"] and terminated and not truncated
+            assert FailureKind(info["failure_kind"]) and info["failure"]
+        # seeds 200 and 202 draw a place (sub-task 3) with the hand empty: refused at once as the wrong class;
+        # seeds 201 and 203 act the right pick at random pixels: the diagnosis names the keypoint that was off
+        assert [e[0] for e in ended[::2]] == [3, 3]
+        assert [e[4]["failure_kind"] for e in ended] == [FailureKind.CLASS_WRONG.value, FailureKind.KEYPOINT_OFF.value,
+                                                         FailureKind.CLASS_WRONG.value, FailureKind.KEYPOINT_OFF.value]
+        for _, _, _, _, info in ended[::2]:
+            assert info["decisions"] == 1 and info["sim_s"] == 0.0
+            assert info["failure"] == "perception class wrong: place_RoundNut_peg2 chosen while RoundNut is not held"
+        assert all(e[4]["failure"].startswith("keypoint off by ") for e in ended[1::2])
+
+        # Deliberate mistakes at the start of seed 10000, with the oracle's pixels:
+        # placing the square nut before picking it is the wrong class, and the episode ends at that decision
+        _start_state(env, *env.reset(seed=10000), 10000, 0)
+        good = u.oracle_action()
+        assert good["subtask"] == 0
+        obs, reward, terminated, truncated, info = env.step({**good, "subtask": 1})
+        assert (reward, terminated, truncated) == (0.0, True, False)
+        assert info["failure_kind"] == FailureKind.CLASS_WRONG.value and info["decisions"] == 1
+        assert info["failure"] == "perception class wrong: place_SquareNut_peg1 chosen while SquareNut is not held"
+        assert obs["held"] == 0 and obs["time_s"].tolist() == [0.0]
+        # "done" with nothing placed: the success rule does not hold, diagnosed as the wrong class
+        _start_state(env, *env.reset(seed=10000), 10000, 0)
+        obs, reward, terminated, truncated, info = env.step({**good, "subtask": u.n_subtasks})
+        assert (reward, terminated, truncated) == (0.0, True, False)
+        assert info["failure_kind"] == FailureKind.CLASS_WRONG.value
+        assert info["failure"].startswith("perception class wrong (should be pick_SquareNut)")
+        # the right pick with its handle "not seen": the loop looks again, unmoved, and the max_looks-th unsure
+        # look in a row ends the episode as unsure perception
+        _start_state(env, *env.reset(seed=10000), 10000, 0)
+        unseen = {"subtask": 0, "pixels": good["pixels"].copy()}
+        unseen["pixels"][0] = -1.0
+        for look in range(1, u.config.max_looks):
+            obs, reward, terminated, truncated, info = env.step(unseen)
+            assert (reward, terminated, truncated) == (0.0, False, False)
+            _start_state(env, obs, info, 10000, look)
+        obs, reward, terminated, truncated, info = env.step(unseen)
+        assert (reward, terminated, truncated) == (0.0, True, False) and u.config.max_looks == 3
+        assert info["failure_kind"] == FailureKind.UNSURE_PERCEPTION.value and info["decisions"] == 3
+        assert info["failure"] == "perception: low confidence for 3 looks in a row (pick_SquareNut)"
+        with pytest.raises(HsimError, match="reset"):  # the episode is over
+            env.step(good)
     finally:
         env.close()
-    assert len(ended) == 4
-    for reward, info in ended:
-        assert reward == 0.0 and not info["success"]
-        assert FailureKind(info["failure_kind"]) and info["failure"]
 
 
 def test_a_malformed_action_is_refused_in_one_line() -> None:

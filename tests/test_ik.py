@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 
 import mujoco
 import numpy as np
@@ -39,10 +40,29 @@ def _random_reachable(robot, solver, rng, n):
     return out
 
 
-def test_converges_on_random_reachable_poses(robot, solver):
+def _mujoco_grip_pose(model, robot, q):
+    """The grip site's pose at arm configuration ``q`` by MuJoCo's own forward kinematics (not mink's)."""
+    data = mujoco.MjData(model)
+    data.qpos[:] = model.qpos0
+    data.qpos[robot.arm_qpos_adr] = q
+    mujoco.mj_kinematics(model, data)
+    return data.site_xpos[robot.grip_site_id].copy(), data.site_xmat[robot.grip_site_id].reshape(3, 3).copy()
+
+
+def test_converges_on_random_reachable_poses(robot, solver, nut_scene, monkeypatch):
+    import controllers.ik as ik_module
+
+    calls = []
+    solve_ik = ik_module.mink.solve_ik
+    monkeypatch.setattr(ik_module.mink, "solve_ik", lambda *a, **k: calls.append(1) or solve_ik(*a, **k))
+    cfg = solver.config
+    p0, _ = _mujoco_grip_pose(nut_scene.model, robot, robot.init_qpos)
     rng = np.random.default_rng(0)
     for _q, p, R in _random_reachable(robot, solver, rng, 40):
+        calls.clear()
+        t0 = time.perf_counter()
         res = solver.solve(p, R, robot.init_qpos)
+        elapsed_s = time.perf_counter() - t0
         assert res.converged
         # The reported residual is the true one, and within the bar (2 mm, 1 deg).
         p_ik, R_ik = solver.forward(res.q)
@@ -50,7 +70,16 @@ def test_converges_on_random_reachable_poses(robot, solver):
         assert np.linalg.norm(p_ik - p) < 2e-3
         assert rotation_angle_deg(R_ik, R) < 1.0
         assert robot.within_limits(res.q)
-        assert res.wall_s > 0 and res.iterations >= 0
+        # MuJoCo's own forward kinematics of the answer: within the configured tolerances, as reported.
+        p_mj, R_mj = _mujoco_grip_pose(nut_scene.model, robot, res.q)
+        assert np.linalg.norm(p_mj - p) <= cfg.position_tol_m
+        assert rotation_angle_deg(R_mj, R) <= cfg.rotation_tol_deg
+        assert np.linalg.norm(p_mj - p) == pytest.approx(res.position_error_m, abs=1e-9)
+        assert rotation_angle_deg(R_mj, R) == pytest.approx(res.rotation_error_deg, abs=1e-6)
+        # The seed is not the answer (the target is cm away), so it took iterations: one QP solve each.
+        assert np.linalg.norm(p - p0) > 10 * cfg.position_tol_m
+        assert 1 <= res.iterations <= cfg.max_iters and res.iterations == len(calls)
+        assert 0 < res.wall_s <= elapsed_s
 
 
 def test_only_arm_moves(robot, solver, nut_scene):

@@ -26,10 +26,26 @@ def test_peaks_come_strongest_first_at_their_subpixel_centres() -> None:
     uv, mass = peak_candidates(prob, 3, radius_px=2, suppress_px=5)
     np.testing.assert_allclose(uv, [[35.0, 30.6], [20.0, 5.0], [10.3, 12.0]], atol=0.15)
     assert mass[0] > mass[1] > mass[2] > 0
-    # a peak on the border reads out inside the image, and asking for more peaks than exist is fine
+    # a hand-made map with a known peak: the soft-argmax of its window, exactly, and the window's mass
+    known = np.zeros((20, 30))
+    known[7, 12], known[7, 13], known[6, 12] = 0.5, 0.25, 0.25   # (u=12, v=7) with mass to its right and above
+    known[15, 25] = 0.2                                           # a weaker separate peak
+    known /= known.sum()
+    uv, mass = peak_candidates(known, 2, radius_px=1, suppress_px=3)
+    np.testing.assert_allclose(uv, [[12.25, 6.75], [25.0, 15.0]], atol=1e-9)
+    np.testing.assert_allclose(mass, [1.0 / 1.2, 0.2 / 1.2], atol=1e-9)
+    uv, mass = peak_candidates(known, 1, radius_px=0, suppress_px=0)  # no window: the argmax pixel itself
+    np.testing.assert_allclose(uv, [[12.0, 7.0]])
+    np.testing.assert_allclose(mass, [0.5 / 1.2])
+    # a peak on the border: the window is cut by the image, so its mean lies inward of the centre (0, 19) by
+    # the one-sided Gaussian weights; asking for more peaks than exist gives the blob's tails, all weaker
     edge = _blobs((20, 20), [(0.0, 19.0)], [1.0])
     uv, mass = peak_candidates(edge, 10, radius_px=2, suppress_px=5)
-    assert np.all((uv >= 0) & (uv <= 19)) and len(uv) >= 1
+    g = np.exp(-np.arange(3) ** 2 / 2.0)
+    inward = float((g * np.arange(3)).sum() / g.sum())
+    np.testing.assert_allclose(uv[0], [inward, 19.0 - inward], atol=1e-9)
+    assert mass[0] == pytest.approx(edge[17:20, 0:3].sum(), abs=1e-12)
+    assert len(uv) == 10 and np.all(mass[1:] < 0.05 * mass[0])
     with pytest.raises(ValueError):
         peak_candidates(edge, 0, 2, 5)
 

@@ -55,20 +55,60 @@ def test_hourglass_rejects_bad_sizes_and_configs():
 @pytest.mark.parametrize("radius", [None, 1])
 def test_sea_net_outputs_shapes_and_normalisation(radius):
     k = 3
+    torch.manual_seed(0)
     net = SeaNet(SeaNetConfig(num_keypoints=k, width=W, subpixel_radius=radius))
     b = _batch(k=k)
     logits, class_logits = net(b.images)
     assert logits.shape == (2, k, 32, 40) and class_logits.shape == (2, k)
-    p = F.softmax(logits.flatten(2), -1)
-    torch.testing.assert_close(p.sum(-1), torch.ones(2, k))
     pred = net.predict(b.images)
     assert pred.pick_uv.shape == (2, 2) and pred.channel_uv.shape == (2, k, 2)
     assert pred.class_probs.shape == (2, k) and pred.chosen.shape == (2,) and pred.confidence.shape == (2,)
-    torch.testing.assert_close(pred.class_probs.sum(-1), torch.ones(2))
     idx = torch.arange(2)
     torch.testing.assert_close(pred.pick_uv, pred.channel_uv[idx, pred.chosen])
-    assert ((pred.confidence >= 0) & (pred.confidence <= 1)).all()
-    assert (pred.channel_uv[..., 0] <= 39).all() and (pred.channel_uv[..., 1] <= 31).all()
+    # Against softmaxes computed by hand in float64 from the same logits (the network is deterministic in eval).
+    with torch.no_grad():
+        logits, class_logits = (t.double() for t in net(b.images))
+    p = torch.exp(logits - logits.amax((2, 3), keepdim=True))
+    p = p / p.sum((2, 3), keepdim=True)                                # (2, k, 32, 40), each channel sums to 1
+    cls = torch.exp(class_logits - class_logits.amax(1, keepdim=True))
+    cls = cls / cls.sum(1, keepdim=True)
+    torch.testing.assert_close(pred.class_probs.double(), cls, rtol=0, atol=1e-5)
+    assert pred.chosen.tolist() == cls.argmax(1).tolist()
+    uv = torch.empty(2, k, 2, dtype=torch.float64)
+    mass = torch.empty(2, k, dtype=torch.float64)
+    interior = torch.ones(2, k, dtype=torch.bool)
+    r = radius or 0
+    for n in range(2):
+        for j in range(k):
+            v0, u0 = divmod(int(p[n, j].argmax()), 40)
+            interior[n, j] = r <= u0 < 40 - r and r <= v0 < 32 - r
+            win = p[n, j, max(v0 - r, 0):v0 + r + 1, max(u0 - r, 0):u0 + r + 1]
+            vv, uu = torch.meshgrid(torch.arange(max(v0 - r, 0), min(v0 + r + 1, 32)),
+                                    torch.arange(max(u0 - r, 0), min(u0 + r + 1, 40)), indexing="ij")
+            mass[n, j] = win.sum()
+            uv[n, j] = torch.stack([(win * uu).sum(), (win * vv).sum()]) / win.sum()
+    assert radius is not None or interior.all()  # (a soft-argmax window cut by the border is not compared)
+    torch.testing.assert_close(pred.channel_uv.double()[interior], uv[interior], rtol=0, atol=1e-4)
+    read_uv, read_mass = argmax_uv(logits.float(), radius)
+    torch.testing.assert_close(pred.channel_uv, read_uv)
+    torch.testing.assert_close(read_mass.double()[interior], mass[interior], rtol=1e-4, atol=1e-7)
+    # the confidence is the chosen class's probability times the chosen channel's read-out mass
+    torch.testing.assert_close(pred.confidence.double(), cls[idx, pred.chosen] * read_mass.double()[idx, pred.chosen],
+                               rtol=1e-4, atol=1e-7)
+    # The read-out's softmax is normalised over the whole image: a window covering all of a 5x5 map holds mass 1,
+    # and adding a constant to a channel's logits (which a softmax ignores) changes nothing.
+    small = torch.randn(2, k, 5, 5, generator=torch.Generator().manual_seed(1)) * 3.0
+    small[..., 2, 2] = small.amax((2, 3)) + 1.0  # the argmax in the centre: the radius-2 window is the image
+    uv5, mass5 = argmax_uv(small, subpixel_radius=2)
+    torch.testing.assert_close(mass5, torch.ones(2, k), rtol=0, atol=1e-5)
+    p5 = F.softmax(small.double().flatten(2), -1).reshape(2, k, 5, 5)
+    grid = torch.arange(5.0, dtype=torch.float64)
+    torch.testing.assert_close(uv5.double(), torch.stack([(p5.sum(2) * grid).sum(-1), (p5.sum(3) * grid).sum(-1)], -1),
+                               rtol=0, atol=1e-5)
+    shift = torch.tensor([-50.0, 0.0, 20.0])[:k].view(1, k, 1, 1)
+    for rr in (None, 1):
+        for a, c in zip(argmax_uv(small, rr), argmax_uv(small + shift, rr)):
+            torch.testing.assert_close(a, c, rtol=0, atol=1e-5)
 
 
 def test_class_head_reads_the_gripper_opening():

@@ -193,9 +193,25 @@ def test_untrained_transporter_runs_the_loop_and_its_failure_is_classified(tmp_p
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads(proc.stdout)
     assert summary["perception"] == "transporter" and summary["successes"] == 0
-    kind = summary["episodes_list"][0]["failure_kind"]
-    assert kind in (FailureKind.KEYPOINT_OFF.value, FailureKind.UNSURE_PERCEPTION.value), kind
-    assert (tmp_path / "run" / "episode_10000.mcap").stat().st_size > 0
+    # Untrained, every role channel's softmax is spread out: its read-out mass stays under the policy's threshold,
+    # so the first sub-task of the order (the square nut's pick) gets no keypoint and the loop looks again, until
+    # max_looks unsure looks in a row end the episode, before any IK or motion towards a nut.
+    (ep,) = summary["episodes_list"]
+    max_looks = summary["config"]["max_looks"]
+    assert ep["failure_kind"] == FailureKind.UNSURE_PERCEPTION.value, ep["failure"]
+    assert summary["failures_by_kind"] == {FailureKind.UNSURE_PERCEPTION.value: 1}
+    assert ep["failure"] == (f"perception: no valid depth at SquareNut_handle, SquareNut_center for {max_looks} looks "
+                             f"in a row (pick_SquareNut)")
+    assert ep["stats"]["decisions"] == max_looks == 3 and ep["stats"]["ik_time"] == {"n": 0}
+    assert ep["sim_s"] == 0.0 and not ep["success"]
+    # the episode's log holds those decisions, keypoints unknown, and the same outcome
+    from hsim.log.reader import read_episode
+
+    log = read_episode(tmp_path / "run" / "episode_10000.mcap", decode_images=False)
+    assert [d.message.sub_task for d in log.decisions] == ["pick_SquareNut"] * max_looks
+    assert [d.message.pixels_uv for d in log.decisions] == [[[None, None], [None, None]]] * max_looks
+    assert (log.outcome.success, log.outcome.failure_kind, log.outcome.failure) == \
+        (False, FailureKind.UNSURE_PERCEPTION.value, ep["failure"])
 
 
 def test_transporter_policy_answers_the_ordered_subtask_on_its_role_channels(tmp_path) -> None:
