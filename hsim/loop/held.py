@@ -3,7 +3,7 @@
 The grasp check (:func:`controllers.check_grasp`) knows only that *something*
 is between the fingers. The first decision after the lift says what: each
 object's keypoints, back-projected from that frame, lie either at the hand
-(held) or elsewhere (on the table). When the object the robot meant to pick is
+(held) or down on the table. When the object the robot meant to pick is
 seen away from its hand, it holds something else (or its object slipped back
 down): the loop puts the held thing back where it picked it and looks again.
 
@@ -29,9 +29,10 @@ from hsim.targets import Targets3D
 IN_HAND_M = 0.07
 #: Two objects' keypoints this close (horizontally) claim the same spot: the sighting is ambiguous, m.
 SAME_SPOT_M = 0.03
-#: The meant object seen with every keypoint at least this far from the grip site is not in the hand, m
-#: (a pick lifts the hand 17 cm over its grasp: an object left on the table is well beyond this).
-AWAY_FROM_HAND_M = 0.10
+#: The meant object seen this far below the grip site is not in the hand, m. A pick lifts the hand 17 cm
+#: over its grasp, so an object left on the table is further down; a held one's surface keypoints come out
+#: at the hand or above it (where the hand hides them, the depth finds the hand).
+BELOW_HAND_M = 0.10
 
 
 @dataclass(frozen=True)
@@ -42,19 +43,21 @@ class HeldVerdict:
         meant: the object the robot meant to pick (its own record).
         in_hand: the object whose keypoints this frame places at the hand (None: none seen there).
         meant_distance_m: the nearest seen keypoint of ``meant`` from the grip site, m (None: unseen).
+        meant_below_m: how far the highest seen keypoint of ``meant`` is below the grip site, m (None: unseen).
         ambiguous: another object's keypoints claim the spot where ``meant`` is seen.
     """
 
     meant: str
     in_hand: str | None
     meant_distance_m: float | None
+    meant_below_m: float | None = None
     ambiguous: bool = False
 
     @property
     def wrong(self) -> bool:
-        """The meant object is seen, unambiguously, away from the hand: something else is held (or nothing)."""
-        return (self.meant_distance_m is not None and self.meant_distance_m > AWAY_FROM_HAND_M
-                and not self.ambiguous)
+        """The meant object is seen, unambiguously, down on the table below the hand: something else is held
+        (or nothing)."""
+        return self.meant_below_m is not None and self.meant_below_m > BELOW_HAND_M and not self.ambiguous
 
 
 def nearest_to_hand_m(points: Targets3D, grip_world_m: np.ndarray) -> float | None:
@@ -86,7 +89,10 @@ def held_verdict(task: Task, meant: str, points_of: dict[str, Targets3D], grip_w
     distances = {name: nearest_to_hand_m(points, grip_world_m) for name, points in points_of.items()}
     seen = {name: d for name, d in distances.items() if d is not None and d < IN_HAND_M}
     in_hand = min(seen, key=seen.__getitem__) if seen else None
-    return HeldVerdict(meant=meant, in_hand=in_hand, meant_distance_m=distances.get(meant),
+    mine = points_of.get(meant)
+    heights = [] if mine is None else mine.pos_world_m[mine.valid][:, 2]
+    below = float(grip_world_m[2] - max(heights)) if len(heights) else None
+    return HeldVerdict(meant=meant, in_hand=in_hand, meant_distance_m=distances.get(meant), meant_below_m=below,
                        ambiguous=meant in points_of and any(
                            same_spot(points_of[meant], points, SAME_SPOT_M)
                            for name, points in points_of.items() if name != meant))
