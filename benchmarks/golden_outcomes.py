@@ -5,8 +5,12 @@ golden file's seeds and prints every seed whose success, failure kind or
 simulated time differs, then one line per run.
 
     python benchmarks/golden_outcomes.py                 # all 200 seeds (about 3 min with 2 workers)
-    python benchmarks/golden_outcomes.py --first 5       # the CI test's seeds
-    python benchmarks/golden_outcomes.py --write         # re-record the golden file (after an intended change)
+    python benchmarks/golden_outcomes.py --workers 1     # the same outcomes from one process
+    python benchmarks/golden_outcomes.py --first 20      # the CI test's seeds
+    python benchmarks/golden_outcomes.py --write --reason "why"   # re-record (after an intended change)
+
+The file's ``settings`` say how each run is made; ``rerecorded`` lists every seed
+whose outcome was re-recorded, with the reason.
 """
 
 from __future__ import annotations
@@ -19,21 +23,25 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 GOLDEN = REPO / "tests" / "data" / "golden_outcomes.json"
-SCENE = REPO / "scenes" / "nut_assembly.xml"
 
 
 def run_golden(name: str, first: int | None = None, workers: int = 2) -> tuple[dict, dict]:
-    """(golden episodes, measured episodes) of one golden run: seed -> {success, failure_kind, sim_s}."""
+    """(golden episodes, measured episodes) of one golden run: seed -> {success, failure_kind, sim_s}.
+
+    The run is made from the file's own settings: its scene, the run's perception and checkpoint, no log;
+    the policy pins its thread count itself, so ``workers`` changes no outcome."""
     from hsim.loop import RunConfig, run_episodes
 
-    golden = json.loads(GOLDEN.read_text())["runs"][name]
+    data = json.loads(GOLDEN.read_text())
+    golden = data["runs"][name]
     seeds = sorted(int(s) for s in golden["episodes"])
     if first is not None:
         seeds = seeds[:first]
     checkpoint = None if golden["checkpoint"] is None else REPO / golden["checkpoint"]
     with tempfile.TemporaryDirectory() as out:
-        config = RunConfig(scene=SCENE, perception=golden["perception"], checkpoint=checkpoint, episodes=len(seeds),
-                           seed=seeds[0], out_dir=Path(out), workers=min(workers, len(seeds)), log=False)
+        config = RunConfig(scene=REPO / data["settings"]["scene"], perception=golden["perception"],
+                           checkpoint=checkpoint, episodes=len(seeds), seed=seeds[0], out_dir=Path(out),
+                           workers=min(workers, len(seeds)), log=False)
         summary = run_episodes(config, progress=False)
     got = {str(e["seed"]): {"success": e["success"], "failure_kind": e["failure_kind"], "sim_s": e["sim_s"]}
            for e in summary["episodes_list"]}
@@ -46,7 +54,11 @@ def main() -> int:
     ap.add_argument("--first", type=int, default=None, help="only the first N seeds of each run")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--write", action="store_true", help="write the measured outcomes into the golden file")
+    ap.add_argument("--reason", default=None,
+                    help="with --write: why the outcomes changed (recorded beside every changed seed; required)")
     args = ap.parse_args()
+    if args.write and not args.reason:
+        ap.error("--write needs --reason: every re-recorded seed is listed with why it changed")
     data = json.loads(GOLDEN.read_text())
     bad = 0
     for name in data["runs"]:
@@ -55,12 +67,16 @@ def main() -> int:
         for s in diff:
             print(f"{name} seed {s}: golden {want[s]}, now {got.get(s)}")
         print(f"{name}: {len(want) - len(diff)}/{len(want)} seeds identical "
-              f"({sum(v['success'] for v in got.values())} successes)")
+              f"({sum(v['success'] for v in got.values())} successes, workers {args.workers})")
         bad += len(diff)
         if args.write:
+            for s in diff:
+                data.setdefault("rerecorded", []).append(
+                    {"run": name, "seed": int(s), "was": want[s], "now": got[s], "reason": args.reason})
             data["runs"][name]["episodes"].update(got)
     if args.write:
-        GOLDEN.write_text(json.dumps(data, indent=1))
+        GOLDEN.write_text(json.dumps(data, indent=1) + "\n")
+    print(f"{bad} differences")
     return 1 if bad and not args.write else 0
 
 

@@ -31,7 +31,7 @@ class GraspCheckConfig:
 
     min_opening_m: float = 0.006
     max_opening_m: float = 0.07
-    min_finger_stop_m: float = 0.001
+    min_finger_stop_m: float = 0.003
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.min_opening_m) and math.isfinite(self.max_opening_m)

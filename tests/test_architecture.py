@@ -24,29 +24,34 @@ CODE_DIRS = ("hsim", "controllers", "perception")
 # -- a refactor changes no outcome ------------------------------------------------------
 
 
+def _golden_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("golden_outcomes", REPO / "benchmarks" / "golden_outcomes.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["oracle", "seanet"])
-def test_first_golden_seeds_reproduce_exactly(tmp_path, name) -> None:
-    """Per-seed success, failure kind and simulated time equal main's before the refactor
-    (`python benchmarks/golden_outcomes.py` checks all 200 seeds)."""
-    golden = json.loads(GOLDEN.read_text())["runs"][name]
-    seeds = sorted(int(s) for s in golden["episodes"])[:5]
-    config = RunConfig(scene=NUT_SCENE, perception=golden["perception"], episodes=len(seeds), seed=seeds[0],
-                       checkpoint=None if golden["checkpoint"] is None else REPO / golden["checkpoint"],
-                       out_dir=tmp_path, log=False, workers=2)
-    summary = run_episodes(config, progress=False)
-    got = {str(e["seed"]): {"success": e["success"], "failure_kind": e["failure_kind"], "sim_s": e["sim_s"]}
-           for e in summary["episodes_list"]}
-    assert got == {str(s): golden["episodes"][str(s)] for s in seeds}
-    assert summary["failures_by_kind"] == {k: v for k, v in _count(got).items()}
+def test_first_golden_seeds_reproduce_exactly(name) -> None:
+    """Per-seed success, failure kind and simulated time of the first 20 seeds of each golden run, made from
+    the file's settings (`python benchmarks/golden_outcomes.py` checks all 200 seeds)."""
+    want, got = _golden_module().run_golden(name, first=20, workers=2)
+    assert len(want) == 20
+    assert got == want, {s: (want[s], got.get(s)) for s in want if want[s] != got.get(s)}
 
 
-def _count(episodes: dict) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for e in episodes.values():
-        if e["failure_kind"]:
-            out[e["failure_kind"]] = out.get(e["failure_kind"], 0) + 1
-    return out
+def test_every_rerecorded_golden_seed_has_its_reason() -> None:
+    data = json.loads(GOLDEN.read_text())
+    assert {"scene", "inference_threads", "command"} <= set(data["settings"])
+    for row in data["rerecorded"]:
+        assert row["run"] in data["runs"] and str(row["seed"]) in data["runs"][row["run"]]["episodes"]
+        assert row["was"] != row["now"] and len(row["reason"]) > 20
+        assert data["runs"][row["run"]]["episodes"][str(row["seed"])] == row["now"] or any(
+            later["run"] == row["run"] and later["seed"] == row["seed"] for later in data["rerecorded"]
+            if later is not row)
 
 
 def test_golden_failure_kinds_are_known_identifiers() -> None:

@@ -120,10 +120,12 @@ def test_the_push_is_drawn_per_seed_and_has_its_impulse() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("perception", ["oracle", "seanet"])
 @pytest.mark.parametrize("fault", ["camera", "depth", "actuation", "nudge", "friction"])
-def test_the_oracle_solves_an_episode_under_each_fault(tmp_path, fault) -> None:
-    """One seeded oracle episode per fault: no exception, the fault's events in the log, the task solved."""
-    config = RunConfig(scene=NUT_SCENE, perception="oracle", episodes=1, seed=10000, out_dir=tmp_path / fault,
+def test_the_loop_solves_an_episode_under_each_fault(tmp_path, fault, perception) -> None:
+    """One seeded episode per fault and perception (SEA Net: the shipped checkpoint): no exception, the
+    fault's events in the log, the task solved."""
+    config = RunConfig(scene=NUT_SCENE, perception=perception, episodes=1, seed=10000, out_dir=tmp_path / fault,
                        faults=(fault,), image_rate_hz=0.5, state_rate_hz=10.0)
     summary = run_episodes(config, progress=False)
     entry = summary["episodes_list"][0]

@@ -12,7 +12,13 @@ from hsim.scene import load
 from .conftest import NUT_SCENE, REPO
 
 
-SCENES = [NUT_SCENE, REPO / "scenes" / "pick_place_can.xml", REPO / "scenes" / "stack.xml"]
+SCENES = [NUT_SCENE, REPO / "scenes" / "nut_assembly_d1.xml", REPO / "scenes" / "nut_assembly_d2.xml",
+          REPO / "scenes" / "pick_place_can.xml", REPO / "scenes" / "stack.xml"]
+
+#: Per shipped checkpoint: seeds (S, S+1) whose outcome is known, each solved (success rates belong to
+#: benchmarks: `python -m hsim run scenes/TASK.xml --episodes 100 --seed 10000`).
+SOLVED_SEEDS = {"nut_assembly": 10000, "nut_assembly_d1": 10000, "nut_assembly_d2": 10000,
+                "pick_place_can": 10000, "stack": 10000}
 
 
 @pytest.mark.parametrize("scene", SCENES, ids=lambda p: p.stem)
@@ -29,11 +35,14 @@ def test_default_checkpoint_is_shipped_small_and_for_this_task(scene) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("scene", SCENES, ids=lambda p: p.stem)
 def test_seanet_solves_seeded_evaluation_episodes(tmp_path, scene) -> None:
-    config = RunConfig(scene=scene, perception="seanet", episodes=2, seed=10000, out_dir=tmp_path)
+    """The shipped checkpoint solves each of its fixed seeds, every sub-task decided, no wrong object held."""
+    config = RunConfig(scene=scene, perception="seanet", episodes=2, seed=SOLVED_SEEDS[scene.stem], out_dir=tmp_path,
+                       log=False)
     summary = run_episodes(config, progress=False)
-    assert summary["successes"] >= 1, [e["failure"] for e in summary["episodes_list"]]
+    assert summary["successes"] == 2, [e["failure"] for e in summary["episodes_list"]]
     steps = len(load(scene).task.subtasks)  # a decision per sub-task, and the one that sees it done
-    assert all(e["stats"]["decisions"] >= steps + 1 for e in summary["episodes_list"] if e["success"])
+    assert all(e["stats"]["decisions"] >= steps + 1 for e in summary["episodes_list"])
+    assert all(e["stats"]["wrong_object"] == 0 for e in summary["episodes_list"])
 
 
 def test_latency_benchmark_refuses_a_missing_checkpoint_in_one_line(tmp_path) -> None:

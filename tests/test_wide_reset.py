@@ -155,11 +155,15 @@ def test_wide_reset_figures_count_each_reason() -> None:
     assert s["overlap_redraw_rate"] == pytest.approx(4 / 20)
 
 
+@pytest.mark.parametrize("perception", ["oracle", "seanet"])
 @pytest.mark.parametrize("path", [D1, D2], ids=["d1", "d2"])
-def test_oracle_episode_on_a_wide_reset_succeeds_and_logs_the_pegs(tmp_path, path) -> None:
+def test_episode_on_a_wide_reset_succeeds_and_logs_the_pegs(tmp_path, path, perception) -> None:
+    """The oracle and SEA Net (each wide reset's shipped checkpoint) solve a seeded wide reset, and the log
+    judges it from the pegs where the reset put them."""
     from hsim.inspect_log import inspect_episode
 
-    config = RunConfig(scene=path, perception="oracle", episodes=1, seed=10001, workers=1, out_dir=tmp_path / "r")
+    config = RunConfig(scene=path, perception=perception, episodes=1, seed=10001, workers=1,
+                       out_dir=tmp_path / "r")
     e = run_episodes(config, progress=False, on_note=None)["episodes_list"][0]
     assert e["accepted"] and e["success"], e["failure"]
     report = inspect_episode(e["mcap"])

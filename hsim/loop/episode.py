@@ -156,9 +156,9 @@ class Resources:
     def __init__(self, config: RunConfig, scene: Scene | None = None, policy: LoadedPolicy | None = None) -> None:
         self.scene = scene or config.load_scene()
         t = self.scene.task
-        # one torch thread per worker process: several workers must not oversubscribe the cores
-        threads = max(1, (os.cpu_count() or 1) // config.workers)
-        self.policy = policy or load_policy(config.perception, config.checkpoint, t, num_threads=threads,
+        # the policy pins its own torch thread count (hsim.policies.registry.INFERENCE_THREADS): a decision
+        # never depends on how many workers share the cores
+        self.policy = policy or load_policy(config.perception, config.checkpoint, t,
                                             rigid_pairs=config.rigid_pairs, device=config.device)
         self.renderer = CameraRenderer(self.scene.model, t.camera.name, t.camera.width, t.camera.height)
         data = mujoco.MjData(self.scene.model)

@@ -20,7 +20,7 @@ import numpy as np
 
 from hsim.errors import SignalInterrupt
 from hsim.failures import count_by_kind
-from hsim.loop.config import RunConfig, available_cpus
+from hsim.loop.config import RunConfig
 from hsim.loop.episode import Resources, run_episode
 from hsim.loop.folder import RunFolder, claim_run_folder, recorded_config
 from hsim.loop.workers import WorkerPool
@@ -162,8 +162,7 @@ def _run(config: RunConfig, folder: RunFolder, entries: list[dict[str, Any]], pr
     from tqdm import tqdm
 
     scene = config.load_scene()  # fail fast on a bad scene, variant or checkpoint, before any worker starts
-    policy = load_policy(config.perception, config.checkpoint, scene.task,
-                         num_threads=max(1, available_cpus() // config.workers), rigid_pairs=config.rigid_pairs,
+    policy = load_policy(config.perception, config.checkpoint, scene.task, rigid_pairs=config.rigid_pairs,
                          device=config.device if config.ray is None else "cpu")
     if folder.kept and on_note:
         on_note(f"resuming {config.out_dir}: {len(folder.kept)} of {config.episodes} episodes already finished")

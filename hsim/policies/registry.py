@@ -16,7 +16,6 @@ oracle is bound to each episode's state).
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -176,6 +175,11 @@ class LoadedPolicy:
         return self.entry.build_for_episode(episode)
 
 
+#: torch threads a learned policy infers with, pinned: convolutions summed over another thread split round
+#: differently, and a pixel that moves changes an episode. One per process also keeps workers off each other.
+INFERENCE_THREADS = 1
+
+
 def load_policy(name: str, checkpoint: Path | None, task: Task, num_threads: int | None = None,
                 rigid_pairs: bool = True, device: str = "cpu") -> LoadedPolicy:
     """Resolve and load a perception for ``task``.
@@ -183,7 +187,8 @@ def load_policy(name: str, checkpoint: Path | None, task: Task, num_threads: int
     Args:
         name: a name of :data:`POLICIES`.
         checkpoint: its checkpoint (None: the shipped default where there is one).
-        num_threads: torch threads for inference (default: up to 2).
+        num_threads: torch threads for inference (default: :data:`INFERENCE_THREADS`, whatever the number
+            of workers, so that a decision's numerics never depend on them).
         rigid_pairs: read a rigid body's two keypoints as a pair (see
             :class:`perception.sea_net_policy.PolicyConfig`); False: each channel's own peak.
         device: where a learned policy's network runs (auto, cpu, cuda).
@@ -205,7 +210,7 @@ def load_policy(name: str, checkpoint: Path | None, task: Task, num_threads: int
     model, meta = load_for_task(path, task, entry.model_kind, PERCEPTION_OF_KIND)
     from perception.sea_net_policy import PolicyConfig
 
-    settings = PolicyConfig(num_threads=num_threads or min(2, os.cpu_count() or 1), device=device)
+    settings = PolicyConfig(num_threads=num_threads or INFERENCE_THREADS, device=device)
     if not rigid_pairs:
         settings = replace(settings, rigid_tolerance_m=None)
     return LoadedPolicy(entry, path, entry.build_learned(model, meta, path, task, settings))
