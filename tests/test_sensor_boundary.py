@@ -122,12 +122,12 @@ def test_a_contact_read_slipped_into_the_grasp_check_is_caught(sealed, monkeypat
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [10000, 10001])
-def test_a_pick_sent_to_the_other_nut_is_seen_put_back_and_redone(tmp_path, seed) -> None:
+@pytest.mark.parametrize("perception, seed", [("oracle", 10000), ("oracle", 10001), ("seanet", 10000)])
+def test_a_pick_sent_to_the_other_nut_is_seen_put_back_and_redone(tmp_path, perception, seed) -> None:
     """The probe: the first pick of the square nut gets the round nut's keypoints. The fingers close on the
-    round nut; the look after the lift sees the square nut still on the table, the round nut goes back
-    within 2 cm of where it stood, and the episode then succeeds."""
-    _config, resources, ep = _episode("oracle", seed, tmp_path)
+    round nut; the look after the lift sees it gone from its place (and the square nut still on the table),
+    the round nut goes back within 2 cm of where it stood, and the episode then succeeds."""
+    _config, resources, ep = _episode(perception, seed, tmp_path)
     round_id = ep.scene.body_id(ep.task.object("RoundNut").body)
     before = ep.data.xpos[round_id].copy()
     after: list[np.ndarray] = []

@@ -51,7 +51,7 @@ from hsim.loop.held import held_verdict, object_keypoint_names
 from hsim.reach import unreachable_reason
 from hsim.task import Task
 from hsim.loop.stats import EpisodeStats
-from hsim.targets import back_project_keypoints
+from hsim.targets import Targets3D, back_project_keypoints
 from hsim.policies.registry import LoadedPolicy, load_policy
 from hsim.render import CameraRenderer
 from hsim.actions.base import ObjectState
@@ -89,14 +89,15 @@ class LoopState:
         placed: objects whose action left them placed.
         retries: retryable failures (missed grasps) so far.
         looks: consecutive looks without an actionable decision.
-        unchecked: the object of the last pick, until the look after it checked the hand (None: nothing to check).
+        unchecked: the object of the last pick and where the frame it was decided on saw each object, until
+            the look after it checked the hand (None: nothing to check).
     """
 
     grasps: dict[str, GraspRecord] = field(default_factory=dict)
     placed: list[str] = field(default_factory=list)
     retries: int = 0
     looks: int = 0
-    unchecked: str | None = None
+    unchecked: tuple[str, dict[str, Targets3D]] | None = None
 
     @property
     def holding(self) -> str | None:
@@ -490,6 +491,7 @@ class Episode:
             obj=task.object(sub.object), targets=targets, grasp=grasps.get(sub.object),
             back_project=lambda names: back_project_keypoints(decision, task, self.camera, obs.depth_m, names),
             run_primitive=self.run_primitive, event=self.event, clearance=self.resources.clearance)
+        before = self.sightings(decision, obs) if act.leaves is ObjectState.HELD else {}
         t_ik = time.perf_counter()
         out = act.run(ctx)
         res = out.result
@@ -500,7 +502,7 @@ class Episode:
         if out.success:
             if act.leaves is ObjectState.HELD:
                 grasps[sub.object] = out.grasp
-                st.unchecked = sub.object
+                st.unchecked = (sub.object, before)
             elif act.leaves is ObjectState.PLACED:
                 placed.append(sub.object)
             self._expert_boundary(self._last_gripper_change_t)
@@ -522,14 +524,16 @@ class Episode:
         from the hand, the held thing is put back where it was picked and the loop looks again (a retry).
         None when the camera agrees with the robot's record or cannot tell."""
         st, task = self.loop_state, self.task
-        meant, st.unchecked = st.unchecked, None
-        if meant is None or meant not in st.grasps:
+        pending, st.unchecked = st.unchecked, None
+        if pending is None or pending[0] not in st.grasps:
             return None
-        points_of = {o.name: back_project_keypoints(decision, task, self.camera, obs.depth_m,
-                                                    object_keypoint_names(task, o.name)) for o in task.objects}
-        verdict = held_verdict(task, meant, points_of, self.io.grip_pose()[0])
-        if verdict.meant_distance_m is not None:
-            self.stats.held_distance_m.append(verdict.meant_distance_m)
+        meant, before = pending
+        grasp_world_m = st.grasps[meant].grip_world_m
+        verdict = held_verdict(task, meant, before, self.sightings(decision, obs),
+                               self.io.grip_pose()[0] if grasp_world_m is None else grasp_world_m,
+                               self.io.grip_pose()[0])
+        if verdict.meant_below_m is not None:
+            self.stats.held_below_m.append(verdict.meant_below_m)
         self.event(EventKind.HELD_CHECK, object=meant, held=verdict.in_hand, success=not verdict.wrong)
         if not verdict.wrong:
             return None
@@ -547,6 +551,12 @@ class Episode:
                                                                        f"({st.retries} attempts)"))
         self.park()
         return StepOutcome(ended=False)
+
+    def sightings(self, decision: Decision, obs: Observation) -> dict[str, Targets3D]:
+        """Where this decision sees each object: its surface keypoints back-projected (:mod:`hsim.loop.held`)."""
+        task = self.task
+        return {o.name: back_project_keypoints(decision, task, self.camera, obs.depth_m,
+                                               object_keypoint_names(task, o.name)) for o in task.objects}
 
     def finish(self, failure: Failure | None) -> Failure | None:
         """The episode's verdict once the loop ended (with ``failure``, or None when the policy said done)."""

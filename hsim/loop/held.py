@@ -1,19 +1,25 @@
 """What the robot holds, as its camera sees it: the look right after a pick.
 
 The grasp check (:func:`controllers.check_grasp`) knows only that *something*
-is between the fingers. The first decision after the lift says what: each
-object's keypoints, back-projected from that frame, lie either at the hand
-(held) or down on the table. When the object the robot meant to pick is
-seen away from its hand, it holds something else (or its object slipped back
-down): the loop puts the held thing back where it picked it and looks again.
+is between the fingers. Two frames say what: the one the pick was decided on
+(where each object was) and the first one after the lift (where each object is
+now). Each object is seen through its surface keypoints, back-projected. The
+robot holds another object than the one it meant (``meant``) when either
+
+- ``meant`` is seen, unambiguously, down on the table well below the hand
+  (it never left), or
+- another object was seen where the fingers closed, and that spot is empty
+  now (it left its place with the hand).
+
+The loop then puts the held thing back where it picked it and looks again.
 
 Only unambiguous sightings count. A learned policy may have nothing to say of a
 held object's keypoints: SEA Net, trained on frames where a held nut's keypoints
-are hidden, aims both nuts' channels at the one left on the table. A meant
-object seen at a spot another object's keypoints also claim is no evidence.
+are hidden, aims a held nut's channels at the nut left on the table. A sighting
+another object's keypoints also claim is no evidence that the object is there.
 
-Pure geometry: the verdict is made from the decision's 3D keypoints and the
-hand's position by forward kinematics, nothing else.
+Pure geometry: the verdict is made from the two decisions' 3D keypoints, the
+hand's position when it closed and now (forward kinematics), nothing else.
 """
 
 from __future__ import annotations
@@ -27,8 +33,10 @@ from hsim.targets import Targets3D
 
 #: An object keypoint this close to the grip site is in the hand, m.
 IN_HAND_M = 0.07
-#: Two objects' keypoints this close (horizontally) claim the same spot: the sighting is ambiguous, m.
+#: Two objects' keypoints this close (horizontally) claim the same spot, m.
 SAME_SPOT_M = 0.03
+#: An object seen this close (horizontally) to where the fingers closed was the one grasped, m.
+AT_GRASP_M = 0.03
 #: The meant object seen this far below the grip site is not in the hand, m. A pick lifts the hand 17 cm
 #: over its grasp, so an object left on the table is further down; a held one's surface keypoints come out
 #: at the hand or above it (where the hand hides them, the depth finds the hand).
@@ -41,31 +49,22 @@ class HeldVerdict:
 
     Attributes:
         meant: the object the robot meant to pick (its own record).
-        in_hand: the object whose keypoints this frame places at the hand (None: none seen there).
-        meant_distance_m: the nearest seen keypoint of ``meant`` from the grip site, m (None: unseen).
-        meant_below_m: how far the highest seen keypoint of ``meant`` is below the grip site, m (None: unseen).
-        ambiguous: another object's keypoints claim the spot where ``meant`` is seen.
+        in_hand: the object the frames say is held (None: no evidence either way; ``meant`` when they agree).
+        meant_below_m: how far the highest seen keypoint of ``meant`` is below the grip site, m (None: unseen
+            or ambiguous).
+        left_its_place: another object seen where the fingers closed whose spot is empty now (None: none).
     """
 
     meant: str
     in_hand: str | None
-    meant_distance_m: float | None
-    meant_below_m: float | None = None
-    ambiguous: bool = False
+    meant_below_m: float | None
+    left_its_place: str | None
 
     @property
     def wrong(self) -> bool:
-        """The meant object is seen, unambiguously, down on the table below the hand: something else is held
-        (or nothing)."""
-        return self.meant_below_m is not None and self.meant_below_m > BELOW_HAND_M and not self.ambiguous
-
-
-def nearest_to_hand_m(points: Targets3D, grip_world_m: np.ndarray) -> float | None:
-    """The least distance of the valid points from the grip site, m (None: none valid)."""
-    pts = points.pos_world_m[points.valid]
-    if len(pts) == 0:
-        return None
-    return float(np.min(np.linalg.norm(pts - np.asarray(grip_world_m, dtype=float), axis=1)))
+        """Something else than ``meant`` is held (or nothing)."""
+        return self.left_its_place is not None or (self.meant_below_m is not None
+                                                     and self.meant_below_m > BELOW_HAND_M)
 
 
 def object_keypoint_names(task: Task, obj: str) -> tuple[str, ...]:
@@ -77,30 +76,56 @@ def object_keypoint_names(task: Task, obj: str) -> tuple[str, ...]:
     return tuple(k.name for k in task.keypoints if k.body == body and k.plane_z_m is None)
 
 
-def held_verdict(task: Task, meant: str, points_of: dict[str, Targets3D], grip_world_m: np.ndarray) -> HeldVerdict:
-    """Which object the frame places in the hand, and whether it is the meant one.
+def valid_points(points: Targets3D) -> np.ndarray:
+    """(N, 3) the valid points, world m."""
+    return points.pos_world_m[points.valid]
+
+
+def min_xy_distance_m(a: np.ndarray, b: np.ndarray) -> float:
+    """The least horizontal distance between a point of ``a`` (N, 3) and one of ``b`` (M, 3), m (inf if empty)."""
+    if len(a) == 0 or len(b) == 0:
+        return float("inf")
+    return float(np.min(np.linalg.norm(a[:, None, :2] - b[None, :, :2], axis=2)))
+
+
+def claimed_by_another(points_of: dict[str, Targets3D], name: str) -> bool:
+    """Whether another object's keypoints claim the spot where ``name`` is seen."""
+    mine = valid_points(points_of[name])
+    return any(min_xy_distance_m(mine, valid_points(p)) < SAME_SPOT_M for n, p in points_of.items() if n != name)
+
+
+def left_with_the_hand(before_of: dict[str, Targets3D], after_of: dict[str, Targets3D], meant: str,
+                       grasp_world_m: np.ndarray) -> str | None:
+    """Another object seen (before the pick) where the fingers closed, whose spot no keypoint claims after the
+    lift: it left its place with the hand. None when there is none."""
+    grasp = np.asarray(grasp_world_m, dtype=float)[None]
+    after = [valid_points(p) for p in after_of.values()]
+    for name, points in before_of.items():
+        spot = valid_points(points)
+        if name == meant or len(spot) == 0 or min_xy_distance_m(spot, grasp) >= AT_GRASP_M:
+            continue
+        if all(min_xy_distance_m(spot, now) >= SAME_SPOT_M for now in after):
+            return name
+    return None
+
+
+def held_verdict(task: Task, meant: str, before_of: dict[str, Targets3D], after_of: dict[str, Targets3D],
+                 grasp_world_m: np.ndarray, grip_world_m: np.ndarray) -> HeldVerdict:
+    """What the frames before the pick and after the lift say the hand holds.
 
     Args:
         task: the task (its objects and their keypoints).
         meant: the object the robot's record says it holds.
-        points_of: object -> its keypoints back-projected from the frame after the pick.
-        grip_world_m: (3,) the grip site, world m (forward kinematics of the encoders).
+        before_of / after_of: object -> its surface keypoints back-projected from the frame the pick was decided
+            on / the first frame after the lift.
+        grasp_world_m: (3,) the grip site when the fingers closed, world m.
+        grip_world_m: (3,) the grip site now, world m (forward kinematics of the encoders).
     """
-    distances = {name: nearest_to_hand_m(points, grip_world_m) for name, points in points_of.items()}
-    seen = {name: d for name, d in distances.items() if d is not None and d < IN_HAND_M}
-    in_hand = min(seen, key=seen.__getitem__) if seen else None
-    mine = points_of.get(meant)
-    heights = [] if mine is None else mine.pos_world_m[mine.valid][:, 2]
-    below = float(grip_world_m[2] - max(heights)) if len(heights) else None
-    return HeldVerdict(meant=meant, in_hand=in_hand, meant_distance_m=distances.get(meant), meant_below_m=below,
-                       ambiguous=meant in points_of and any(
-                           same_spot(points_of[meant], points, SAME_SPOT_M)
-                           for name, points in points_of.items() if name != meant))
-
-
-def same_spot(a: Targets3D, b: Targets3D, within_m: float) -> bool:
-    """Whether a valid point of ``a`` lies within ``within_m`` (horizontally) of a valid point of ``b``."""
-    pa, pb = a.pos_world_m[a.valid][:, :2], b.pos_world_m[b.valid][:, :2]
-    if len(pa) == 0 or len(pb) == 0:
-        return False
-    return bool(np.min(np.linalg.norm(pa[:, None] - pb[None], axis=2)) < within_m)
+    del task  # the objects are the keys of the sightings
+    mine = valid_points(after_of[meant]) if meant in after_of else np.zeros((0, 3))
+    below = None
+    if len(mine) and not claimed_by_another(after_of, meant):
+        below = float(grip_world_m[2] - np.max(mine[:, 2]))
+    left = left_with_the_hand(before_of, after_of, meant, grasp_world_m)
+    in_hand = left if left is not None else (meant if below is not None and below <= BELOW_HAND_M else None)
+    return HeldVerdict(meant=meant, in_hand=in_hand, meant_below_m=below, left_its_place=left)
