@@ -520,20 +520,18 @@ class Episode:
         return StepOutcome(True, out.failure)
 
     def check_hold(self, obs: Observation, decision: Decision) -> StepOutcome | None:
-        """The look after a pick (:mod:`hsim.loop.held`): where this frame sees the picked object. Seen away
-        from the hand, the held thing is put back where it was picked and the loop looks again (a retry).
-        None when the camera agrees with the robot's record or cannot tell."""
-        st, task = self.loop_state, self.task
+        """The look after a pick (:mod:`hsim.loop.held`): another object gone from where the fingers closed is
+        in the hand, so it is put back where it was picked and the loop looks again (a retry). None when the
+        frames say nothing against the robot's record."""
+        st = self.loop_state
         pending, st.unchecked = st.unchecked, None
         if pending is None or pending[0] not in st.grasps:
             return None
         meant, before = pending
         grasp_world_m = st.grasps[meant].grip_world_m
-        verdict = held_verdict(task, meant, before, self.sightings(decision, obs),
-                               self.io.grip_pose()[0] if grasp_world_m is None else grasp_world_m,
-                               self.io.grip_pose()[0])
-        if verdict.meant_below_m is not None:
-            self.stats.held_below_m.append(verdict.meant_below_m)
+        if grasp_world_m is None:
+            return None
+        verdict = held_verdict(meant, before, self.sightings(decision, obs), grasp_world_m)
         self.event(EventKind.HELD_CHECK, object=meant, held=verdict.in_hand, success=not verdict.wrong)
         if not verdict.wrong:
             return None

@@ -27,7 +27,6 @@ class EpisodeStats:
     joint_limit_violation_rad: float = 0.0
     nan: bool = False
     wrong_object: int = 0  # picks the camera saw end with another object (or none) in the hand
-    held_below_m: list[float] = field(default_factory=list)  # the meant object below the hand, each look after a pick
     decision_latency_s: list[dict[str, float]] = field(default_factory=list)
     decision_checks: list[DecisionCheck] = field(default_factory=list)
 
@@ -59,7 +58,6 @@ class EpisodeStats:
         return {
             "decisions": self.decisions,
             "wrong_object": self.wrong_object,
-            "held_below_m": [round(d, 4) for d in self.held_below_m],
             "primitives": self.primitives,
             "ik_time": stats(self.ik_wall_s),
             "ruckig_time": stats(self.ruckig_wall_s),
