@@ -50,6 +50,7 @@ def probe_episode(resources, config, seed: int, meant: str, other: str) -> dict:
         del ep.primitives.put_back
     moved = None if not landed else float(np.linalg.norm(landed[0][:2] - before[:2]))
     return {"seed": seed, "swapped": probe.swapped_at_s is not None, "seen": ep.stats.wrong_object > 0,
+            "recoveries": ep.stats.wrong_object,
             "put_back_m": moved, "success": failure is None, "failure": None if failure is None else str(failure)}
 
 

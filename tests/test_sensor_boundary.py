@@ -16,7 +16,6 @@ import hsim.loop.episode as episode_module
 from controllers import RobotIO, TruthUnavailable
 from hsim.loop import RunConfig
 from hsim.loop.episode import Episode, Resources
-from hsim.policies.probe import WrongObjectProbe
 
 from .conftest import NUT_SCENE
 
@@ -124,28 +123,19 @@ def test_a_contact_read_slipped_into_the_grasp_check_is_caught(sealed, monkeypat
 @pytest.mark.slow
 @pytest.mark.parametrize("perception, seed", [("oracle", 10000), ("oracle", 10001), ("seanet", 10000)])
 def test_a_pick_sent_to_the_other_nut_is_seen_put_back_and_redone(tmp_path, perception, seed) -> None:
-    """The probe: the first pick of the square nut gets the round nut's keypoints. The fingers close on the
-    round nut; the look after the lift sees it gone from its place (and the square nut still on the table),
-    the round nut goes back within 2 cm of where it stood, and the episode then succeeds."""
-    _config, resources, ep = _episode(perception, seed, tmp_path)
-    round_id = ep.scene.body_id(ep.task.object("RoundNut").body)
-    before = ep.data.xpos[round_id].copy()
-    after: list[np.ndarray] = []
-    put_back = ep.primitives.put_back
+    """The probe (`benchmarks/wrong_object_probe.py`): the first pick of the square nut gets the round nut's
+    keypoints. The fingers close on the round nut; the look after the lift sees its spot empty, the round nut
+    goes back within 2 cm of where it stood, and the episode then succeeds."""
+    import importlib.util
 
-    def spy_put_back(*args, **kwargs):
-        res = put_back(*args, **kwargs)
-        after.append(ep.data.xpos[round_id].copy())
-        return res
+    from .conftest import REPO
 
+    spec = importlib.util.spec_from_file_location("wrong_object_probe", REPO / "benchmarks" / "wrong_object_probe.py")
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    config, resources, _ep = _episode(perception, seed, tmp_path)
     with resources:
-        ep.primitives.put_back = spy_put_back
-        try:
-            probe = WrongObjectProbe(resources.policy.for_episode(ep), ep.task, "SquareNut", "RoundNut")
-            failure = ep.run(probe)
-        finally:
-            del ep.primitives.put_back
-    assert probe.swapped_at_s is not None
-    assert ep.stats.wrong_object == 1
-    assert len(after) == 1 and np.linalg.norm(after[0][:2] - before[:2]) < 0.02
-    assert failure is None, failure
+        row = probe.probe_episode(resources, config, seed, "SquareNut", "RoundNut")
+    assert row["swapped"] and row["recoveries"] == 1, row
+    assert row["put_back_m"] is not None and row["put_back_m"] < 0.02, row
+    assert row["success"], row
