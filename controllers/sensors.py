@@ -4,7 +4,8 @@
 on the world while an episode runs. It reads what a real arm could know:
 
 - joint encoders: arm joint positions and velocities, finger positions;
-- joint efforts: the torques it commands and the actuator forces measured;
+- joint efforts: the torques it commands and the actuator forces measured
+  (``arm_command_Nm``, ``arm_effort_Nm``, ``finger_effort_N``);
 - the wrist force-torque sensor (robosuite's ``gripper0_right_force_ee`` /
   ``torque_ee``), when the model has one;
 - its own kinematics and dynamics: the grip site's pose by forward kinematics of
@@ -106,8 +107,12 @@ class RobotIO:
         return float(np.sum(np.abs(self._state.qpos[self.robot.gripper_qpos_adr])))
 
     # -- efforts ------------------------------------------------------------------------
+    def arm_command_Nm(self) -> np.ndarray:
+        """(n_arm,) torques last commanded to the arm's motors, N m."""
+        return self._state.ctrl[self.robot.arm_actuator_ids].copy()
+
     def arm_effort_Nm(self) -> np.ndarray:
-        """(n_arm,) torques the arm's motors apply, N m."""
+        """(n_arm,) torques the arm's motors apply (measured), N m."""
         return self._state.actuator_force[self.robot.arm_actuator_ids].copy()
 
     def finger_effort_N(self) -> np.ndarray:

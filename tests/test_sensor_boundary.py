@@ -87,6 +87,13 @@ def test_robot_io_names_what_it_does_not_sense(nut_scene) -> None:
             getattr(io, name)
     assert io.has_wrist_sensor
     np.testing.assert_array_equal(io.arm_q_rad(), data.qpos[robot.arm_qpos_adr])
+    # a command is what the motors are told; the effort is what they apply after a step (the same, unclipped)
+    tau = np.linspace(-1.0, 1.0, robot.n_arm)
+    io.command(tau, robot.open_ctrl)
+    np.testing.assert_array_equal(io.arm_command_Nm(), tau)
+    assert io.step(1)
+    np.testing.assert_allclose(io.arm_effort_Nm(), tau, atol=1e-9)
+    assert io.wrist_force_N().shape == (3,) and np.linalg.norm(io.wrist_force_N()) > 0  # the hand's weight
     # the seal keeps the robot's rows and hides the objects' (free joints' qpos)
     seal = TruthSeal(data, robot)
     q = seal.qpos
