@@ -71,3 +71,11 @@ def test_only_surface_keypoints_say_where_an_object_is(nut_scene) -> None:
     names = object_keypoint_names(nut_scene.task, "SquareNut")
     assert names == ("SquareNut_handle",)
     assert all(nut_scene.task.keypoints[nut_scene.task.keypoint_index(n)].plane_z_m is None for n in names)
+
+
+def test_an_object_the_robot_placed_is_no_candidate() -> None:
+    """SEA Net aims a placed nut's channel at the nut still to pick: both seen at the grasp, one gone after."""
+    before = {"SquareNut": seen(B), "RoundNut": seen(B)}
+    after = {"SquareNut": seen(A), "RoundNut": seen(A)}
+    assert held_verdict("RoundNut", before, after, B).left_its_place == "SquareNut"
+    assert not held_verdict("RoundNut", before, after, B, placed=("SquareNut",)).wrong

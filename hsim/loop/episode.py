@@ -531,7 +531,7 @@ class Episode:
         grasp_world_m = st.grasps[meant].grip_world_m
         if grasp_world_m is None:
             return None
-        verdict = held_verdict(meant, before, self.sightings(decision, obs), grasp_world_m)
+        verdict = held_verdict(meant, before, self.sightings(decision, obs), grasp_world_m, tuple(st.placed))
         self.event(EventKind.HELD_CHECK, object=meant, held=verdict.in_hand, success=not verdict.wrong)
         if not verdict.wrong:
             return None

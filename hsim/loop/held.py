@@ -82,14 +82,17 @@ def min_distance_m(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def left_with_the_hand(before_of: dict[str, Targets3D], after_of: dict[str, Targets3D], meant: str,
-                       grasp_world_m: np.ndarray) -> str | None:
+                       grasp_world_m: np.ndarray, placed: tuple[str, ...] = ()) -> str | None:
     """Another object than ``meant`` seen (before the pick) where the fingers closed, with no keypoint seen at
-    its spot after the lift: it left its place with the hand. None when there is none."""
+    its spot after the lift: it left its place with the hand. None when there is none.
+
+    An object the robot's record says it placed is no candidate: a policy's channel of a placed object may
+    point anywhere (SEA Net's at the nut still to pick), and the robot knows where it put it."""
     grasp_xy = np.asarray(grasp_world_m, dtype=float)[None, :2]
     after = [valid_points(p) for p in after_of.values()]
     for name, points in before_of.items():
         spot = valid_points(points)
-        if name == meant or len(spot) == 0 or min_distance_m(spot[:, :2], grasp_xy) >= AT_GRASP_M:
+        if name == meant or name in placed or len(spot) == 0 or min_distance_m(spot[:, :2], grasp_xy) >= AT_GRASP_M:
             continue
         if all(min_distance_m(spot, now) >= SAME_SPOT_M for now in after):
             return name
@@ -97,7 +100,7 @@ def left_with_the_hand(before_of: dict[str, Targets3D], after_of: dict[str, Targ
 
 
 def held_verdict(meant: str, before_of: dict[str, Targets3D], after_of: dict[str, Targets3D],
-                 grasp_world_m: np.ndarray) -> HeldVerdict:
+                 grasp_world_m: np.ndarray, placed: tuple[str, ...] = ()) -> HeldVerdict:
     """What the frames before the pick and after the lift say the hand holds.
 
     Args:
@@ -105,5 +108,7 @@ def held_verdict(meant: str, before_of: dict[str, Targets3D], after_of: dict[str
         before_of / after_of: object -> its surface keypoints back-projected from the frame the pick was decided
             on / the first frame after the lift.
         grasp_world_m: (3,) the grip site when the fingers closed, world m (forward kinematics).
+        placed: the objects the robot's record says it placed (see :func:`left_with_the_hand`).
     """
-    return HeldVerdict(meant=meant, left_its_place=left_with_the_hand(before_of, after_of, meant, grasp_world_m))
+    return HeldVerdict(meant=meant, left_its_place=left_with_the_hand(before_of, after_of, meant, grasp_world_m,
+                                                                      placed))
