@@ -31,10 +31,10 @@ from hsim.task import Task
 from hsim.targets import Targets3D
 
 #: An object seen this close (horizontally) to where the fingers closed was the one grasped, m.
-AT_GRASP_M = 0.03
+AT_GRASP_M = 0.025
 #: A keypoint this close (in 3D: one in the hand above the spot does not count) to that spot after the lift
 #: says something is still there, m.
-SAME_SPOT_M = 0.03
+SAME_SPOT_M = 0.035
 
 
 @dataclass(frozen=True)
