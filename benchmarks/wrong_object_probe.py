@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+SCENE = REPO / "scenes" / "nut_assembly.xml"  # the probe swaps its two nuts
 
 
 def probe_episode(resources, config, seed: int, meant: str, other: str) -> dict:
@@ -60,17 +61,22 @@ def main() -> int:
     ap.add_argument("--perception", default="oracle", help="oracle (default) or seanet")
     ap.add_argument("--start", type=int, default=20000, help="first seed (default 20000)")
     ap.add_argument("--seeds", type=int, default=10, help="how many seeds (default 10)")
-    ap.add_argument("--scene", type=Path, default=REPO / "scenes" / "nut_assembly.xml")
     args = ap.parse_args()
 
+    from hsim.errors import HsimError
     from hsim.loop import RunConfig
     from hsim.loop.episode import Resources
 
     with tempfile.TemporaryDirectory() as out:
-        config = RunConfig(scene=args.scene, perception=args.perception, episodes=args.seeds, seed=args.start,
-                           out_dir=Path(out), log=False, workers=1)
+        try:
+            config = RunConfig(scene=SCENE, perception=args.perception, episodes=args.seeds, seed=args.start,
+                               out_dir=Path(out), log=False, workers=1)
+            resources = Resources(config)
+        except HsimError as exc:
+            print(f"wrong_object_probe: {exc}", file=sys.stderr)
+            return 2
         rows = []
-        with Resources(config) as resources:
+        with resources:
             for seed in range(args.start, args.start + args.seeds):
                 row = probe_episode(resources, config, seed, "SquareNut", "RoundNut")
                 rows.append(row)

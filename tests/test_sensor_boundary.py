@@ -146,3 +146,16 @@ def test_a_pick_sent_to_the_other_nut_is_seen_put_back_and_redone(tmp_path, perc
     assert row["swapped"] and row["recoveries"] == 1, row
     assert row["put_back_m"] is not None and row["put_back_m"] < 0.02, row
     assert row["success"], row
+
+
+def test_the_probe_benchmark_refuses_an_unknown_perception_in_one_line() -> None:
+    import subprocess
+    import sys
+
+    from .conftest import REPO
+
+    proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / "wrong_object_probe.py"), "--perception", "nope"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    lines = [line for line in proc.stderr.strip().splitlines() if "WARNING" not in line]
+    assert lines and "perception must be one of" in lines[-1] and "Traceback" not in proc.stderr
