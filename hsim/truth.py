@@ -2,8 +2,10 @@
 
 The oracle projects the keypoints through the camera model, demonstrations log
 them for the labeller, and the diagnosis compares decisions with them; the
-success rule judges the object positions. The controllers and the learned
-policies never read any of it.
+success rule judges the object positions. The controllers, the actions and
+the learned policies never read any of it: they hold a
+:class:`controllers.RobotIO` (the robot's own sensors) and an observation
+(the camera frame), which have no way to it (``tests/test_sensor_boundary.py``).
 """
 
 from __future__ import annotations
