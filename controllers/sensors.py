@@ -65,7 +65,7 @@ class RobotIO:
         data: the simulation state it lives in. Kept private: read only through the methods here.
     """
 
-    __slots__ = ("robot", "_state", "_step_physics", "_diverged", "_force_adr", "_torque_adr")
+    __slots__ = ("robot", "_state", "_step_physics", "_diverged", "_force_adr", "_torque_adr", "_arm_block")
 
     def __init__(self, robot: BoundRobot, data: mujoco.MjData) -> None:
         self.robot = robot
@@ -78,6 +78,7 @@ class RobotIO:
         t = _wrist_sensor(model, robot, mujoco.mjtSensor.mjSENS_TORQUE)
         self._force_adr = -1 if f < 0 else int(model.sensor_adr[f])
         self._torque_adr = -1 if t < 0 else int(model.sensor_adr[t])
+        self._arm_block = np.ix_(robot.arm_dof_adr, robot.arm_dof_adr)  # the arm's rows and columns of M
 
     def __getattr__(self, name: str) -> object:
         raise TruthUnavailable(f"the robot has no sensor {name!r}: object poses and contacts are ground truth "
@@ -130,15 +131,15 @@ class RobotIO:
 
     def wrist_force_N(self) -> np.ndarray:
         """(3,) the wrist force-torque sensor's force, N, in its site's frame (zeros without one)."""
-        if self._force_adr < 0:
-            return np.zeros(3)
-        return self._state.sensordata[self._force_adr:self._force_adr + 3].copy()
+        return self._sensor3(self._force_adr)
 
     def wrist_torque_Nm(self) -> np.ndarray:
         """(3,) the wrist sensor's torque, N m, in its site's frame (zeros without one)."""
-        if self._torque_adr < 0:
-            return np.zeros(3)
-        return self._state.sensordata[self._torque_adr:self._torque_adr + 3].copy()
+        return self._sensor3(self._torque_adr)
+
+    def _sensor3(self, adr: int) -> np.ndarray:
+        """(3,) a copy of the sensor reading at ``adr`` in ``sensordata`` (zeros for -1: no such sensor)."""
+        return np.zeros(3) if adr < 0 else self._state.sensordata[adr:adr + 3].copy()
 
     # -- the robot's own model ------------------------------------------------------------
     def grip_pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -158,7 +159,7 @@ class RobotIO:
         r, d = self.robot, self._state
         mujoco.mj_fullM(r.model, M_full, d.qM)
         dof = r.arm_dof_adr
-        return M_full[np.ix_(dof, dof)], d.qfrc_bias[dof] - d.qfrc_passive[dof]
+        return M_full[self._arm_block], d.qfrc_bias[dof] - d.qfrc_passive[dof]
 
     # -- actuation ------------------------------------------------------------------------
     def command(self, arm_tau_Nm: np.ndarray, gripper_ctrl: np.ndarray) -> None:

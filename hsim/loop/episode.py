@@ -539,14 +539,12 @@ class Episode:
         grasp = st.grasps.pop(meant)
         res = self.run_primitive("put_back", lambda: self.primitives.put_back(self.io, grasp, hook=self._hook),
                                  grasp.grip_world_m)
-        seen = verdict.in_hand or "nothing it can see"
+        held = f"{meant} picked, {verdict.left_its_place} held"
         if not res.success:
-            return StepOutcome(True, Failure(FailureKind.WRONG_OBJECT, f"{meant} picked, {seen} held; the put-back "
-                                                                       f"failed: {res.failure}"))
+            return StepOutcome(True, Failure(FailureKind.WRONG_OBJECT, f"{held}; the put-back failed: {res.failure}"))
         st.retries += 1
         if st.retries > self.config.max_grasp_failures:
-            return StepOutcome(True, Failure(FailureKind.WRONG_OBJECT, f"{meant} picked, {seen} held "
-                                                                       f"({st.retries} attempts)"))
+            return StepOutcome(True, Failure(FailureKind.WRONG_OBJECT, f"{held} ({st.retries} attempts)"))
         self.park()
         return StepOutcome(ended=False)
 
