@@ -218,6 +218,15 @@ def test_a_verb_that_fails_to_import_is_an_error() -> None:
     assert proc.returncode != 0 and "hsim.cli.train" in proc.stderr
 
 
+def test_the_command_line_starts_without_torch() -> None:
+    """Building every verb's parser (what `hsim --help` and each verb do before their work) imports no torch:
+    a verb that needs it (train, a SEA Net run) imports it inside its run."""
+    script = ("import sys\nfrom hsim.cli import build_parser\nbuild_parser().parse_args(['run', 'x.xml'])\n"
+              "heavy = sorted(m for m in ('torch', 'ray') if m in sys.modules)\nprint(heavy)\n")
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=REPO, check=True)
+    assert proc.stdout.strip() == "[]", proc.stdout
+
+
 def test_flags_are_derived_from_the_config() -> None:
     """Every RunConfig field a user may set is a flag of `hsim run`, with the config's default and docs."""
     import argparse

@@ -9,7 +9,7 @@ import sys
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
 from hsim.demos.train import TrainRequest
-from perception.task_training import TaskTrainConfig
+from perception.task_train_config import TaskTrainConfig
 
 HELP = "train SEA Net (or the Transporter baseline) on self-labelled demonstrations"
 
