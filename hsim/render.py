@@ -13,11 +13,18 @@ left out of each frame (:func:`geoms_in_view`). The scene casts no shadows and
 the reflection pass is off, so such a geom cannot change a pixel: the frames
 are identical with and without culling (a test checks RGB, depth and
 segmentation), and software GL skips ~40 % of the Panda's ~170k triangles.
+
+A renderer still open when the interpreter exits (one held by an exception's
+traceback, say) is closed before EGL's own exit hook terminates the display;
+freed after it, its context would print an ignored ``EGLError`` traceback on
+stderr, which breaks the one-line error of a run that stops on bad input.
 """
 
 from __future__ import annotations
 
+import atexit
 import math
+import weakref
 from dataclasses import dataclass
 
 import mujoco
@@ -25,6 +32,22 @@ import numpy as np
 
 HIDDEN_GEOM_GROUPS = (0,)
 _CULLED_GROUP = 5  # geoms out of view are moved here for one frame; the option hides it
+_OPEN: "weakref.WeakSet[CameraRenderer]" = weakref.WeakSet()  # closed at exit (module docstring)
+_close_at_exit_registered = False
+
+
+def _close_open_renderers() -> None:
+    for renderer in list(_OPEN):
+        renderer.close()
+
+
+def _close_at_exit() -> None:
+    """Register :func:`_close_open_renderers` once, after the first GL context (so after EGL's exit hook,
+    which runs after it: atexit runs last registered first)."""
+    global _close_at_exit_registered
+    if not _close_at_exit_registered:
+        atexit.register(_close_open_renderers)
+        _close_at_exit_registered = True
 
 
 def geoms_in_view(cam_pos_world: np.ndarray, cam_R_world: np.ndarray, fovy_deg: float, aspect: float,
@@ -101,6 +124,8 @@ class CameraRenderer:
             raise RenderError(f"cannot render {width_px}x{height_px} frames of camera {camera!r}: {line}") from None
         finally:
             model.vis.quality.offsamples = samples
+        _OPEN.add(self)
+        _close_at_exit()
         self.antialias = antialias
         self.cull = cull
         # The table's reflection pass renders the scene twice; without it RGB is ~3x

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -251,3 +252,18 @@ def test_cli_scene_json_and_render(tmp_path) -> None:
     info = json.loads(proc.stdout)
     assert [s["name"] for s in info["subtasks"]][0] == "pick_SquareNut"
     assert len(info["keypoints"]) == 6 and out.stat().st_size > 1000
+
+
+def test_a_renderer_left_open_at_exit_prints_nothing(tmp_path) -> None:
+    """A renderer never closed (one an exception's traceback holds, say) is closed before EGL's exit hook
+    terminates the display: the process ends without an ignored EGLError traceback on stderr."""
+    script = tmp_path / "left_open.py"
+    script.write_text("from hsim.render import CameraRenderer\nfrom hsim.scene import load\n"
+                      f"scene = load({str(NUT_SCENE)!r})\n"
+                      "renderer = CameraRenderer(scene.model, scene.task.camera.name, 64, 64)\n"
+                      "renderer.rgb(mujoco.MjData(scene.model))\n")
+    script.write_text("import mujoco\n" + script.read_text())
+    repo = NUT_SCENE.parents[1]
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=repo,
+                          env={**os.environ, "PYTHONPATH": str(repo)}, timeout=120)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr[-2000:]
