@@ -130,7 +130,10 @@ def test_randomized_episodes_are_deterministic_and_record_their_appearance(tmp_p
     assert e1["success"], e1["failure"]
 
 
-def test_robustness_refuses_bad_input_in_one_line(tmp_path) -> None:
+def test_robustness_refuses_bad_input_in_one_line(tmp_path, capsys) -> None:
+    """Each case through the CLI's ``main`` (what ``python -m hsim`` runs), the first also as a real process."""
+    from hsim.cli import main
+
     bad = tmp_path / "v.json"
     bad.write_text(json.dumps({"variants": {"x": {"light": {"lights": [0], "intensity_scale": [2, 1]}}}}))
     cases = [
@@ -140,11 +143,19 @@ def test_robustness_refuses_bad_input_in_one_line(tmp_path) -> None:
         ["--episodes", "0"],
         ["--checkpoint", str(tmp_path / "none.pt")],
     ]
-    for extra in cases:
-        proc = subprocess.run([sys.executable, "-m", "hsim", "robustness", str(NUT_SCENE), "--out",
-                               str(tmp_path / "out"), *extra], capture_output=True, text=True, cwd=REPO, timeout=300)
-        lines = proc.stderr.strip().splitlines()
-        assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr, (extra, proc.stderr)
+    for i, extra in enumerate(cases):
+        argv = ["robustness", str(NUT_SCENE), "--out", str(tmp_path / "out"), *extra]
+        if i == 0:
+            proc = subprocess.run([sys.executable, "-m", "hsim", *argv], capture_output=True, text=True, cwd=REPO,
+                                  timeout=300)
+            code, err = proc.returncode, proc.stderr
+        else:
+            capsys.readouterr()
+            code, err = main(argv), capsys.readouterr().err
+        lines = err.strip().splitlines()
+        assert code == 2 and len(lines) == 1 and "Traceback" not in err, (extra, err)
+        assert lines[0].startswith("hsim robustness: error: "), (extra, err)
+    assert not (tmp_path / "out").exists()  # refused before any work
 
 
 def test_a_moved_camera_variant_gets_a_moved_scene_file(tmp_path) -> None:
