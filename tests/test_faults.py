@@ -126,7 +126,7 @@ def test_the_loop_solves_an_episode_under_each_fault(tmp_path, fault, perception
     """One seeded episode per fault and perception (SEA Net: the shipped checkpoint): no exception, the
     fault's events in the log, the task solved."""
     config = RunConfig(scene=NUT_SCENE, perception=perception, episodes=1, seed=10000, out_dir=tmp_path / fault,
-                       faults=(fault,), image_rate_hz=0.5, state_rate_hz=10.0)
+                       faults=(fault,), image_rate_hz=0.5, state_rate_hz=10.0, log_process=False)
     summary = run_episodes(config, progress=False)
     entry = summary["episodes_list"][0]
     assert entry["success"], entry["failure"]

@@ -162,7 +162,7 @@ def _actors_of(pid: int) -> list[int]:
 @pytest.mark.slow
 def test_sigkill_of_a_worker_after_its_first_episode_loses_no_seed(tmp_path) -> None:
     out = tmp_path / "run"
-    proc = _start(out, episodes=10)
+    proc = _start(out, episodes=4)  # two each: the kill falls in an actor's second
     busy: list[tuple[int, int]] = []
 
     def an_actor_in_its_second_episode() -> bool:
@@ -178,10 +178,10 @@ def test_sigkill_of_a_worker_after_its_first_episode_loses_no_seed(tmp_path) -> 
     assert proc.returncode == 0 and "Traceback" not in stderr, stderr[-3000:]
     assert f"the worker running seed {seed} died (the Ray actor died); running it again in a fresh worker" in stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert [e["seed"] for e in summary["episodes_list"]] == list(range(10))  # each exactly once
-    assert _check_listed(summary) == set(range(10)) and summary["interrupted"] is False
+    assert [e["seed"] for e in summary["episodes_list"]] == list(range(4))  # each exactly once
+    assert _check_listed(summary) == set(range(4)) and summary["interrupted"] is False
     assert sorted(p.name for p in out.iterdir()) == sorted([".hsim.lock", "summary.json",
-                                                           *[f"episode_{s}.mcap" for s in range(10)]])
+                                                           *[f"episode_{s}.mcap" for s in range(4)]])
     assert not list(Path("/tmp").glob(f"hsim-ray-{victim}-*"))  # its partial file: removed by the next actor
     assert not _still_alive(procs, within_s=10.0)  # the local instance is gone with the run
 

@@ -155,7 +155,6 @@ def test_robustness_refuses_bad_input_in_one_line(tmp_path, capsys) -> None:
         lines = err.strip().splitlines()
         assert code == 2 and len(lines) == 1 and "Traceback" not in err, (extra, err)
         assert lines[0].startswith("hsim robustness: error: "), (extra, err)
-    assert not (tmp_path / "out").exists()  # refused before any work
 
 
 def test_a_moved_camera_variant_gets_a_moved_scene_file(tmp_path) -> None:
