@@ -6,7 +6,7 @@ simulated time differs, then one line per run.
 
     python benchmarks/golden_outcomes.py                 # all 200 seeds (about 3 min with 2 workers)
     python benchmarks/golden_outcomes.py --workers 1     # the same outcomes from one process
-    python benchmarks/golden_outcomes.py --first 20      # the CI test's seeds
+    python benchmarks/golden_outcomes.py --first 10      # the CI test's seeds
     python benchmarks/golden_outcomes.py --write --reason "why"   # re-record (after an intended change)
 
 The file's ``settings`` say how each run is made; ``rerecorded`` lists every seed

@@ -40,3 +40,17 @@ def short_scene(tmp_path_factory) -> Path:
     task["time_limit_s"] = 0.3
     (folder / "nut_assembly.task.json").write_text(json.dumps(task))
     return scene
+
+
+@pytest.fixture(scope="session")
+def plain_demo_dir(tmp_path_factory) -> Path:
+    """One real demonstration of the nut assembly as it is (no randomisation): seed 3, 4 camera frames with
+    labels per simulated second, every topic logged. Shared by the tests that read a demonstration's log
+    (read only: a test that writes makes its own folder)."""
+    from hsim.demos.collect import CollectConfig, collect_demos
+
+    out = tmp_path_factory.mktemp("plain_demo")
+    summary = collect_demos(CollectConfig(NUT_SCENE, episodes=1, seed=3, out_dir=out, frame_rate_hz=4.0,
+                                          randomize=False), progress=False)
+    assert summary["successes"] == 1
+    return out

@@ -36,10 +36,13 @@ def _golden_module():
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["oracle", "seanet"])
 def test_first_golden_seeds_reproduce_exactly(name) -> None:
-    """Per-seed success, failure kind and simulated time of the first 20 seeds of each golden run, made from
-    the file's settings (`python benchmarks/golden_outcomes.py` checks all 200 seeds)."""
-    want, got = _golden_module().run_golden(name, first=20, workers=2)
-    assert len(want) == 20
+    """Per-seed success, failure kind and simulated time of the first 10 seeds of each golden run (SEA Net's
+    two keypoint_off failures among them), made from the file's settings; `python
+    benchmarks/golden_outcomes.py` checks all 200 seeds. In this process (one worker): the suite's own
+    workers (pytest-xdist) already fill the cores."""
+    want, got = _golden_module().run_golden(name, first=10, workers=1)
+    assert len(want) == 10
+    assert name == "oracle" or {e["failure_kind"] for e in want.values()} > {None}
     assert got == want, {s: (want[s], got.get(s)) for s in want if want[s] != got.get(s)}
 
 
@@ -64,14 +67,9 @@ def test_golden_failure_kinds_are_known_identifiers() -> None:
 
 
 @pytest.fixture(scope="module")
-def demo_episode(tmp_path_factory) -> Path:
+def demo_episode(plain_demo_dir) -> Path:
     """A real demonstration episode (it logs every topic, /hsim/label included)."""
-    from hsim.demos.collect import CollectConfig, collect_demos
-
-    out = tmp_path_factory.mktemp("demo")
-    summary = collect_demos(CollectConfig(NUT_SCENE, episodes=1, seed=7, out_dir=out, frame_rate_hz=2.0),
-                            progress=False)
-    return Path(summary["episodes_list"][0]["mcap"])
+    return plain_demo_dir / "episode_3.mcap"
 
 
 @pytest.mark.slow

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from hsim.demos.collect import CollectConfig, collect_demos
+from hsim.demos.collect import CollectConfig
 from hsim.demos.labelling import label_demo, to_dataset
 from hsim.errors import CheckpointError, InvalidConfig
 from hsim.policies import load_policy
@@ -20,19 +20,10 @@ from hsim.scene import load
 from .conftest import NUT_SCENE, REPO
 
 
-@pytest.fixture(scope="module")
-def demo_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demos")
-    summary = collect_demos(CollectConfig(NUT_SCENE, episodes=1, seed=3, out_dir=out, frame_rate_hz=4.0,
-                                          randomize=False), progress=False)
-    assert summary["successes"] == 1
-    return out
-
-
 @pytest.mark.slow
-def test_labels_from_the_log_alone(demo_dir) -> None:
+def test_labels_from_the_log_alone(plain_demo_dir) -> None:
     scene = load(NUT_SCENE)
-    demo = label_demo(demo_dir / "episode_3.mcap", scene.task)
+    demo = label_demo(plain_demo_dir / "episode_3.mcap", scene.task)
     n = len(demo.labels)
     assert n >= 60  # ~4 frames per simulated second over ~22 s
     # classes go through every sub-task in order and end with done

@@ -9,7 +9,6 @@ import sys
 import numpy as np
 import pytest
 
-from hsim.demos.collect import CollectConfig, collect_demos
 from hsim.demos.labelling import label_demo
 from hsim.demos.rerender import FrameRenderer, appearance_seed, demo_views, turn_seed
 from hsim.randomize import load_task_randomization
@@ -21,13 +20,9 @@ from .conftest import NUT_SCENE, REPO
 
 
 @pytest.fixture(scope="module")
-def plain_demo(tmp_path_factory):
-    """One demonstration of the scene as it is (no randomisation), labelled."""
-    out = tmp_path_factory.mktemp("plain")
-    summary = collect_demos(CollectConfig(NUT_SCENE, episodes=1, seed=5, out_dir=out, frame_rate_hz=2.0,
-                                          randomize=False), progress=False)
-    assert summary["successes"] == 1
-    return label_demo(out / "episode_5.mcap", load(NUT_SCENE).task)
+def plain_demo(plain_demo_dir):
+    """The shared demonstration of the scene as it is (no randomisation), labelled."""
+    return label_demo(plain_demo_dir / "episode_3.mcap", load(NUT_SCENE).task)
 
 
 def _handle_hits(data, n: int, seg: np.ndarray, scene, handles: list[str]) -> tuple[int, int]:  # noqa: ANN001
@@ -46,7 +41,7 @@ def _handle_hits(data, n: int, seg: np.ndarray, scene, handles: list[str]) -> tu
 def test_a_rerendered_frame_reproduces_the_logged_one(plain_demo) -> None:
     with FrameRenderer(load(NUT_SCENE)) as r:
         worst = 0
-        for i in range(0, len(plain_demo.labels), 5):
+        for i in range(0, len(plain_demo.labels), 10):
             got = r.render(plain_demo.states[i]).rgb.astype(int)
             worst = max(worst, int(np.abs(got - plain_demo.images_rgb[i].astype(int)).max()))
     assert worst <= 2, worst
