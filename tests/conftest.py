@@ -8,9 +8,19 @@ from pathlib import Path
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # One of several test processes sharing the cores (pytest-xdist): one torch / OpenMP thread each, and so for
+    # the runs it starts. More threads would only spin against the other workers.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 REPO = Path(__file__).resolve().parents[1]
 NUT_SCENE = REPO / "scenes" / "nut_assembly.xml"
+
+
+def pytest_xdist_auto_num_workers(config) -> int:
+    """``-n auto`` (the suite's default, pyproject.toml): one test process more than the cores, as many tests
+    spend seconds waiting on the runs they start (Ray's start-up, a signal's moment, a worker's death)."""
+    return (os.cpu_count() or 1) + 1
 
 
 def scene_with_task_edit(folder: Path, scene: Path, edit) -> Path:

@@ -155,7 +155,8 @@ def test_a_sample_straight_down_cannot_do_is_accepted_and_solved_leaning(tmp_pat
     with pytest.raises(TargetUnreachable):  # the sample the rejection test used to refuse
         choose_pick(prims, np.array(scene.task.robot.init_qpos), handle, center, scene.task.object(nut).grasp_offset_m,
                     goal, clearance, leans_rad=(0.0,))
-    config = RunConfig(scene=path, perception="oracle", episodes=1, seed=seed, workers=1, out_dir=tmp_path / "r")
+    config = RunConfig(scene=path, perception="oracle", episodes=1, seed=seed, workers=1, out_dir=tmp_path / "r",
+                       log_process=False)
     e = run_episodes(config, progress=False, on_note=None)["episodes_list"][0]
     assert e["accepted"] and e["success"], e["failure"]
     with open(e["mcap"], "rb") as f:

@@ -92,7 +92,8 @@ def test_bad_bin_regions_are_refused_in_one_line(tmp_path, edit, words) -> None:
 def test_oracle_episodes_succeed_and_the_log_alone_agrees(tmp_path) -> None:
     from hsim.inspect_log import inspect_episode
 
-    config = RunConfig(scene=CAN, perception="oracle", episodes=2, seed=10000, workers=1, out_dir=tmp_path / "r")
+    config = RunConfig(scene=CAN, perception="oracle", episodes=2, seed=10000, workers=1, out_dir=tmp_path / "r",
+                       log_process=False)
     for e in run_episodes(config, progress=False, on_note=None)["episodes_list"]:
         assert e["success"], e["failure"]
         report = inspect_episode(e["mcap"])

@@ -63,7 +63,7 @@ def test_log_recomputes_success_and_final_state(oracle_run) -> None:
 @pytest.mark.slow
 def test_final_tf_equals_simulator_state(tmp_path) -> None:
     """Run one episode by hand, keep its final MjData, compare with the last /tf."""
-    config = RunConfig(scene=NUT_SCENE, perception="oracle", episodes=1, seed=5, out_dir=tmp_path)
+    config = RunConfig(scene=NUT_SCENE, perception="oracle", episodes=1, seed=5, out_dir=tmp_path, log_process=False)
     captured = {}
 
     def factory(ep: Episode):

@@ -121,7 +121,8 @@ def test_oracle_episodes_succeed_and_the_log_alone_agrees(tmp_path) -> None:
     from hsim.inspect_log import contacts_from_log, inspect_episode
     from hsim.log.reader import read_episode
 
-    config = RunConfig(scene=STACK, perception="oracle", episodes=2, seed=10000, workers=1, out_dir=tmp_path / "r")
+    config = RunConfig(scene=STACK, perception="oracle", episodes=2, seed=10000, workers=1, out_dir=tmp_path / "r",
+                       log_process=False)
     for e in run_episodes(config, progress=False, on_note=None)["episodes_list"]:
         assert e["success"], e["failure"]
         assert inspect_episode(e["mcap"])["success_from_tf"]["success"] is True

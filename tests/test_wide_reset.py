@@ -163,7 +163,7 @@ def test_episode_on_a_wide_reset_succeeds_and_logs_the_pegs(tmp_path, path, perc
     from hsim.inspect_log import inspect_episode
 
     config = RunConfig(scene=path, perception=perception, episodes=1, seed=10001, workers=1,
-                       out_dir=tmp_path / "r")
+                       out_dir=tmp_path / "r", log_process=False)
     e = run_episodes(config, progress=False, on_note=None)["episodes_list"][0]
     assert e["accepted"] and e["success"], e["failure"]
     report = inspect_episode(e["mcap"])
