@@ -115,7 +115,7 @@ def test_randomized_episodes_are_deterministic_and_record_their_appearance(tmp_p
     runs = []
     for name in ("a", "b"):
         config = RunConfig(scene=NUT_SCENE, perception="oracle", episodes=1, seed=10003, out_dir=tmp_path / name,
-                           randomize=True, log_process=name == "a")  # the writer process, then inline: one outcome
+                           randomize=True)
         summary = run_episodes(config, progress=False)
         log = read_episode(tmp_path / name / "episode_10003.mcap", decode_images=False)
         runs.append((summary["episodes_list"][0], log.outcome.appearance))
