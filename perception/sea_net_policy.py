@@ -45,7 +45,7 @@ class ViewedInput:
 
     def __init__(self, view: ViewSpec, observation: Observation, image_hw: tuple[int, int]) -> None:
         rgb = observation.rgb
-        if rgb.shape[:2] != tuple(image_hw):
+        if view.kind == "camera" and rgb.shape[:2] != tuple(image_hw):  # (a heightmap's grid is in metres)
             raise ValueError(f"frame is {rgb.shape[:2]} but the network was trained on {tuple(image_hw)} images")
         self.spec, self.observation = view, observation
         self.view = None if view.is_camera_rgb else render_view(view, rgb, observation.depth_m, observation.camera)

@@ -56,3 +56,45 @@ def test_latency_benchmark_refuses_a_missing_checkpoint_in_one_line(tmp_path) ->
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert lines and "nope.seanet.pt does not exist" in lines[-1] and "Traceback" not in proc.stderr
+
+
+@pytest.mark.slow
+def test_a_heightmap_checkpoint_keeps_working_with_the_camera_at_another_resolution(tmp_path) -> None:
+    """The shipped nut assembly checkpoint reads a calibrated heightmap: with the perception camera at 192x144
+    (not square, not its training 128x128) it loads and solves its fixed seed, not retrained."""
+    from .conftest import scene_with_task_edit
+
+    def resize(task: dict) -> None:
+        task["camera"]["width"], task["camera"]["height"] = 192, 144
+
+    scene = scene_with_task_edit(tmp_path, NUT_SCENE, resize)
+    task = load(scene).task
+    assert (task.camera.width, task.camera.height) == (192, 144)
+    _model, meta = load_for_task(default_checkpoint(load(NUT_SCENE).task), task, "sea_net", PERCEPTION_OF_KIND)
+    assert meta["image_hw"] == [128, 128] and meta["view"]["kind"] == "heightmap"
+    config = RunConfig(scene=scene, perception="seanet", checkpoint=default_checkpoint(load(NUT_SCENE).task),
+                       episodes=1, seed=SOLVED_SEEDS["nut_assembly"], out_dir=tmp_path / "run", log=False)
+    summary = run_episodes(config, progress=False)
+    assert summary["successes"] == 1, summary["episodes_list"][0]["failure"]
+
+
+def test_a_checkpoint_that_reads_camera_pixels_refuses_another_resolution(tmp_path) -> None:
+    from hsim.errors import CheckpointError
+    from hsim.policies.checkpoints import check_meta, reads_camera_pixels, task_meta
+
+    from .conftest import scene_with_task_edit
+
+    def resize(task: dict) -> None:
+        task["camera"]["width"], task["camera"]["height"] = 192, 144
+
+    trained_on = load(NUT_SCENE).task
+    task = load(scene_with_task_edit(tmp_path, NUT_SCENE, resize)).task
+    camera_view = {**task_meta(trained_on), "view": {"kind": "camera", "channels": ["rgb"]}}
+    assert reads_camera_pixels(camera_view) and reads_camera_pixels(task_meta(trained_on))  # no view: the RGB
+    for meta in (camera_view, task_meta(trained_on)):
+        with pytest.raises(CheckpointError, match=r"image_hw \[128, 128\], but this scene's task has \[144, 192\]"):
+            check_meta(meta, task, tmp_path / "c.pt")
+    heightmap = {**task_meta(trained_on), "view": {"kind": "heightmap"}}
+    check_meta(heightmap, task, tmp_path / "c.pt")  # bound to its grid, not to the camera's size
+    with pytest.raises(CheckpointError, match="camera"):  # another camera is still another checkpoint's
+        check_meta({**heightmap, "camera": "agentview"}, task, tmp_path / "c.pt")

@@ -1,7 +1,9 @@
 """Perception checkpoints for a task: where the default lies, what a checkpoint records, the checks.
 
 A checkpoint holds the weights and what they were made for (scene, task,
-sub-tasks, keypoints, camera and image size, training seeds, hsim version).
+sub-tasks, keypoints, camera and image size, the view its network reads,
+training seeds, hsim version). A heightmap network is bound to its grid, not
+to the camera's resolution (:func:`check_meta`).
 Loading one for another task, or one of another model kind than the
 perception asked for, fails with one clear line (:class:`CheckpointError`).
 """
@@ -36,10 +38,24 @@ def task_meta(task: Task) -> dict[str, Any]:
     }
 
 
+def reads_camera_pixels(meta: Mapping[str, Any]) -> bool:
+    """Whether a checkpoint's network reads the camera's pixels as they are (a ``camera`` view, or no view
+    recorded: the thesis's RGB) rather than a calibrated view of the scene (a ``heightmap``)."""
+    view = meta.get("view")
+    return not isinstance(view, Mapping) or view.get("kind") != "heightmap"
+
+
 def check_meta(meta: dict[str, Any], task: Task, path: Path) -> None:
-    """Raise CheckpointError unless the checkpoint was made for ``task``."""
+    """Raise CheckpointError unless the checkpoint was made for ``task``.
+
+    A network that reads a heightmap is bound to the heightmap's grid (in metres, recorded with the
+    checkpoint's view), not to the camera: the camera is an input to the heightmap, so a camera of another
+    resolution, or one mounted elsewhere and calibrated, keeps the checkpoint. A network that reads the
+    camera's pixels is bound to their size too.
+    """
     want = task_meta(task)
-    for key in ("task", "subtasks", "keypoints", "camera", "image_hw"):
+    keys = ("task", "subtasks", "keypoints", "camera") + (("image_hw",) if reads_camera_pixels(meta) else ())
+    for key in keys:
         got = meta.get(key)
         if isinstance(got, tuple):
             got = list(got)
