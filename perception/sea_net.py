@@ -104,9 +104,13 @@ def argmax_uv(logits: torch.Tensor, subpixel_radius: int | None = None
     r = int(subpixel_radius)
     offs = torch.arange(-r, r + 1)
     du, dv = torch.meshgrid(offs, offs, indexing="xy")  # (2r+1, 2r+1)
-    uu = (u0[..., None, None] + du).clamp(0, w - 1)
-    vv = (v0[..., None, None] + dv).clamp(0, h - 1)
-    win = prob.reshape(n, k, h * w).gather(-1, (vv * w + uu).reshape(n, k, -1))
+    uu = u0[..., None, None] + du
+    vv = v0[..., None, None] + dv
+    # a window over the border holds only the pixels inside it, each once (clamped indices would count the
+    # border pixel again for every cell outside: a mass above 1, a mean pulled to the border)
+    inside = ((uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)).reshape(n, k, -1)
+    uu, vv = uu.clamp(0, w - 1), vv.clamp(0, h - 1)
+    win = prob.reshape(n, k, h * w).gather(-1, (vv * w + uu).reshape(n, k, -1)) * inside
     mass = win.sum(-1).clamp_min(1e-12)
     u = (win * uu.reshape(n, k, -1).float()).sum(-1) / mass
     v = (win * vv.reshape(n, k, -1).float()).sum(-1) / mass

@@ -87,11 +87,11 @@ def test_sea_net_outputs_shapes_and_normalisation(radius):
                                     torch.arange(max(u0 - r, 0), min(u0 + r + 1, 40)), indexing="ij")
             mass[n, j] = win.sum()
             uv[n, j] = torch.stack([(win * uu).sum(), (win * vv).sum()]) / win.sum()
-    assert radius is not None or interior.all()  # (a soft-argmax window cut by the border is not compared)
-    torch.testing.assert_close(pred.channel_uv.double()[interior], uv[interior], rtol=0, atol=1e-4)
+    assert radius is not None or interior.all()  # (a window cut by the border holds its inside pixels, once each)
+    torch.testing.assert_close(pred.channel_uv.double(), uv, rtol=0, atol=1e-4)
     read_uv, read_mass = argmax_uv(logits.float(), radius)
     torch.testing.assert_close(pred.channel_uv, read_uv)
-    torch.testing.assert_close(read_mass.double()[interior], mass[interior], rtol=1e-4, atol=1e-7)
+    torch.testing.assert_close(read_mass.double(), mass, rtol=1e-4, atol=1e-7)
     # the confidence is the chosen class's probability times the chosen channel's read-out mass
     torch.testing.assert_close(pred.confidence.double(), cls[idx, pred.chosen] * read_mass.double()[idx, pred.chosen],
                                rtol=1e-4, atol=1e-7)
@@ -145,6 +145,17 @@ def test_argmax_and_soft_argmax_read_out():
     uv, mass = argmax_uv(logits, subpixel_radius=1)
     torch.testing.assert_close(uv, torch.tensor([[[5.5, 3.0]]]))
     assert abs(float(mass) - 1.0) < 1e-6
+
+
+def test_a_read_out_window_over_the_border_counts_each_pixel_once():
+    """A peak in a corner: the radius-2 window holds the 3x3 pixels inside the map, so its mass is theirs (at
+    most 1, not the clamped window's repeats of the corner) and the soft-argmax stays between them."""
+    logits = torch.full((1, 2, 6, 7), -30.0)
+    logits[0, 0, 0, 0] = 0.0  # all the mass on the corner pixel
+    logits[0, 1, 0, 0], logits[0, 1, 0, 1], logits[0, 1, 5, 6] = 0.0, 0.0, 0.0  # a third of it far away
+    uv, mass = argmax_uv(logits, subpixel_radius=2)
+    torch.testing.assert_close(mass, torch.tensor([[1.0, 2.0 / 3.0]]), rtol=0, atol=1e-6)
+    torch.testing.assert_close(uv, torch.tensor([[[0.0, 0.0], [0.5, 0.0]]]), rtol=0, atol=1e-6)
 
 
 def test_pick_loss_against_hand_computed_value():
