@@ -15,7 +15,7 @@ import argparse
 import sys
 from types import ModuleType
 
-from hsim.cli import calibrate, collect, inspect, report, robustness, run, scene, study, train
+from hsim.cli import calibrate, collect, export, inspect, report, robustness, run, scene, study, train
 from hsim.errors import HsimError
 
 VERBS: dict[str, ModuleType] = {
@@ -26,6 +26,7 @@ VERBS: dict[str, ModuleType] = {
     "report": report,
     "collect": collect,
     "train": train,
+    "export": export,
     "robustness": robustness,
     "study": study,
 }

@@ -31,7 +31,7 @@ import numpy as np
 from hsim.demos.rerender import KinematicState, kinematic_states, state_at
 from hsim.errors import HsimError
 from hsim.log.messages import EventKind
-from hsim.log.reader import read_episode
+from hsim.log.reader import EpisodeLog, read_episode
 from hsim.task import Task
 from perception.camera import CameraModel
 from perception.keypoint_data import KeypointDataset
@@ -73,9 +73,10 @@ class LabelledDemo:
     states: tuple[KinematicState, ...]
 
 
-def label_demo(path: str | Path, task: Task, window_s: float = DEFAULT_WINDOW_S) -> LabelledDemo:
-    """Label one demonstration MCAP file."""
-    log = read_episode(path)
+def label_demo(path: str | Path, task: Task, window_s: float = DEFAULT_WINDOW_S,
+               log: EpisodeLog | None = None) -> LabelledDemo:
+    """Label one demonstration MCAP file (``log``: the file as already read, to read it once)."""
+    log = read_episode(path) if log is None else log
     if not log.labels:
         raise NoDemonstrations(f"{path} has no /hsim/label messages: record it with `hsim collect`, not `hsim run`")
     if not log.calibrations or log.calibrations[0].T_world_cam is None:

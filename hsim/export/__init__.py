@@ -1,0 +1,1 @@
+"""Exports of hsim episodes to the formats other tools read (:mod:`hsim.export.lerobot`)."""
