@@ -67,6 +67,7 @@ class LeRobotExportRequest:
         out: the dataset folder to write; it must not exist.
         repo_id: the dataset's name in its ``info.json`` (default ``hsim/<task>``).
         max_episodes: export only the first N episodes (None: all).
+        workers: processes that read and render the episodes (at most one per CPU).
         progress: a progress bar.
     """
 
@@ -74,6 +75,7 @@ class LeRobotExportRequest:
     out: Path | None = field(default=None, metadata={"flag": "--lerobot", "metavar": "OUT"})
     repo_id: str | None = None
     max_episodes: int | None = None
+    workers: int = 2
     progress: bool = field(default=True, metadata={"cli": False})
 
     def __post_init__(self) -> None:
@@ -83,6 +85,8 @@ class LeRobotExportRequest:
         object.__setattr__(self, "out", Path(self.out))
         if self.max_episodes is not None and self.max_episodes < 1:
             raise InvalidConfig(f"max_episodes must be >= 1, got {self.max_episodes}")
+        if self.workers < 1:
+            raise InvalidConfig(f"workers must be >= 1, got {self.workers}")
 
 
 # -- reading the folder --------------------------------------------------------------------
@@ -166,6 +170,47 @@ def _read_episode(path: Path, scene: Any, renderer: Any, robot: Any) -> _Episode
                     keypoints_uv=demo.keypoints_uv.reshape(len(demo.t_s), -1).astype(np.float32),
                     visible=demo.visible.astype(np.float32), subtask=demo.labels.astype(np.int64),
                     K=np.asarray(cal.K, float), T_world_cam=np.asarray(cal.T_world_cam, float))
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(scene_path: str, in_pool: bool = True) -> None:
+    """A reading process (or this one): its own scene, robot binding and renderer."""
+    from controllers import bind
+    from hsim.demos.rerender import FrameRenderer
+    from hsim.scene import load
+
+    if in_pool:
+        from hsim.signals import ignore_stop_signals
+
+        ignore_stop_signals()  # the parent alone decides when the export stops
+    scene = load(Path(scene_path))
+    _WORKER.update(scene=scene, robot=bind(scene.task.robot, scene.model), renderer=FrameRenderer(scene, rgb=False))
+
+
+def _worker_read(path: Path) -> _Episode:
+    return _read_episode(path, _WORKER["scene"], _WORKER["renderer"], _WORKER["robot"])
+
+
+def _read_all(files: list[Path], scene_path: Path, workers: int, progress: bool) -> list[_Episode]:
+    """Every episode of ``files``, in order, read in ``workers`` processes (1: in this one)."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(files), desc="export", unit="episode", disable=not progress)
+    try:
+        if workers == 1:
+            _worker_init(str(scene_path), in_pool=False)
+            try:
+                return [(_worker_read(f), bar.update(1))[0] for f in files]
+            finally:
+                _WORKER.pop("renderer").close()
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(workers, initializer=_worker_init, initargs=(str(scene_path),)) as pool:
+            return [(ep, bar.update(1))[0] for ep in pool.imap(_worker_read, files)]
+    finally:
+        bar.close()
 
 
 def _fps(episodes: list[_Episode], path_of: dict[int, Path]) -> int:
@@ -342,8 +387,6 @@ def _write(folder: Path, episodes: list[_Episode], fps: int, scene: Any, repo_id
 
 def export_lerobot(request: LeRobotExportRequest) -> dict[str, Any]:
     """Write ``request.demos`` as a LeRobot v3.0 dataset in ``request.out``; returns its figures."""
-    from controllers import bind
-    from hsim.demos.rerender import FrameRenderer
     from hsim.scene import load
 
     out = request.out
@@ -358,19 +401,13 @@ def export_lerobot(request: LeRobotExportRequest) -> dict[str, Any]:
     if request.max_episodes is not None:
         files = files[:request.max_episodes]
     scene = load(scene_path)
-    robot = bind(scene.task.robot, scene.model)
     partial = out.parent / f".{out.name}.partial-{os.getpid()}"
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         partial.mkdir()
-        from tqdm import tqdm
-
-        episodes, path_of = [], {}
-        with FrameRenderer(scene, rgb=False) as renderer:
-            for path in tqdm(files, desc="export", unit="episode", disable=not request.progress):
-                ep = _read_episode(path, scene, renderer, robot)
-                episodes.append(ep)
-                path_of[ep.seed] = path
+        workers = max(1, min(request.workers, len(files), os.cpu_count() or 1))
+        episodes = _read_all(files, scene_path, workers, request.progress)
+        path_of = {ep.seed: path for ep, path in zip(episodes, files)}
         fps = _fps(episodes, path_of)
         figures = _write(partial, episodes, fps, scene, request.repo_id or f"hsim/{scene.task.name}")
         partial.rename(out)
