@@ -187,6 +187,16 @@ class FrameRenderer:
                              segmentation_body=r.segmentation_body(data), camera=scene.camera_model(data),
                              keypoints_world_m=keypoints_world(scene.model, data, scene.task))
 
+    def depth_m(self, state: KinematicState) -> np.ndarray:
+        """The depth image alone of ``state`` under the scene's own appearance: (H, W) float32 metres, the
+        ``depth_m`` of :meth:`render` (a third of its work: no colour, no segmentation)."""
+        from hsim import randomize
+
+        set_state(self.scene, self.data, state)
+        if self.scene.handles is not None:
+            randomize.restore(self.scene.model, self.data, self.scene.handles)
+        return self.renderer.depth_m(self.data)
+
     def close(self) -> None:
         self.renderer.close()
 

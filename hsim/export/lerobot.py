@@ -52,6 +52,8 @@ VIDEO_CODEC = "libx264"
 VIDEO_PIX_FMT = "yuv444p"
 VIDEO_CRF = 4
 CHUNK = "chunk-000/file-000"
+#: The video's and the depth's statistics (stats.json) are over every this-many-th frame.
+IMAGE_STATS_STRIDE = 10
 
 
 class ExportError(HsimError):
@@ -67,7 +69,6 @@ class LeRobotExportRequest:
         out: the dataset folder to write; it must not exist.
         repo_id: the dataset's name in its ``info.json`` (default ``hsim/<task>``).
         max_episodes: export only the first N episodes (None: all).
-        workers: processes that read and render the episodes (at most one per CPU).
         progress: a progress bar.
     """
 
@@ -75,7 +76,6 @@ class LeRobotExportRequest:
     out: Path | None = field(default=None, metadata={"flag": "--lerobot", "metavar": "OUT"})
     repo_id: str | None = None
     max_episodes: int | None = None
-    workers: int = 2
     progress: bool = field(default=True, metadata={"cli": False})
 
     def __post_init__(self) -> None:
@@ -85,8 +85,7 @@ class LeRobotExportRequest:
         object.__setattr__(self, "out", Path(self.out))
         if self.max_episodes is not None and self.max_episodes < 1:
             raise InvalidConfig(f"max_episodes must be >= 1, got {self.max_episodes}")
-        if self.workers < 1:
-            raise InvalidConfig(f"workers must be >= 1, got {self.workers}")
+
 
 
 # -- reading the folder --------------------------------------------------------------------
@@ -155,8 +154,7 @@ def _read_episode(path: Path, scene: Any, renderer: Any, robot: Any) -> _Episode
     depth, state, closed = [], [], []
     command = {round(r.t_s, 6): r.message.gripper_closed for r in log.labels}
     for st, t in zip(demo.states, demo.t_s):
-        frame = renderer.render(st)  # (sets the state: forward kinematics of the logged joints)
-        depth.append(frame.depth_m)
+        depth.append(renderer.depth_m(st))  # (sets the state: forward kinematics of the logged joints)
         q = np.array([st.joint_qpos[j] for j in arm])
         state.append(np.concatenate([q, [st.gripper_opening(task)], _grip_pose(scene.model, renderer.data,
                                                                                robot.grip_site_id)]))
@@ -172,45 +170,17 @@ def _read_episode(path: Path, scene: Any, renderer: Any, robot: Any) -> _Episode
                     K=np.asarray(cal.K, float), T_world_cam=np.asarray(cal.T_world_cam, float))
 
 
-_WORKER: dict[str, Any] = {}
-
-
-def _worker_init(scene_path: str, in_pool: bool = True) -> None:
-    """A reading process (or this one): its own scene, robot binding and renderer."""
-    from controllers import bind
-    from hsim.demos.rerender import FrameRenderer
-    from hsim.scene import load
-
-    if in_pool:
-        from hsim.signals import ignore_stop_signals
-
-        ignore_stop_signals()  # the parent alone decides when the export stops
-    scene = load(Path(scene_path))
-    _WORKER.update(scene=scene, robot=bind(scene.task.robot, scene.model), renderer=FrameRenderer(scene, rgb=False))
-
-
-def _worker_read(path: Path) -> _Episode:
-    return _read_episode(path, _WORKER["scene"], _WORKER["renderer"], _WORKER["robot"])
-
-
-def _read_all(files: list[Path], scene_path: Path, workers: int, progress: bool) -> list[_Episode]:
-    """Every episode of ``files``, in order, read in ``workers`` processes (1: in this one)."""
+def _read_all(files: list[Path], scene: Any, progress: bool) -> list[_Episode]:
+    """Every episode of ``files``, in order (one process: a pool of spawned readers hung on 50 episodes)."""
     from tqdm import tqdm
 
-    bar = tqdm(total=len(files), desc="export", unit="episode", disable=not progress)
-    try:
-        if workers == 1:
-            _worker_init(str(scene_path), in_pool=False)
-            try:
-                return [(_worker_read(f), bar.update(1))[0] for f in files]
-            finally:
-                _WORKER.pop("renderer").close()
-        import multiprocessing as mp
+    from controllers import bind
+    from hsim.demos.rerender import FrameRenderer
 
-        with mp.get_context("spawn").Pool(workers, initializer=_worker_init, initargs=(str(scene_path),)) as pool:
-            return [(ep, bar.update(1))[0] for ep in pool.imap(_worker_read, files)]
-    finally:
-        bar.close()
+    robot = bind(scene.task.robot, scene.model)
+    with FrameRenderer(scene, rgb=False) as renderer:
+        return [_read_episode(f, scene, renderer, robot)
+                for f in tqdm(files, desc="export", unit="episode", disable=not progress)]
 
 
 def _fps(episodes: list[_Episode], path_of: dict[int, Path]) -> int:
@@ -364,13 +334,14 @@ def _write(folder: Path, episodes: list[_Episode], fps: int, scene: Any, repo_id
                  "depth": "re-rendered from each frame's logged state (the stream logs RGB only)",
                  "action": "the next frame's joint positions and grip pose, this frame's gripper command"},
     }
-    rgb = cat["rgb"].astype(np.float32) / 255.0
+    # image statistics from every IMAGE_STATS_STRIDE-th frame (as LeRobot samples frames for its own), in [0, 1]
+    rgb = cat["rgb"][::IMAGE_STATS_STRIDE].reshape(-1, 3).astype(np.float32) / 255.0
     stats = {
         video_key: {k: np.asarray(v).reshape(3, 1, 1).tolist() if k != "count" else v
-                    for k, v in _stats(rgb.reshape(-1, 3), (0,)).items()},
+                    for k, v in _stats(rgb, (0,)).items()},
         # one value for every pixel, shaped to broadcast over (H, W)
         "observation.depth": {k: [v] if k == "count" else [[float(v[0])]]
-                              for k, v in _stats(depth.reshape(-1, 1), (0,)).items()},
+                              for k, v in _stats(depth[::IMAGE_STATS_STRIDE].reshape(-1, 1), (0,)).items()},
     }
     for key, arr in (("observation.state", cat["state"]), ("action", cat["action"]),
                      ("observation.keypoints_uv", cat["keypoints_uv"]),
@@ -405,8 +376,7 @@ def export_lerobot(request: LeRobotExportRequest) -> dict[str, Any]:
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         partial.mkdir()
-        workers = max(1, min(request.workers, len(files), os.cpu_count() or 1))
-        episodes = _read_all(files, scene_path, workers, request.progress)
+        episodes = _read_all(files, scene, request.progress)
         path_of = {ep.seed: path for ep, path in zip(episodes, files)}
         fps = _fps(episodes, path_of)
         figures = _write(partial, episodes, fps, scene, request.repo_id or f"hsim/{scene.task.name}")
