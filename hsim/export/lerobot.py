@@ -178,9 +178,13 @@ def _read_all(files: list[Path], scene: Any, progress: bool) -> list[_Episode]:
     from hsim.demos.rerender import FrameRenderer
 
     robot = bind(scene.task.robot, scene.model)
-    with FrameRenderer(scene, rgb=False) as renderer:
-        return [_read_episode(f, scene, renderer, robot)
-                for f in tqdm(files, desc="export", unit="episode", disable=not progress)]
+    episodes = []
+    with FrameRenderer(scene, rgb=False) as renderer, \
+            tqdm(total=len(files), desc="export", unit="episode", disable=not progress) as bar:
+        for f in files:
+            episodes.append(_read_episode(f, scene, renderer, robot))
+            bar.update(1)
+    return episodes
 
 
 def _fps(episodes: list[_Episode], path_of: dict[int, Path]) -> int:
