@@ -18,7 +18,7 @@ NUT_SCENE = REPO / "scenes" / "nut_assembly.xml"
 
 
 def pytest_xdist_auto_num_workers(config) -> int:
-    """``-n auto`` (the suite's default, pyproject.toml): one test process per core. (One more measured ~15 %
+    """``pytest -n auto`` (docs/testing.md): one test process per core. (One more measured ~15 %
     faster on two cores, as many tests wait on the runs they start, but loads the signal tests' runs harder.)"""
     return os.cpu_count() or 1
 
