@@ -38,8 +38,8 @@ def _golden_module():
 def test_first_golden_seeds_reproduce_exactly(name) -> None:
     """Per-seed success, failure kind and simulated time of the first 10 seeds of each golden run (SEA Net's
     two keypoint_off failures among them), made from the file's settings; `python
-    benchmarks/golden_outcomes.py` checks all 200 seeds. In this process (one worker): the suite's own
-    workers (pytest-xdist) already fill the cores."""
+    benchmarks/golden_outcomes.py` checks all 200 seeds. In this process (one worker): no worker processes
+    to start, and under `pytest -n auto` the test processes already fill the cores."""
     want, got = _golden_module().run_golden(name, first=10, workers=1)
     assert len(want) == 10
     assert name == "oracle" or {e["failure_kind"] for e in want.values()} > {None}
