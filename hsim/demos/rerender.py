@@ -165,6 +165,15 @@ class FrameRenderer:
                turn_seed: int | None = None) -> RenderedFrame:
         """The frame of ``state``: the scene's own appearance (None) or the one drawn from ``appearance_seed``;
         with ``turn_seed``, resting objects turned (:func:`turned_state`; the frame's keypoints follow)."""
+        self._pose(state, appearance_seed, turn_seed)
+        scene, data = self.scene, self.data
+        r = self.renderer
+        return RenderedFrame(rgb=r.rgb(data) if self.want_rgb else None, depth_m=r.depth_m(data),
+                             segmentation_body=r.segmentation_body(data), camera=scene.camera_model(data),
+                             keypoints_world_m=keypoints_world(scene.model, data, scene.task))
+
+    def _pose(self, state: KinematicState, appearance_seed: int | None = None, turn_seed: int | None = None) -> None:
+        """Put ``state`` (turned by ``turn_seed``) into the renderer's data under the appearance asked for."""
         from hsim import randomize
 
         scene, data = self.scene, self.data
@@ -182,19 +191,11 @@ class FrameRenderer:
                 randomize.apply(scene.model, data, scene.handles, randomize.sample(spec, appearance_seed, xy))
         elif appearance_seed is not None:
             raise ValueError("the scene has no randomisation to draw an appearance from")
-        r = self.renderer
-        return RenderedFrame(rgb=r.rgb(data) if self.want_rgb else None, depth_m=r.depth_m(data),
-                             segmentation_body=r.segmentation_body(data), camera=scene.camera_model(data),
-                             keypoints_world_m=keypoints_world(scene.model, data, scene.task))
 
     def depth_m(self, state: KinematicState) -> np.ndarray:
         """The depth image alone of ``state`` under the scene's own appearance: (H, W) float32 metres, the
         ``depth_m`` of :meth:`render` (a third of its work: no colour, no segmentation)."""
-        from hsim import randomize
-
-        set_state(self.scene, self.data, state)
-        if self.scene.handles is not None:
-            randomize.restore(self.scene.model, self.data, self.scene.handles)
+        self._pose(state)
         return self.renderer.depth_m(self.data)
 
     def close(self) -> None:

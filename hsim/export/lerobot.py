@@ -131,7 +131,7 @@ class _Episode:
     T_world_cam: np.ndarray
 
 
-def _grip_pose(model: Any, data: Any, site_id: int) -> np.ndarray:
+def _grip_pose(data: Any, site_id: int) -> np.ndarray:
     import mujoco
 
     quat = np.zeros(4)
@@ -156,8 +156,7 @@ def _read_episode(path: Path, scene: Any, renderer: Any, robot: Any) -> _Episode
     for st, t in zip(demo.states, demo.t_s):
         depth.append(renderer.depth_m(st))  # (sets the state: forward kinematics of the logged joints)
         q = np.array([st.joint_qpos[j] for j in arm])
-        state.append(np.concatenate([q, [st.gripper_opening(task)], _grip_pose(scene.model, renderer.data,
-                                                                               robot.grip_site_id)]))
+        state.append(np.concatenate([q, [st.gripper_opening(task)], _grip_pose(renderer.data, robot.grip_site_id)]))
         closed.append(1.0 if command.get(round(float(t), 6), False) else 0.0)
     state_arr = np.asarray(state, dtype=np.float32)
     n_arm = len(arm)
