@@ -32,6 +32,8 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+# torchcodec, LeRobot's default decoder, needs the system's FFmpeg libraries; PyAV brings its own
+VIDEO_BACKEND = "pyav"
 
 
 def reference(demos: Path, out: Path, ref: Path) -> int:
@@ -74,9 +76,10 @@ def check(out: Path, ref_path: Path, train_steps: int) -> int:
     info = json.loads((out / "meta" / "info.json").read_text())
     repo_id = info["hsim"]["repo_id"]
     video_key = next(k for k, f in info["features"].items() if f["dtype"] == "video")
-    ref = np.load(ref_path)
+    with np.load(ref_path) as blob:  # every array decompressed once (an NpzFile reads it again on each access)
+        ref = {k: blob[k] for k in blob.files}
     t0 = time.perf_counter()
-    ds = LeRobotDataset(repo_id, root=out)
+    ds = LeRobotDataset(repo_id, root=out, video_backend=VIDEO_BACKEND)
     figures = {"lerobot_codebase": CODEBASE_VERSION, "len": len(ds), "reference_frames": int(len(ref["t_rel"])),
                "episodes": ds.num_episodes, "fps": ds.fps}
     psnr, dt, ddepth, djoint, subtasks = [], [], 0.0, 0.0, set()
@@ -105,10 +108,12 @@ def train(out: Path, repo_id: str, steps: int) -> dict:
     """``lerobot-train`` of a tiny ACT policy for ``steps`` steps on the CPU."""
     exe = Path(sys.executable).with_name("lerobot-train")
     with tempfile.TemporaryDirectory(prefix="hsim-lerobot-train-") as tmp:
-        argv = [str(exe), f"--dataset.repo_id={repo_id}", f"--dataset.root={out}", "--policy.type=act",
+        argv = [str(exe), f"--dataset.repo_id={repo_id}", f"--dataset.root={out}",
+                f"--dataset.video_backend={VIDEO_BACKEND}", "--policy.type=act",
                 "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.chunk_size=8",
                 "--policy.n_action_steps=8", "--policy.dim_model=64", "--policy.dim_feedforward=128",
                 "--policy.n_encoder_layers=1", "--policy.n_decoder_layers=1", "--policy.use_vae=false",
+                "--policy.pretrained_backbone_weights=null",
                 f"--steps={steps}", "--batch_size=4", "--num_workers=0", "--eval_freq=0", "--save_checkpoint=false",
                 "--log_freq=5", "--wandb.enable=false", f"--output_dir={tmp}/out"]
         t0 = time.perf_counter()
