@@ -21,8 +21,14 @@ class TaskTrainConfig:
             perception.views) or "camera" (the camera image, as in the thesis).
         channels: the view's input channels: "height" and/or "rgb" (heightmap), "rgb" and/or "depth" (camera).
         width: hourglass width multiplier (0.25: 16..128 filters, sized for two CPU cores).
+        batchnorm: batch normalisation after every convolution of the hourglass (off in the thesis).
         steps: optimiser steps (a schedule in steps, whatever the number of demonstrations).
         eval_every: validate every this many steps; the best validated weights are kept.
+        patience: stop once this many validations in a row have not beaten the best score (None:
+            train every step). The schedule is the same either way; what stops early is the
+            training that has stopped learning.
+        val_stride: the periodic validations score every n-th held-out frame (the kept weights are
+            scored on every frame at the end, for the report).
         batch_size / lr: Adam settings (cosine decay over the steps).
         augment: geometric augmentation consistent with the camera (a heightmap: rotations about the
             vertical and shifts, both exact; a camera image: small shifts) and photometric (rgb channels).
@@ -53,8 +59,11 @@ class TaskTrainConfig:
     view: str = field(default="heightmap", metadata={"choices": ("heightmap", "camera")})
     channels: tuple[str, ...] = ("height",)
     width: float = 0.25
+    batchnorm: bool = False
     steps: int = 1600
     eval_every: int = 200
+    patience: int | None = None
+    val_stride: int = 1
     batch_size: int = 16
     lr: float = 1e-3
     augment: bool = True
@@ -80,6 +89,10 @@ class TaskTrainConfig:
         if self.steps < 1 or self.eval_every < 1 or self.batch_size < 1:
             raise ValueError(f"steps, eval_every and batch_size must be >= 1, got {self.steps}, {self.eval_every}, "
                              f"{self.batch_size}")
+        if self.patience is not None and self.patience < 1:
+            raise ValueError(f"patience must be >= 1 (or None: no early stop), got {self.patience}")
+        if self.val_stride < 1:
+            raise ValueError(f"val_stride must be >= 1, got {self.val_stride}")
         if not self.lr > 0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if self.max_shift_px < 0:

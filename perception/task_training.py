@@ -73,10 +73,11 @@ def build_task_model(num_keypoints: int, config: TaskTrainConfig) -> torch.nn.Mo
         from perception.baselines import TRANSPORTER_NUM_ROLES, TransporterConfig, TransporterPickNet
 
         return TransporterPickNet(TransporterConfig(num_keypoints=num_keypoints, channels=TRANSPORTER_NUM_ROLES,
-                                                    width=config.width, target_sigma_px=config.target_sigma_px,
+                                                    width=config.width, batchnorm=config.batchnorm,
+                                                    target_sigma_px=config.target_sigma_px,
                                                     subpixel_radius=config.subpixel_radius,
                                                     in_channels=config.in_channels))
-    return SeaNet(SeaNetConfig(num_keypoints=num_keypoints, width=config.width,
+    return SeaNet(SeaNetConfig(num_keypoints=num_keypoints, width=config.width, batchnorm=config.batchnorm,
                                target_sigma_px=config.target_sigma_px, subpixel_radius=config.subpixel_radius,
                                head_norm=config.head_norm, head_lr_scale=config.head_lr_scale,
                                lam=config.class_weight, head_attend=config.head_attend,
@@ -308,6 +309,7 @@ class TaskTrainResult:
         best: the kept weights' metrics on the first validation set; best_by_set: on each.
         wall_s: training wall time, seconds (a resumed training's includes the time before its stop).
         resumed_from_step: the step of the state it was resumed from (0: it was not).
+        stopped_at_step: the step ``patience`` stopped it at (0: it ran every step).
     """
 
     model: torch.nn.Module
@@ -317,6 +319,7 @@ class TaskTrainResult:
     best_by_set: dict[str, TaskMetrics] = field(default_factory=dict)
     wall_s: float = 0.0
     resumed_from_step: int = 0
+    stopped_at_step: int = 0
 
 
 def _evaluate(model: torch.nn.Module, data: KeypointDataset, subtask_keypoints: list[list[int]],
@@ -393,6 +396,8 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
     if len(frames) == 0:
         raise ValueError("no training frame has a target")
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, config.steps)
+    periodic = {name: v if config.val_stride == 1 else v.subset(np.arange(0, len(v), config.val_stride))
+                for name, v in vals.items()}
     result = TaskTrainResult(model=model)
     best_score, best_state = -1.0, None
     order: np.ndarray = np.empty(0, np.int64)
@@ -456,7 +461,7 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
             if step % config.eval_every and step != config.steps:
                 continue
             metrics = {name: _evaluate(model, v, subtask_keypoints, subtask_roles if headless else None, view)
-                       for name, v in vals.items()}
+                       for name, v in periodic.items()}
             score = float(np.mean([m.overall_strict for m in metrics.values()])) if metrics else float("nan")
             entry: dict = {"step": step, "train_loss": total / max(seen, 1), "score": score}
             for name, m in metrics.items():
@@ -473,7 +478,11 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
                 best_score, best_state = score, copy.deepcopy(model.state_dict())
                 result.best_step, result.best = step, metrics[next(iter(vals))]
                 result.best_by_set = metrics
-            if on_state is not None and step != config.steps:
+            stop = (config.patience is not None and bool(metrics)
+                    and sum(h["step"] > result.best_step for h in result.history) >= config.patience)
+            if stop:
+                result.stopped_at_step = step
+            if on_state is not None and step != config.steps and not stop:
                 on_state(TrainState(
                     step=step, steps=config.steps, model=copy.deepcopy(model.state_dict()),
                     optimizer=copy.deepcopy(opt.state_dict()), scheduler=copy.deepcopy(sched.state_dict()),
@@ -483,11 +492,20 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
                     best=None if result.best is None else result.best.as_dict(),
                     best_by_set={name: m.as_dict() for name, m in result.best_by_set.items()},
                     history=copy.deepcopy(result.history), wall_s=wall_before + time.perf_counter() - t0))
+            if stop:
+                if bar is not None:
+                    bar.write(f"step {step}: {config.patience} validations without a better score since step "
+                              f"{result.best_step}: stopped")
+                break
     finally:
         if bar is not None:
             bar.close()
     if best_state is not None:
         model.load_state_dict(best_state)
+    if config.val_stride > 1 and vals:  # the kept weights, scored on every held-out frame
+        result.best_by_set = {name: _evaluate(model, v, subtask_keypoints, subtask_roles if headless else None, view)
+                              for name, v in vals.items()}
+        result.best = result.best_by_set[next(iter(vals))]
     model.eval().cpu()
     result.wall_s = wall_before + time.perf_counter() - t0
     return result

@@ -276,3 +276,30 @@ def test_hsim_train_stopped_by_sigterm_says_so_and_keeps_its_state(tmp_path, fak
     assert len(err) == 1 and "state of step 10 of 20 is kept" in err[0] and "(SIGTERM)" in err[0], err
     assert (tmp_path / "m.train-state.pt").exists() and not out.exists()
     assert signal.getsignal(signal.SIGTERM) == before  # the handlers are put back
+
+
+def test_patience_stops_a_training_that_no_longer_improves_and_keeps_its_best_weights() -> None:
+    """A learning rate too small to change the score: the first validation stays best, the next one stops it."""
+    train, val = _frames(12, 0), _frames(6, 1)
+    config = replace(CONFIG, lr=1e-12, patience=1)
+    states: list[TrainState] = []
+    result = train_on_task(train, val, SUBTASKS, config, on_state=states.append)
+    assert result.stopped_at_step == 10 and [h["step"] for h in result.history] == [5, 10]
+    assert result.best_step == 5
+    assert [s.step for s in states] == [5]  # no state is written for the step that stopped it
+    assert _same_weights(result.model.state_dict(), states[0].best_weights)
+    full = train_on_task(train, val, SUBTASKS, replace(config, patience=None))
+    assert full.stopped_at_step == 0 and full.history[-1]["step"] == config.steps
+
+
+def test_periodic_validation_on_every_nth_frame_then_the_kept_weights_on_all() -> None:
+    train, val = _frames(12, 0), _frames(7, 1)
+    result = train_on_task(train, val, SUBTASKS, replace(CONFIG, val_stride=3))
+    assert all(h["frames"] == 3 for h in result.history)  # frames 0, 3 and 6
+    assert result.best is not None and result.best.frames == len(val)
+
+
+@pytest.mark.parametrize("field,value", [("patience", 0), ("val_stride", 0)])
+def test_schedule_settings_out_of_range_are_refused(field, value) -> None:
+    with pytest.raises(ValueError, match=field):
+        replace(CONFIG, **{field: value})

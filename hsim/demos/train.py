@@ -327,6 +327,7 @@ def train_from_demos(request: TrainRequest, config: Any = None, progress: bool =
         "history": result.history,
         "best_step": result.best_step,
         "resumed_from_step": result.resumed_from_step,
+        "stopped_at_step": result.stopped_at_step,
         "val_metrics": meta["val_metrics"],
         "val_metrics_by_set": meta["val_metrics_by_set"],
         "labelling_s": round(labelling_s, 1),
