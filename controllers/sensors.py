@@ -72,7 +72,7 @@ class RobotIO:
         model = robot.model
         self._state = data
         # The simulator's own handles (stepping, its integrity), closed over rather than kept as attributes.
-        self._step_physics = lambda: mujoco.mj_step(model, data)
+        self._step_physics = lambda n: mujoco.mj_step(model, data, nstep=n)
         self._diverged = lambda: not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel)))
         f = _wrist_sensor(model, robot, mujoco.mjtSensor.mjSENS_FORCE)
         t = _wrist_sensor(model, robot, mujoco.mjtSensor.mjSENS_TORQUE)
@@ -175,8 +175,7 @@ class RobotIO:
             SimulationDiverged: the simulation's state became non-finite (a failure of the simulator,
                 reported as the simulator reports it).
         """
-        for _ in range(substeps):
-            self._step_physics()
+        self._step_physics(substeps)  # one call for the control period: the same steps, less Python
         if self._diverged():
             raise SimulationDiverged(f"simulation state became non-finite at t = {self.time_s:.3f} s")
         return hook is None or hook(self) is not False

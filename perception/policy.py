@@ -25,7 +25,9 @@ class Observation:
     """What perception may look at.
 
     Attributes:
-        rgb: (H, W, 3) uint8 frame of the perception camera.
+        rgb: (H, W, 3) uint8 frame of the perception camera, or None where nothing reads colour
+            (the policy says it does not, ``needs_rgb``, and no log or camera fault asks for it):
+            software GL spends most of a frame's rendering on the RGB image.
         depth_m: (H, W) float32 depth, metres.
         time_s: simulation time of the frame.
         segmentation_body: (H, W) int32 body ids, or None. Only the oracle uses
@@ -42,7 +44,7 @@ class Observation:
             encoders), or None; SEA Net's class head reads it where it was trained to.
     """
 
-    rgb: np.ndarray
+    rgb: np.ndarray | None
     depth_m: np.ndarray
     time_s: float
     segmentation_body: np.ndarray | None = None
@@ -92,9 +94,12 @@ class PerceptionPolicy(Protocol):
         name: the policy's name (as in the registry, ``hsim.policies``).
         needs_segmentation: the observation must carry the segmentation image (only the
             oracle, which checks which keypoints the camera sees).
+        needs_rgb: the observation must carry the RGB image (a policy without the attribute
+            is given it).
     """
 
     name: str
     needs_segmentation: bool
+    needs_rgb: bool
 
     def decide(self, observation: Observation) -> Decision: ...

@@ -124,6 +124,11 @@ class SeaNetPolicy:
     name = "seanet"
     needs_segmentation = False
 
+    @property
+    def needs_rgb(self) -> bool:
+        """Only a view with colour reads the RGB image (a height-only heightmap reads the depth)."""
+        return self.view.kind == "camera" or "rgb" in self.view.channels
+
     def __init__(self, model: SeaNet, subtask_names: list[str], subtask_keypoints: list[list[int]],
                  image_hw: tuple[int, int], config: PolicyConfig = PolicyConfig(),
                  checkpoint_path: str | None = None, view: ViewSpec | None = None,

@@ -98,3 +98,31 @@ def test_a_checkpoint_that_reads_camera_pixels_refuses_another_resolution(tmp_pa
     check_meta(heightmap, task, tmp_path / "c.pt")  # bound to its grid, not to the camera's size
     with pytest.raises(CheckpointError, match="camera"):  # another camera is still another checkpoint's
         check_meta({**heightmap, "camera": "agentview"}, task, tmp_path / "c.pt")
+
+
+def test_a_height_only_checkpoint_decides_without_the_rgb_image_exactly_as_with_it() -> None:
+    """The loop renders RGB only for a policy that reads it: the shipped nut checkpoint reads the depth alone."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco
+    import numpy as np
+
+    from hsim.policies import load_policy
+    from hsim.render import CameraRenderer
+    from perception.policy import Observation
+
+    scene = load(NUT_SCENE)
+    policy = load_policy("seanet", None, scene.task, num_threads=1).for_episode(None)
+    assert policy.needs_rgb is False
+    cam = scene.task.camera
+    data = mujoco.MjData(scene.model)
+    with CameraRenderer(scene.model, cam.name, cam.width, cam.height) as renderer:
+        for seed in (20000, 20001):
+            scene.reset(data, seed)
+            frame = dict(depth_m=renderer.depth_m(data), time_s=0.0, camera=scene.camera_model(data),
+                         gripper_opening=1.0)
+            with_rgb = policy.decide(Observation(rgb=renderer.rgb(data), **frame))
+            without = policy.decide(Observation(rgb=None, **frame))
+            assert with_rgb.subtask == without.subtask
+            np.testing.assert_array_equal(with_rgb.keypoints_uv, without.keypoints_uv)

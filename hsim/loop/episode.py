@@ -293,12 +293,17 @@ class Episode:
         return True
 
     def observe(self, need_segmentation: bool, held_object: str | None = None,
-                placed_objects: tuple[str, ...] = ()) -> tuple[Observation, dict[str, float]]:
-        """Render the perception frame; the robot's own grasp record rides along (see Observation)."""
+                placed_objects: tuple[str, ...] = (), need_rgb: bool = True) -> tuple[Observation, dict[str, float]]:
+        """Render the perception frame; the robot's own grasp record rides along (see Observation).
+
+        The RGB image is rendered when the policy reads it (``need_rgb``), the log draws the decision on
+        it, or a camera fault acts on it; otherwise the observation carries none.
+        """
         t0 = time.perf_counter()
         self._wait_for_frame()
         refresh_kinematics(self.model, self.data)
-        rgb = self.renderer.rgb(self.data)
+        want_rgb = need_rgb or self.logger is not None or self.faults is not None
+        rgb = self.renderer.rgb(self.data) if want_rgb else None
         depth = self.renderer.depth_m(self.data)
         if self.faults is not None:
             rgb, depth = self.faults.rgb(rgb), self.faults.depth_m(depth)
@@ -412,8 +417,9 @@ class Episode:
         if failure is not None:
             return failure
         need_seg = bool(getattr(policy, "needs_segmentation", False))
+        need_rgb = bool(getattr(policy, "needs_rgb", True))
         while True:
-            obs, latency = self.look(need_seg)
+            obs, latency = self.look(need_seg, need_rgb)
             t0 = time.perf_counter()
             decision = self.record_gates(policy.decide(obs), obs)
             latency["infer"] = time.perf_counter() - t0
@@ -434,10 +440,10 @@ class Episode:
             return Failure(FailureKind.CONTROL_FAILED, str(open_res.failure))
         return None
 
-    def look(self, need_segmentation: bool) -> tuple[Observation, dict[str, float]]:
+    def look(self, need_segmentation: bool, need_rgb: bool = True) -> tuple[Observation, dict[str, float]]:
         """The next decision's frame, with the robot's own record (what it holds, what it placed)."""
         st = self.loop_state
-        return self.observe(need_segmentation, st.holding, tuple(st.placed))
+        return self.observe(need_segmentation, st.holding, tuple(st.placed), need_rgb)
 
     def record_gates(self, decision: Decision, obs: Observation) -> Decision:
         """The policy's decision as the robot's own record lets it stand (``gate_by_grasp``, ``follow_task_order``)."""

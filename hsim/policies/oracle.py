@@ -31,6 +31,7 @@ class OraclePolicy:
 
     name: ClassVar[str] = "oracle"
     needs_segmentation: ClassVar[bool] = True
+    needs_rgb: ClassVar[bool] = False  # keypoints through the depth image and the segmentation
 
     def __init__(self, scene: Scene, data: mujoco.MjData, camera: CameraModel) -> None:
         self.scene = scene

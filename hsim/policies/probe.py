@@ -29,6 +29,7 @@ class WrongObjectProbe:
         self.inner = inner
         self.name = inner.name
         self.needs_segmentation = inner.needs_segmentation
+        self.needs_rgb = getattr(inner, "needs_rgb", True)
         self.checkpoint_path = getattr(inner, "checkpoint_path", None)
         self._task = task
         self._meant = meant
