@@ -4,7 +4,8 @@
 
 Renders the perception camera on seeded resets, runs the default checkpoint on
 each frame (``infer``: everything ``SeaNetPolicy.decide`` does, the view's
-preprocessing, e.g. the heightmap, included), back-projects the chosen keypoints
+preprocessing, e.g. the heightmap, included; ``preprocess`` and ``network`` time its two
+main parts apart on the same frame), back-projects the chosen keypoints
 and solves the IK of the first waypoint, and prints the median, mean and p95 of
 each stage in milliseconds. With --compare, another checkpoint (e.g. the
 previous default, ``tests/data/golden_seanet.pt``) runs on the same frames right
@@ -28,6 +29,22 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def _infer_parts(policy, obs) -> tuple[float, float]:
+    """(preprocessing, network) seconds of one decision on ``obs``, timed apart: the view (e.g. the
+    heightmap built from the depth) and the network's forward pass."""
+    import torch
+
+    from perception.sea_net_policy import ViewedInput
+
+    t0 = time.perf_counter()
+    inp = ViewedInput(policy.view, obs, policy.image_hw)
+    t1 = time.perf_counter()
+    grip = torch.tensor([obs.gripper_opening], dtype=torch.float32) if policy.model.config.gripper_input else None
+    with torch.no_grad():
+        policy.model(inp.tensor.to(policy.device), grip)
+    return t1 - t0, time.perf_counter() - t1
 
 
 def main() -> int:
@@ -60,7 +77,8 @@ def main() -> int:
         print(f"seanet_latency: {exc}", file=sys.stderr)
         return 2
     data = mujoco.MjData(res.scene.model)
-    times: dict[str, list[float]] = {"render": [], "infer": [], "back_project": [], "ik": [], "infer_compare": []}
+    times: dict[str, list[float]] = {"render": [], "infer": [], "preprocess": [], "network": [], "back_project": [],
+                                     "ik": [], "infer_compare": []}
     renderer: CameraRenderer = res.renderer
     for i in range(args.frames):
         res.scene.reset(data, 20000 + i)
@@ -73,6 +91,9 @@ def main() -> int:
         t2 = time.perf_counter()
         targets = back_project_keypoints(decision, task, cam, obs.depth_m)
         t3 = time.perf_counter()
+        pre, net = _infer_parts(policy, obs)
+        times["preprocess"].append(pre)
+        times["network"].append(net)
         if other is not None:
             t4 = time.perf_counter()
             other.decide(obs)

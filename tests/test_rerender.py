@@ -47,6 +47,27 @@ def test_a_rerendered_frame_reproduces_the_logged_one(plain_demo) -> None:
     assert worst <= 2, worst
 
 
+def test_a_colourless_renderer_gives_the_depth_and_segmentation_of_the_loops(plain_demo) -> None:
+    """FrameRenderer(rgb=False) renders one sample per pixel; the loop's renderer multisamples. Depth and
+    segmentation must be the same to the pixel, or training images would differ from what the robot sees."""
+    import mujoco
+
+    from hsim.render import CameraRenderer
+
+    scene = load(NUT_SCENE)
+    cam = scene.task.camera
+    with FrameRenderer(scene, rgb=False) as plain, \
+            CameraRenderer(scene.model, cam.name, cam.width, cam.height) as loops:
+        assert plain.renderer.antialias is False and loops.antialias is True
+        data = mujoco.MjData(scene.model)
+        for i in range(0, len(plain_demo.labels), 15):
+            frame = plain.render(plain_demo.states[i])
+            data.qpos[:], data.qvel[:] = plain.data.qpos, 0.0
+            mujoco.mj_forward(scene.model, data)
+            np.testing.assert_array_equal(frame.depth_m, loops.depth_m(data))
+            np.testing.assert_array_equal(frame.segmentation_body, loops.segmentation_body(data))
+
+
 @pytest.mark.slow
 def test_drawn_appearances_keep_their_labels(plain_demo) -> None:
     """Under drawn appearances (moved camera, clutter, light) each visible handle's label lies on its nut.

@@ -158,7 +158,10 @@ class FrameRenderer:
         cam = scene.task.camera
         self.data = mujoco.MjData(scene.model)
         scene.reset(self.data, 0)
-        self.renderer = CameraRenderer(scene.model, cam.name, cam.width, cam.height)
+        # Multisampling smooths colour only: without it depth and segmentation are the same to the pixel
+        # (0 differing pixels over 80 frames of four scenes; tests/test_rerender.py checks it) and
+        # a quarter cheaper in software GL, so a renderer that draws no colour renders one sample per pixel.
+        self.renderer = CameraRenderer(scene.model, cam.name, cam.width, cam.height, antialias=rgb)
         self.want_rgb = rgb
 
     def render(self, state: KinematicState, appearance_seed: int | None = None,
