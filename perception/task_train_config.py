@@ -24,7 +24,7 @@ class TaskTrainConfig:
         batchnorm: batch normalisation after every convolution of the hourglass (off in the thesis).
         steps: optimiser steps (a schedule in steps, whatever the number of demonstrations).
         eval_every: validate every this many steps; the best validated weights are kept.
-        patience: stop once this many validations in a row have not beaten the best score (None:
+        patience: stop once this many validations in a row have not beaten the best score (0:
             train every step). The schedule is the same either way; what stops early is the
             training that has stopped learning.
         val_stride: the periodic validations score every n-th held-out frame (the kept weights are
@@ -60,10 +60,10 @@ class TaskTrainConfig:
     channels: tuple[str, ...] = ("height",)
     width: float = 0.25
     batchnorm: bool = False
-    steps: int = 1600
-    eval_every: int = 200
-    patience: int | None = None
-    val_stride: int = 1
+    steps: int = 800
+    eval_every: int = 100
+    patience: int = 3
+    val_stride: int = 4
     batch_size: int = 16
     lr: float = 1e-3
     augment: bool = True
@@ -89,8 +89,8 @@ class TaskTrainConfig:
         if self.steps < 1 or self.eval_every < 1 or self.batch_size < 1:
             raise ValueError(f"steps, eval_every and batch_size must be >= 1, got {self.steps}, {self.eval_every}, "
                              f"{self.batch_size}")
-        if self.patience is not None and self.patience < 1:
-            raise ValueError(f"patience must be >= 1 (or None: no early stop), got {self.patience}")
+        if self.patience < 0:
+            raise ValueError(f"patience must be >= 0 (0: no early stop), got {self.patience}")
         if self.val_stride < 1:
             raise ValueError(f"val_stride must be >= 1, got {self.val_stride}")
         if not self.lr > 0:

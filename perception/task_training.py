@@ -478,7 +478,7 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
                 best_score, best_state = score, copy.deepcopy(model.state_dict())
                 result.best_step, result.best = step, metrics[next(iter(vals))]
                 result.best_by_set = metrics
-            stop = (config.patience is not None and bool(metrics)
+            stop = (config.patience > 0 and bool(metrics)
                     and sum(h["step"] > result.best_step for h in result.history) >= config.patience)
             if stop:
                 result.stopped_at_step = step

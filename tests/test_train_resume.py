@@ -26,8 +26,9 @@ from perception.train_state import TrainState, load_train_state, save_train_stat
 from .conftest import NUT_SCENE, REPO
 
 SUBTASKS = [[0], [1]]  # two sub-tasks, each with one keypoint; class 2 is done
-CONFIG = TaskTrainConfig(view="camera", channels=("rgb",), width=0.125, steps=20, eval_every=5, batch_size=4,
-                         lr=3e-3, max_shift_px=2, gripper_input=False, num_threads=1, progress=False)
+CONFIG = TaskTrainConfig(view="camera", channels=("rgb",), width=0.125, steps=20, eval_every=5, patience=0,
+                         val_stride=1, batch_size=4, lr=3e-3, max_shift_px=2, gripper_input=False, num_threads=1,
+                         progress=False)
 
 
 def _frames(n: int, seed: int, k: int = 3, classes: int = 3, size: int = 32) -> KeypointDataset:
@@ -288,7 +289,7 @@ def test_patience_stops_a_training_that_no_longer_improves_and_keeps_its_best_we
     assert result.best_step == 5
     assert [s.step for s in states] == [5]  # no state is written for the step that stopped it
     assert _same_weights(result.model.state_dict(), states[0].best_weights)
-    full = train_on_task(train, val, SUBTASKS, replace(config, patience=None))
+    full = train_on_task(train, val, SUBTASKS, replace(config, patience=0))
     assert full.stopped_at_step == 0 and full.history[-1]["step"] == config.steps
 
 
@@ -299,7 +300,7 @@ def test_periodic_validation_on_every_nth_frame_then_the_kept_weights_on_all() -
     assert result.best is not None and result.best.frames == len(val)
 
 
-@pytest.mark.parametrize("field,value", [("patience", 0), ("val_stride", 0)])
+@pytest.mark.parametrize("field,value", [("patience", -1), ("val_stride", 0)])
 def test_schedule_settings_out_of_range_are_refused(field, value) -> None:
     with pytest.raises(ValueError, match=field):
         replace(CONFIG, **{field: value})

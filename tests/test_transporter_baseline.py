@@ -99,7 +99,8 @@ def _dot_frames(n: int, seed: int) -> KeypointDataset:
 def test_transporter_trains_on_role_frames_and_learns() -> None:
     train = _dot_frames(24, 1)
     config = TaskTrainConfig(model="transporter", view="camera", channels=("rgb",), width=0.125, steps=24,
-                             eval_every=3, batch_size=8, lr=3e-3, augment=False, num_threads=1, progress=False)
+                             eval_every=3, patience=0, val_stride=1, batch_size=8, lr=3e-3, augment=False,
+                             num_threads=1, progress=False)
     with pytest.raises(ValueError, match="subtask_roles"):
         train_on_task(train, train, SUBTASK_KEYPOINTS, config)
     result = train_on_task(train, _dot_frames(8, 2), SUBTASK_KEYPOINTS, config, SUBTASK_ROLES)
