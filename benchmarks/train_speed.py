@@ -40,11 +40,13 @@ def recipe(name: str, scene: Path, demos: Path, out: Path, threads: int, args: a
     config = TaskTrainConfig(num_threads=threads, progress=not args.json)
     if name == "previous":
         config = replace(config, **PREVIOUS)
+    if args.steps is not None:  # a quick check of the script, not a measurement
+        config = replace(config, steps=args.steps, eval_every=min(config.eval_every, args.steps))
     checkpoint = out / f"{name}.seanet.pt"
     checkpoint.unlink(missing_ok=True)
     t0 = time.perf_counter()
-    report = train_from_demos(TrainRequest(scene=scene, demos=demos, out=checkpoint, workers=args.workers), config,
-                              progress=not args.json)
+    report = train_from_demos(TrainRequest(scene=scene, demos=demos, out=checkpoint, workers=args.workers,
+                                           max_demos=args.max_demos), config, progress=not args.json)
     total_s = time.perf_counter() - t0
     row: dict[str, Any] = {"recipe": name, "labelling_s": report["labelling_s"], "training_s": report["training_s"],
                            "total_s": round(total_s, 1), "best_step": report["best_step"],
@@ -70,6 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=100, help="closed-loop episodes per recipe (0: none)")
     ap.add_argument("--seed", type=int, default=10000, help="first evaluation seed (default: %(default)s)")
     ap.add_argument("--skip-previous", action="store_true", help="time the current recipe alone")
+    ap.add_argument("--max-demos", type=int, default=None, help="use only the first N demonstrations")
+    ap.add_argument("--steps", type=int, default=None, help="override both recipes' steps (a quick check of the script)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args(argv)
     for path, what in ((args.scene, "scene"), (args.demos / "summary.json", "demonstration folder's summary")):
