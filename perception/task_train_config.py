@@ -60,10 +60,10 @@ class TaskTrainConfig:
     channels: tuple[str, ...] = ("height",)
     width: float = 0.25
     batchnorm: bool = False
-    steps: int = 800
-    eval_every: int = 100
-    patience: int = 3
-    val_stride: int = 4
+    steps: int = 1600
+    eval_every: int = 200
+    patience: int = 0
+    val_stride: int = 1
     batch_size: int = 16
     lr: float = 1e-3
     augment: bool = True
