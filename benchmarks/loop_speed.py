@@ -5,7 +5,9 @@
 One run measures, on this machine:
 
 1. bare physics: ``mj_step`` on the nut assembly model, no rendering
-   (the real-time factor the loop cannot beat);
+   (the real-time factor the loop cannot beat), once up front and again
+   beside each seed's episodes (``..._paired_median_pct``: the loop's
+   overhead seed by seed, the median; robust to a machine whose speed drifts);
 2. robosuite's NutAssembly env stepped at 20 Hz with a 128x128 RGB-D
    ``agentview`` observation, the way a robosuite user closes a vision loop,
    and the same env with no camera at all (zero actions; the cost is the
@@ -38,12 +40,17 @@ REPO = Path(__file__).resolve().parents[1]
 SCENE = REPO / "scenes" / "nut_assembly.xml"
 
 
+_BARE_SCENE: list = []
+
+
 def bare_physics(sim_s: float = 20.0) -> float:
     import mujoco
 
     from hsim.scene import load
 
-    scene = load(SCENE)
+    if not _BARE_SCENE:
+        _BARE_SCENE.append(load(SCENE))
+    scene = _BARE_SCENE[0]
     data = mujoco.MjData(scene.model)
     scene.reset(data, 0)
     n = int(sim_s / scene.model.opt.timestep)
@@ -107,8 +114,9 @@ def hsim_oracle(episodes: int) -> dict[str, dict[str, float]]:
     from hsim.loop import RunConfig, run_episodes
 
     acc = {k: {"wall": 0.0, "sim": 0.0, "cpu": 0.0, "bytes": 0.0, "ok": 0, "boot": 0.0} for k in HSIM_CONDITIONS}
-    per_seed: dict[str, list[float]] = {k: [] for k in HSIM_CONDITIONS}
+    per_seed: dict[str, list[float]] = {k: [] for k in (*HSIM_CONDITIONS, "bare")}
     for seed in range(episodes):
+        per_seed["bare"].append(bare_physics(10.0))  # beside each seed's episodes: the same drift
         for name, overrides in HSIM_CONDITIONS.items():
             with tempfile.TemporaryDirectory() as tmp:
                 config = RunConfig(scene=SCENE, perception="oracle", episodes=1, seed=seed, out_dir=Path(tmp),
@@ -132,6 +140,7 @@ def hsim_oracle(episodes: int) -> dict[str, dict[str, float]]:
                      "bytes_per_sim_s": a["bytes"] / a["sim"], "successes": a["ok"],
                      "run_setup_s": a["boot"] / episodes,
                      "per_seed_wall_per_sim_s": per_seed[name]}
+    out["bare"] = {"per_seed_wall_per_sim_s": per_seed["bare"]}
     return out
 
 
@@ -150,6 +159,7 @@ def main() -> int:
         results["robosuite_rgbd_wall_per_sim_s"] = robosuite_env(args.robosuite_steps, camera=True)
         results["robosuite_nocam_wall_per_sim_s"] = robosuite_env(args.robosuite_steps, camera=False)
     hsim = hsim_oracle(args.episodes)
+    bare_seeds = hsim.pop("bare")["per_seed_wall_per_sim_s"]
     for name, r in hsim.items():
         results[f"hsim_oracle_{name}_wall_per_sim_s"] = r["wall_per_sim_s"]
         results[f"hsim_oracle_{name}_cpu_per_sim_s"] = r["cpu_per_sim_s"]
@@ -159,6 +169,10 @@ def main() -> int:
         results["speedup_vs_robosuite_rgbd"] = results["robosuite_rgbd_wall_per_sim_s"] / hs
         results["speedup_vs_robosuite_nocam"] = results["robosuite_nocam_wall_per_sim_s"] / hs
         results["overhead_over_bare_physics_pct"] = 100.0 * (hs / results["bare_physics_wall_per_sim_s"] - 1.0)
+    # the same, with bare physics timed beside each seed's episodes (a machine whose speed drifts between the
+    # two measurements above moves that figure by tens of percent; this one is paired seed by seed)
+    paired = sorted(a / b for a, b in zip(hsim["nolog"]["per_seed_wall_per_sim_s"], bare_seeds))
+    results["overhead_over_bare_physics_paired_median_pct"] = 100.0 * (paired[len(paired) // 2] - 1.0)
     for name, key in (("log", "logging"), ("log_inline", "logging_inline")):
         results[f"{key}_overhead_pct"] = 100.0 * (hsim[name]["wall_per_sim_s"] / hs - 1.0)
         ratios = [a / b for a, b in zip(hsim[name]["per_seed_wall_per_sim_s"], hsim["nolog"]["per_seed_wall_per_sim_s"])]
