@@ -25,13 +25,14 @@ its parent ends, however it ends (SIGKILL included): Linux's
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
 import sys
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from typing import Any
 
 from hsim.errors import SignalInterrupt
@@ -92,6 +93,24 @@ def restore_handlers(previous: dict[int, Any]) -> None:
     """Put back the handlers :func:`stop_on_signals` returned."""
     for s, h in previous.items():
         signal.signal(s, signal.SIG_DFL if h is None else h)
+
+
+@contextlib.contextmanager
+def stops_held(signums: Iterable[int] = (*STOP_SIGNALS, PARENT_DIED)) -> Iterator[None]:
+    """Hold ``signums`` back for the block: one that arrives meanwhile is delivered right after it.
+
+    For writes that must not be cut in two: a stop raised inside ``Connection.send`` (blocked on a full
+    pipe) leaves half a message in the pipe, and the reader then reads garbage, not the close that follows.
+    (Outside the main thread, or where the platform cannot block signals, the block runs as it is.)
+    """
+    if not _in_main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, set(signums))
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
 
 
 def start_quietly(process: Any) -> None:

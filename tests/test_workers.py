@@ -170,6 +170,32 @@ def test_a_signal_names_itself_in_the_outcome() -> None:
     assert interrupted_outcome(KeyboardInterrupt, KeyboardInterrupt()).failure.detail == "interrupted (KeyboardInterrupt)"
 
 
+def test_a_stop_during_a_held_pipe_write_arrives_after_the_whole_message() -> None:
+    """The log writer's pipe: a Ctrl-C that lands while ``send`` waits on a full pipe must not cut the message
+    in two (the reader would then parse garbage instead of the close that follows)."""
+    import multiprocessing as mp
+    import threading
+
+    from hsim.signals import restore_handlers, stop_on_signals, stops_held
+
+    a, b = mp.Pipe()
+    big = b"x" * (4 << 20)  # far over the pipe's buffer: the send waits for the reader
+    got: list[bytes] = []
+    reader = threading.Thread(target=lambda: (time.sleep(0.5), got.append(b.recv_bytes())), daemon=True)
+    previous = stop_on_signals((signal.SIGUSR2,))
+    try:
+        reader.start()
+        threading.Timer(0.1, os.kill, (os.getpid(), signal.SIGUSR2)).start()  # while the send waits
+        with pytest.raises(SignalInterrupt):
+            with stops_held((signal.SIGUSR2,)):
+                a.send_bytes(big)
+                assert not got  # the reader only starts after the signal was sent
+    finally:
+        restore_handlers(previous)
+    reader.join(10.0)
+    assert got == [big]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("signame, to_group", [("SIGINT", True), ("SIGTERM", False)])
 def test_sigint_and_sigterm_with_workers_keep_finished_episodes_and_close_the_others(tmp_path, signame,

@@ -59,7 +59,7 @@ from hsim.failures import Failure, FailureKind, Outcome, interrupted_outcome
 from hsim.log.messages import DecisionMessage, EpisodeMessage, EventMessage, LabelMessage
 from hsim.log.writer import EpisodeLogger, LogRates, encode_rgb, episode_path, is_due, next_on_grid
 from hsim.outputs import is_disk_full
-from hsim.signals import STOP_SIGNALS, ignore_stop_signals, start_quietly
+from hsim.signals import STOP_SIGNALS, ignore_stop_signals, start_quietly, stops_held
 
 #: The MjData fields ``mjv_updateScene`` reads to draw a frame: what a stream
 #: frame carries from the physics process to the writer.
@@ -223,7 +223,8 @@ class LogWriterProcess:
         if not self._proc.is_alive():
             raise LogWriterError(f"the log writer process exited (code {self._proc.exitcode})")
         try:
-            self._conn.send(batch)
+            with stops_held():  # a stop waits for the whole message: half of one would garble the pipe
+                self._conn.send(batch)
         except (BrokenPipeError, ConnectionResetError, EOFError) as exc:
             raise LogWriterError(f"the log writer process is gone ({type(exc).__name__})") from exc
 
@@ -231,14 +232,18 @@ class LogWriterProcess:
         if not self._conn.poll(timeout_s):
             raise LogWriterError(f"the log writer process did not answer within {timeout_s:.0f} s")
         try:
-            return self._conn.recv()
+            with stops_held():  # (the message is there: poll said so; read it whole)
+                return self._conn.recv()
         except EOFError as exc:
             raise LogWriterError(f"the log writer process died (code {self._proc.exitcode})") from exc
 
     def _poll(self) -> Any:
         """A message the child sent unasked (a failure report), or None; never blocks."""
         try:
-            return self._conn.recv() if self._conn.poll(0) else None
+            if not self._conn.poll(0):
+                return None
+            with stops_held():
+                return self._conn.recv()
         except (EOFError, OSError) as exc:
             raise LogWriterError(f"the log writer process died (code {self._proc.exitcode})") from exc
 
