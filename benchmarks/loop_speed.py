@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import io
 import json
 import os
@@ -40,17 +41,17 @@ REPO = Path(__file__).resolve().parents[1]
 SCENE = REPO / "scenes" / "nut_assembly.xml"
 
 
-_BARE_SCENE: list = []
+@functools.cache
+def _bare_scene():  # noqa: ANN202 - hsim.scene.Scene, loaded once for every bare-physics timing
+    from hsim.scene import load
+
+    return load(SCENE)
 
 
 def bare_physics(sim_s: float = 20.0) -> float:
     import mujoco
 
-    from hsim.scene import load
-
-    if not _BARE_SCENE:
-        _BARE_SCENE.append(load(SCENE))
-    scene = _BARE_SCENE[0]
+    scene = _bare_scene()
     data = mujoco.MjData(scene.model)
     scene.reset(data, 0)
     n = int(sim_s / scene.model.opt.timestep)

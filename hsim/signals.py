@@ -99,9 +99,10 @@ def restore_handlers(previous: dict[int, Any]) -> None:
 def stops_held(signums: Iterable[int] = (*STOP_SIGNALS, PARENT_DIED)) -> Iterator[None]:
     """Hold ``signums`` back for the block: one that arrives meanwhile is delivered right after it.
 
-    For writes that must not be cut in two: a stop raised inside ``Connection.send`` (blocked on a full
-    pipe) leaves half a message in the pipe, and the reader then reads garbage, not the close that follows.
-    (Outside the main thread, or where the platform cannot block signals, the block runs as it is.)
+    For what must not be cut in two: a process start, Ray's start-up, and pipe writes (a stop raised inside
+    ``Connection.send`` blocked on a full pipe leaves half a message there, and the reader then reads garbage,
+    not the close that follows). Outside the main thread, or where the platform cannot block signals, the
+    block runs as it is.
     """
     if not _in_main_thread() or not hasattr(signal, "pthread_sigmask"):
         yield
@@ -122,13 +123,12 @@ def start_quietly(process: Any) -> None:
     if not _in_main_thread() or not hasattr(signal, "pthread_sigmask"):
         process.start()
         return
-    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, set(STOP_SIGNALS))
-    old_int = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        process.start()
-    finally:
-        signal.signal(signal.SIGINT, old_int)
-        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+    with stops_held(STOP_SIGNALS):  # (the parent's handler is back before a held stop is delivered)
+        old_int = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            process.start()
+        finally:
+            signal.signal(signal.SIGINT, old_int)
 
 
 def _prctl_pdeathsig(signum: int) -> bool:

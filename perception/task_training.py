@@ -398,6 +398,11 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, config.steps)
     periodic = {name: v if config.val_stride == 1 else v.subset(np.arange(0, len(v), config.val_stride))
                 for name, v in vals.items()}
+
+    def evaluate(sets: dict[str, KeypointDataset]) -> dict[str, TaskMetrics]:
+        return {name: _evaluate(model, v, subtask_keypoints, subtask_roles if headless else None, view)
+                for name, v in sets.items()}
+
     result = TaskTrainResult(model=model)
     best_score, best_state = -1.0, None
     order: np.ndarray = np.empty(0, np.int64)
@@ -460,8 +465,7 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
                 bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
             if step % config.eval_every and step != config.steps:
                 continue
-            metrics = {name: _evaluate(model, v, subtask_keypoints, subtask_roles if headless else None, view)
-                       for name, v in periodic.items()}
+            metrics = evaluate(periodic)
             score = float(np.mean([m.overall_strict for m in metrics.values()])) if metrics else float("nan")
             entry: dict = {"step": step, "train_loss": total / max(seen, 1), "score": score}
             for name, m in metrics.items():
@@ -503,8 +507,7 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
     if best_state is not None:
         model.load_state_dict(best_state)
     if config.val_stride > 1 and vals:  # the kept weights, scored on every held-out frame
-        result.best_by_set = {name: _evaluate(model, v, subtask_keypoints, subtask_roles if headless else None, view)
-                              for name, v in vals.items()}
+        result.best_by_set = evaluate(vals)
         result.best = result.best_by_set[next(iter(vals))]
     model.eval().cpu()
     result.wall_s = wall_before + time.perf_counter() - t0

@@ -87,7 +87,6 @@ class LeRobotExportRequest:
             raise InvalidConfig(f"max_episodes must be >= 1, got {self.max_episodes}")
 
 
-
 # -- reading the folder --------------------------------------------------------------------
 
 

@@ -27,6 +27,7 @@ from types import ModuleType
 from typing import Any
 
 from hsim.errors import InvalidConfig, RayClusterError, RayNotInstalled
+from hsim.signals import STOP_SIGNALS, stops_held
 
 #: ``--ray`` without an address: a local Ray instance of the run's own (Ray's own word for it).
 LOCAL = "local"
@@ -109,21 +110,19 @@ def ray_session(config: RayConfig, num_cpus: int) -> Iterator[ModuleType]:
                    "_system_config": {"worker_niceness": WORKER_NICENESS}}
     else:
         kwargs["address"] = config.address
-    stops = {signal.SIGINT, signal.SIGTERM}
-    handlers = {s: signal.getsignal(s) for s in stops}
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, stops)
+    handlers = {s: signal.getsignal(s) for s in STOP_SIGNALS}
     try:
-        try:
-            ray.init(**kwargs)
-        except (ConnectionError, ValueError, RuntimeError) as exc:
-            where = ("start a local Ray instance" if config.starts_local
-                     else f"join the Ray cluster at {config.address}")
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise RayClusterError(f"could not {where}: {first}") from None
-        finally:
-            for s, h in handlers.items():
-                signal.signal(s, h)
-            signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # (a stop held meanwhile is raised here)
+        with stops_held(STOP_SIGNALS):  # (a stop held meanwhile is raised on leaving, to the run's handler)
+            try:
+                ray.init(**kwargs)
+            except (ConnectionError, ValueError, RuntimeError) as exc:
+                where = ("start a local Ray instance" if config.starts_local
+                         else f"join the Ray cluster at {config.address}")
+                first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                raise RayClusterError(f"could not {where}: {first}") from None
+            finally:
+                for s, h in handlers.items():
+                    signal.signal(s, h)
         yield ray
     finally:
         with _suppress_all():
