@@ -304,3 +304,19 @@ def test_periodic_validation_on_every_nth_frame_then_the_kept_weights_on_all() -
 def test_schedule_settings_out_of_range_are_refused(field, value) -> None:
     with pytest.raises(ValueError, match=field):
         replace(CONFIG, **{field: value})
+
+
+def test_schedule_flags_and_the_training_benchmarks_refuse_bad_input_in_one_line(tmp_path, capsys) -> None:
+    from hsim.cli import main
+
+    for flags, expect in ((["--patience", "-1"], "patience must be >= 0"),
+                          (["--val-stride", "0"], "val_stride must be >= 1")):
+        assert main(["train", str(NUT_SCENE), "--demos", str(tmp_path), *flags]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and expect in err[0], err
+    for script, argv, expect in (("train_profile.py", ["--scene", str(tmp_path / "no.xml")], "no scene at"),
+                                 ("train_speed.py", ["--demos", str(tmp_path / "nope")], "no demonstration folder")):
+        proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / script), *argv], capture_output=True, text=True,
+                              timeout=120)
+        lines = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(lines) == 1 and expect in lines[0], proc.stderr
