@@ -316,7 +316,7 @@ def test_schedule_flags_and_the_training_benchmarks_refuse_bad_input_in_one_line
         assert len(err) == 1 and expect in err[0], err
     for script, argv, expect in (("train_profile.py", ["--scene", str(tmp_path / "no.xml")], "no scene at"),
                                  ("train_speed.py", ["--demos", str(tmp_path / "nope")], "no demonstration folder")):
-        proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / script), *argv], capture_output=True, text=True,
-                              timeout=120)
+        proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / script), *argv], capture_output=True,
+                              text=True, timeout=120)
         lines = proc.stderr.strip().splitlines()
         assert proc.returncode == 2 and len(lines) == 1 and expect in lines[0], proc.stderr
