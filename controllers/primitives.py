@@ -33,9 +33,9 @@ leaves the limits. The prediction assumes the arm's first joint is the base
 yaw and its last the wrist roll about the grip site's z axis (the Panda's).
 
 Failures are reported, not raised: the result's ``failure`` holds the reason
-and ``failure_kind`` the exception class name (``InvalidTarget``,
+and ``error`` the exception itself (``InvalidTarget``,
 ``TargetUnreachable``, ``GraspFailed``, ``TrackingAborted``,
-``SimulationDiverged``).
+``SimulationDiverged``: :mod:`controllers.errors`).
 """
 
 from __future__ import annotations
@@ -258,7 +258,8 @@ class PrimitiveResult:
         name: 'pick', 'place' or 'move_to_joints'.
         success: the motion completed (and, for pick, the grasp holds).
         failure: reason, None on success.
-        failure_kind: the exception class name behind ``failure`` (e.g. 'GraspFailed').
+        error: the controller error behind ``failure`` (None on success); callers branch on its type
+            (``isinstance(res.error, GraspFailed)``), never on its name.
         ik: the IK solve of every waypoint used (all converged when success; wrist-branch
             candidates that were not chosen are not listed).
         ruckig_wall_s: ruckig ``calculate`` wall time per segment, s.
@@ -272,7 +273,7 @@ class PrimitiveResult:
     name: str
     success: bool = False
     failure: str | None = None
-    failure_kind: str | None = None
+    error: ControllerError | None = None
     ik: list[IKResult] = field(default_factory=list)
     ruckig_wall_s: list[float] = field(default_factory=list)
     segment_durations_s: list[float] = field(default_factory=list)
@@ -281,6 +282,11 @@ class PrimitiveResult:
     tracking: TrackingResult = field(default_factory=TrackingResult)
     grasp: GraspRecord | None = None
     grasp_state: GraspState | None = None
+
+    @property
+    def failure_kind(self) -> str | None:
+        """The class name of :attr:`error` (for logs and messages)."""
+        return None if self.error is None else type(self.error).__name__
 
     @property
     def ik_wall_s(self) -> list[float]:
@@ -415,7 +421,7 @@ class MotionPrimitives:
         except ControllerError as exc:
             res.success = False
             res.failure = f"{name}: {exc}"
-            res.failure_kind = type(exc).__name__
+            res.error = exc
         res.wall_s = time.perf_counter() - t0
         res.sim_s = io.time_s - sim0
         return res
@@ -526,7 +532,7 @@ class MotionPrimitives:
 
         Returns:
             A :class:`PrimitiveResult` with ``grasp`` set on success. On a missed grasp
-            (``failure_kind`` 'GraspFailed') the gripper is reopened and raised back to the
+            (``error`` a :class:`GraspFailed`) the gripper is reopened and raised back to the
             pre-grasp pose, ready for a retry with fresh keypoints.
         """
         cfg = self.config

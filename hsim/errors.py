@@ -46,10 +46,6 @@ class McapReadError(HsimError):
     """An MCAP file is unreadable or truncated."""
 
 
-class ControlFailure(HsimError):
-    """A motion primitive could not be carried out (unreachable target, missed grasp, ...)."""
-
-
 class StudyError(HsimError):
     """A perception study was asked for an unknown dataset, preset or model, or could not run."""
 

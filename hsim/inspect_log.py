@@ -18,7 +18,6 @@ truncated instead.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import re
 from dataclasses import dataclass, field
@@ -30,7 +29,8 @@ import mujoco
 import numpy as np
 
 from hsim.errors import HsimError, McapReadError, OutputError
-from hsim.outputs import check_output_file, check_output_folder
+from hsim.outputs import SUMMARY_FILE, check_output_file, check_output_folder
+from hsim.outputs import read_summary as read_summary_file
 from hsim.log.messages import EventKind
 from hsim.log.reader import EpisodeLog, ImageRecord, read_episode, truncation_message
 from hsim.success.base import WorldPoints
@@ -57,7 +57,6 @@ class InspectRequest:
     foxglove_layout: Path | None = field(default=None, metadata={"metavar": "FILE.json"})
 
 
-SUMMARY_FILE = "summary.json"
 EE_FRAME = "ee"
 EPISODE_GLOB = "episode_*.mcap"
 _SEED_RE = re.compile(r"episode_(-?\d+)\.mcap$")
@@ -218,24 +217,19 @@ def _seed_of(path: Path) -> int | None:
     return int(m.group(1)) if m else None
 
 
-def _read_summary(folder: Path) -> dict[str, Any] | None:
-    p = folder / SUMMARY_FILE
-    if not p.is_file():
-        return None
+def read_summary(folder: Path) -> dict[str, Any] | None:
+    """The run folder's summary.json (None: there is none); McapReadError, in one line, if it is unreadable."""
     try:
-        data = json.loads(p.read_bytes())
-    except (OSError, ValueError, RecursionError) as exc:  # ValueError: bad JSON, or bytes that are not UTF-8
-        reason = "not UTF-8 text" if isinstance(exc, UnicodeDecodeError) else " ".join(str(exc).split())[:120]
-        raise McapReadError(f"{p}: unreadable summary ({reason}); delete it or re-run the episodes") from None
-    if not isinstance(data, dict):
-        raise McapReadError(f"{p}: summary is not a JSON object")
-    return data
+        return read_summary_file(folder)
+    except ValueError as exc:
+        raise McapReadError(f"{folder / SUMMARY_FILE}: unreadable summary ({exc}); delete it or re-run the "
+                            f"episodes") from None
 
 
 def inspect_run(folder: str | Path) -> dict[str, Any]:
     """Table of a run folder's episodes and its success rate (files and summary.json)."""
     folder = Path(folder)
-    summary = _read_summary(folder)
+    summary = read_summary(folder)
     files = sorted(folder.glob(EPISODE_GLOB), key=lambda p: (_seed_of(p) is None, _seed_of(p) or 0, p.name))
     if not files and summary is None:
         raise McapReadError(f"{folder}: no {EPISODE_GLOB} files and no {SUMMARY_FILE}: not a run folder "

@@ -12,10 +12,15 @@ from __future__ import annotations
 import errno
 import os
 import tempfile
+import json
 from collections.abc import Sequence
+from typing import Any
 from pathlib import Path
 
 from hsim.errors import DiskFull, OutputError
+
+#: A run folder's summary of its episodes (:func:`hsim.loop.runner.run_episodes` writes it).
+SUMMARY_FILE = "summary.json"
 
 #: errno values that mean "no space left": the disk is full, or the user's quota is.
 DISK_FULL_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT})
@@ -101,4 +106,24 @@ def write_error(path: str | Path, exc: OSError, what: str = "") -> OutputError:
     return OutputError(f"cannot write {name}: {exc.strerror or exc}")
 
 
-__all__ = ["DISK_FULL_ERRNOS", "check_output_file", "check_output_folder", "is_disk_full", "write_error"]
+def read_summary(folder: Path) -> dict[str, Any] | None:
+    """The JSON object of ``folder``'s summary.json (None: there is none).
+
+    Raises:
+        ValueError: the file is unreadable, not UTF-8, not JSON, or not an object; the message says which.
+    """
+    p = folder / SUMMARY_FILE
+    if not p.is_file():
+        return None
+    try:
+        data = json.loads(p.read_bytes())
+    except (OSError, ValueError, RecursionError) as exc:  # ValueError: bad JSON, or bytes that are not UTF-8
+        reason = "not UTF-8 text" if isinstance(exc, UnicodeDecodeError) else " ".join(str(exc).split())[:120]
+        raise ValueError(reason or type(exc).__name__) from None
+    if not isinstance(data, dict):
+        raise ValueError("not a JSON object")
+    return data
+
+
+__all__ = ["DISK_FULL_ERRNOS", "SUMMARY_FILE", "check_output_file", "check_output_folder", "is_disk_full", "read_summary",
+           "write_error"]

@@ -77,7 +77,9 @@ def rate_bars(path: Path, groups: Sequence[str], series: Mapping[str, Sequence[M
 def robustness_plot(path: Path, result: Mapping[str, Any]) -> Path:
     """The robustness table as bars (the tested perception and the oracle per variant)."""
     rows = result["rows"]
-    names = [result["perception"]] + (["oracle"] if any("oracle" in r for r in rows) else [])
+    from hsim.policies.registry import REFERENCE_PERCEPTION as ref
+
+    names = [result["perception"]] + ([ref] if any(ref in r for r in rows) else [])
     return rate_bars(path, [r["variant"] for r in rows], {n: [r.get(n) for r in rows] for n in names},
                      f"robustness, {result['episodes']} episodes per bar (seeds {result['seeds'][0]}-)")
 

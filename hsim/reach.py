@@ -18,7 +18,8 @@ import numpy as np
 
 from controllers import ControllerError, MotionPrimitives
 from controllers.clearance import HandClearance
-from controllers.pick_choice import PlaceGoal, choose_pick
+from controllers.pick_choice import PlaceGoal
+from hsim.actions import ActionKind, action, next_place
 from hsim.actions.place import target_yaw_and_period
 from hsim.task import Task
 from hsim.truth import keypoint_pos_world
@@ -41,19 +42,20 @@ def unreachable_reason(model: mujoco.MjModel, data: mujoco.MjData, task: Task, p
     bodies = {f.body: model.body(f.body).id for f in task.fixtures}  # the scene's load checked the names
     clearance.set_poses({name: (data.xpos[b].copy(), data.xquat[b].copy()) for name, b in bodies.items()})
     for i, st in enumerate(task.subtasks):
-        if st.primitive != "pick":
+        act = action(st.primitive)
+        if act.kind is not ActionKind.PICK:
             continue
-        place = next((s for s in task.subtasks[i + 1:] if s.object == st.object and s.primitive == "place"), None)
+        place = next_place(task, i)
         goal = None
         if place is not None:
             yaw, period = target_yaw_and_period(task, place.keypoints, {n: point(n) for n in place.keypoints})
             goal = PlaceGoal(place.target_world_m(point(place.keypoints[0])), yaw, period)
-        center = point(st.keypoints[1])
+        points = [point(n) for n in st.keypoints]
         try:
-            choose_pick(primitives, q0, point(st.keypoints[0]), center, task.object(st.object).grasp_offset_m, goal,
-                        clearance)
+            act.plan_reach(primitives, q0, points, task.object(st.object), goal, clearance)
         except ControllerError as exc:
-            return f"{st.name}: no pick of {st.object} at {np.round(center, 3).tolist()} that its place can follow ({exc})"
+            return (f"{st.name}: no pick of {st.object} at {np.round(points[-1], 3).tolist()} that its place can "
+                    f"follow ({exc})")
     return None
 
 

@@ -33,8 +33,9 @@ import numpy as np
 from hsim.errors import HsimError, McapReadError, NotARunFolder
 from hsim.evaluation import wilson_interval
 from hsim.failures import count_by_kind
-from hsim.inspect_log import SUMMARY_FILE, _read_summary
+from hsim.inspect_log import SUMMARY_FILE, read_summary
 from hsim.outputs import check_output_file
+from hsim.policies.registry import REFERENCE_PERCEPTION as REF
 
 ROBUSTNESS_FILE = "robustness.json"
 DATA_EFFICIENCY_FILE = "data_efficiency.json"
@@ -281,7 +282,7 @@ def robustness_section(path: Path) -> str:
     from hsim.plots import robustness_plot
 
     result = json.loads(path.read_text())
-    names = [result["perception"]] + (["oracle"] if any("oracle" in r for r in result["rows"]) else [])
+    names = [result["perception"]] + ([REF] if any(REF in r for r in result["rows"]) else [])
     rows = [[r["variant"], *(_rate(r.get(n)) for n in names),
              ", ".join(f"{k} {v}" for k, v in (r.get(result["perception"]) or {}).get("failures_by_kind", {}).items())
              or "-"] for r in result["rows"]]
@@ -298,15 +299,15 @@ def data_efficiency_section(path: Path) -> str:
     counts = result["counts"]
     out = "<h2>Data efficiency</h2>" + f"<p>seeds {_cell(result.get('seeds'))}, demonstrations {_cell(result.get('demos'))}</p>"
     for key, rows in result["rows"].items():
-        models = [m for m in rows if m != "oracle"]
-        table = [[n, *(_rate(rows[m].get(str(n))) for m in models), _rate(rows.get("oracle"))] for n in counts]
+        models = [m for m in rows if m != REF]
+        table = [[n, *(_rate(rows[m].get(str(n))) for m in models), _rate(rows.get(REF))] for n in counts]
         series = {m: [rows[m].get(str(n)) for n in counts] for m in models}
-        if "oracle" in rows:
-            series["oracle"] = [rows["oracle"]] * len(counts)
+        if REF in rows:
+            series[REF] = [rows[REF]] * len(counts)
         uri = _plot_uri(path.with_name(f"data_efficiency_{key}.png"),
                         lambda p, s=series, k=key: curves(p, counts, s, f"success against demonstrations ({k})",
                                                           "demonstrations (log scale)"))
-        out += (f"<h3>{html.escape(key)}</h3>" + _table(["demonstrations", *models, "oracle"], table)
+        out += (f"<h3>{html.escape(key)}</h3>" + _table(["demonstrations", *models, REF], table)
                 + f'<img class="plot" alt="data efficiency {html.escape(key)}" src="{uri}">')
     return out
 
@@ -323,7 +324,7 @@ def build_report(req: ReportRequest) -> dict[str, Any]:
     if not run_dir.is_dir():
         raise NotARunFolder(f"{run_dir}: no such folder (point at a folder written by 'hsim run --out DIR')")
     check_output_file(req.out_path, (".html", ".htm"), what="--out")
-    summary = _read_summary(run_dir)
+    summary = read_summary(run_dir)
     extras = [p for p in (run_dir / ROBUSTNESS_FILE, run_dir / DATA_EFFICIENCY_FILE) if p.is_file()]
     if summary is None and not extras:
         raise NotARunFolder(f"{run_dir}: no {SUMMARY_FILE} (nor {ROBUSTNESS_FILE} / {DATA_EFFICIENCY_FILE}): not a run "

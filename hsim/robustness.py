@@ -34,7 +34,8 @@ from hsim.errors import InvalidConfig
 from hsim.outputs import check_output_folder
 from hsim.evaluation import format_rate, summary_rate
 from hsim.loop.ray_cluster import RayConfig
-from hsim.policies.registry import POLICIES
+from hsim.policies.registry import LEARNED_PERCEPTIONS
+from hsim.policies.registry import REFERENCE_PERCEPTION as REF
 
 DEFAULT_VARIANT = "default"
 
@@ -59,7 +60,7 @@ class RobustnessRequest:
 
     scene: Path = field(metadata={"positional": True})
     checkpoint: Path | None = None
-    perception: str = field(default="seanet", metadata={"choices": tuple(n for n in POLICIES if n != "oracle")})
+    perception: str = field(default="seanet", metadata={"choices": LEARNED_PERCEPTIONS})
     episodes: int = 100
     seed: int = 10000
     variants: Path | None = None
@@ -176,9 +177,9 @@ def run_robustness(req: RobustnessRequest, progress: bool = True,
             row: dict[str, Any] = {"variant": name}
             if "camera" in (raw.get(name) or {}):
                 row["camera"] = camera_change
-            for perception in [req.perception] + (["oracle"] if req.oracle else []):
+            for perception in [req.perception] + ([REF] if req.oracle else []):
                 config = RunConfig(scene=run_scene, perception=perception,
-                                   checkpoint=checkpoint if perception != "oracle" else None, episodes=req.episodes,
+                                   checkpoint=checkpoint if perception != REF else None, episodes=req.episodes,
                                    seed=req.seed, out_dir=out / name / perception,
                                    workers=req.workers or min(2, req.episodes), log=False, calibration=calibration,
                                    variant=name if variants_file else None, variants=variants_file,
@@ -200,21 +201,21 @@ def run_robustness(req: RobustnessRequest, progress: bool = True,
 
 
 def format_row(row: dict[str, Any], perception: str) -> str:
-    oracle = row.get("oracle")
+    oracle = row.get(REF)
     return (f"{row['variant']:<22} {perception} {format_rate(row[perception])}"
             + (f"   oracle {format_rate(oracle)}" if oracle else ""))
 
 
 def format_table(result: dict[str, Any]) -> str:
     p = result["perception"]
-    has_oracle = any("oracle" in r for r in result["rows"])
+    has_oracle = any(REF in r for r in result["rows"])
     lines = [f"Robustness of `{result['checkpoint']}` ({p}, not retrained) on {result['scene']}, "
              f"seeds {result['seeds'][0]}-{result['seeds'][1]}, variants from `{result['variants_file']}`.", "",
              f"| variant | {p} | " + ("oracle | " if has_oracle else "") + f"{p} failures |",
              "|---|---|" + ("---|" if has_oracle else "") + "---|"]
     for r in result["rows"]:
         fails = ", ".join(f"{k} {v}" for k, v in r[p]["failures_by_kind"].items()) or "-"
-        lines.append(f"| {r['variant']} | {format_rate(r[p])} | " + (f"{format_rate(r['oracle'])} | " if has_oracle
+        lines.append(f"| {r['variant']} | {format_rate(r[p])} | " + (f"{format_rate(r[REF])} | " if has_oracle
                                                                     else "") + f"{fails} |")
     return "\n".join(lines) + "\n"
 

@@ -26,17 +26,12 @@ from perception.heightmap import HeightmapError, HeightmapSpec
 from perception.fixture_fit import FixtureTop
 from perception.rigid_keypoints import ApartPair, RigidPair
 from hsim.success import SuccessRule, success_rule_from_dict
+from hsim.success.base import require
 
 MAX_CAMERA_PX = 2048  # the largest task camera side: an offscreen frame software GL always makes
 
 if TYPE_CHECKING:
     from controllers import RobotConfig
-
-
-def _require(d: dict[str, Any], key: str, where: str) -> Any:
-    if key not in d:
-        raise InvalidTask(f"{where}: missing field {key!r}")
-    return d[key]
 
 
 def _range(values: Any, where: str) -> tuple[float, float]:
@@ -271,12 +266,12 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
     if not isinstance(raw, dict):
         raise InvalidTask(f"{where}: the task must be a JSON object, got {type(raw).__name__}")
     try:
-        robot = _robot(_require(raw, "robot", where), where)
-        c = _require(raw, "camera", where)
+        robot = _robot(require(raw, "robot", where), where)
+        c = require(raw, "camera", where)
         camera = CameraSpec(name=str(c["name"]), width=int(c["width"]), height=int(c["height"]),
                             heightmap=_heightmap(c.get("heightmap"), f"{where}: camera.heightmap"))
         objects = []
-        for o in _require(raw, "objects", where):
+        for o in require(raw, "objects", where):
             p = o["placement"]
             placement = PlacementSpec(
                 x_range_m=_range(p["x_range_m"], f"{where}: object {o['name']} x_range_m"),
@@ -300,16 +295,16 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
                          visibility_window_px=int(k.get("visibility_window_px", 1)),
                          symmetry_order=int(k.get("symmetry_order", 1)),
                          below_surface_m=float(k.get("below_surface_m", 0.0)))
-            for k in _require(raw, "keypoints", where)
+            for k in require(raw, "keypoints", where)
         )
         subtasks = tuple(
             SubtaskSpec(name=str(s["name"]), primitive=str(s["primitive"]), object=str(s["object"]),
                         keypoints=tuple(str(k) for k in s["keypoints"]),
                         park_after=None if s.get("park_after") is None else bool(s["park_after"]),
                         target_offset_m=tuple(float(v) for v in s.get("target_offset_m", (0.0, 0.0, 0.0))))  # type: ignore[arg-type]
-            for s in _require(raw, "subtasks", where)
+            for s in require(raw, "subtasks", where)
         )
-        success = success_rule_from_dict(_require(raw, "success", where), where)
+        success = success_rule_from_dict(require(raw, "success", where), where)
         fixtures = []
         for f in raw.get("fixtures", ()):
             fw = f"{where}: fixture {f['name']}"
@@ -319,9 +314,9 @@ def _parse(raw: dict[str, Any], source: Path | None) -> Task:
                 yaw_range_rad=_range(f.get("yaw_range_rad", (0.0, 0.0)), f"{fw} yaw_range_rad"),
                 reference_xy_m=tuple(float(v) for v in f.get("reference_xy_m", (0.0, 0.0)))[:2],  # type: ignore[arg-type]
                 horizontal_radius_m=float(f.get("horizontal_radius_m", 0.0))))
-        t = _require(raw, "table", where)
+        t = require(raw, "table", where)
         return Task(
-            name=str(_require(raw, "name", where)),
+            name=str(require(raw, "name", where)),
             description=str(raw.get("description", "")),
             robot=robot,
             camera=camera,

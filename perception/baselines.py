@@ -21,6 +21,7 @@ NaN and chosen = -1 (see :class:`perception.sea_net.PickPrediction`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import nn
@@ -33,17 +34,10 @@ from perception.sea_net import Batch, PickPrediction, argmax_uv
 YOLO_BOX_PX = 25.0
 
 # The closed-loop baseline's channels (roles, not objects): Transporter Networks
-# pick with one net and place with another; here both are channels of one hourglass.
-TRANSPORTER_ROLES = {"pick": (0, 1), "place": (2,)}  # pick point, nut centre (grasp yaw); place point
+# pick with one net and place with another; here both are channels of one hourglass. Each primitive
+# declares the role of each of its keypoints (``transporter_roles`` of hsim's actions): the pick point,
+# the nut centre that gives the grasp's yaw, the place point.
 TRANSPORTER_NUM_ROLES = 3
-
-
-def transporter_roles(primitive: str, num_keypoints: int) -> tuple[int, ...]:
-    """Role channels of a sub-task's keypoints, in keypoint order (see TRANSPORTER_ROLES)."""
-    roles = TRANSPORTER_ROLES.get(primitive)
-    if roles is None or num_keypoints > len(roles):
-        raise ValueError(f"the Transporter baseline has no roles for a {primitive!r} with {num_keypoints} keypoints")
-    return roles[:num_keypoints]
 
 
 def _headless(pick_uv: torch.Tensor, confidence: torch.Tensor, k: int) -> PickPrediction:
@@ -61,7 +55,7 @@ class TransporterConfig:
         num_keypoints: only sizes the (NaN) per-keypoint outputs of :meth:`TransporterPickNet.predict`.
         channels: output channels. 1 is Transporter Networks' pick net (the
             offline studies). The closed-loop baseline uses 3 *role* channels
-            (TRANSPORTER_ROLES): the pick point, the nut centre that gives the
+            (the actions' transporter_roles): the pick point, the nut centre that gives the
             grasp yaw, and the place point (see
             :mod:`perception.transporter_policy`). A role is not an object, so
             the network still has to find the right object.
@@ -88,6 +82,17 @@ class TransporterPickNet(nn.Module):
     """images (N,3,H,W) -> logits (N,channels,H,W); one softmax over all pixels per channel."""
 
     kind = "transporter"
+
+    @classmethod
+    def for_task(cls, num_keypoints: int, config: Any) -> TransporterPickNet:
+        """The closed-loop baseline ``hsim train --model transporter`` trains: one channel per role."""
+        return cls(TransporterConfig(num_keypoints=num_keypoints, channels=TRANSPORTER_NUM_ROLES, width=config.width,
+                                     batchnorm=config.batchnorm, target_sigma_px=config.target_sigma_px,
+                                     subpixel_radius=config.subpixel_radius, in_channels=config.in_channels))
+
+    @classmethod
+    def for_study(cls, num_keypoints: int, p: Any) -> TransporterPickNet:
+        return cls(TransporterConfig(num_keypoints, p.width, False, p.target_sigma_px, p.subpixel_radius))
 
     def __init__(self, config: TransporterConfig = TransporterConfig()) -> None:
         super().__init__()
@@ -178,6 +183,10 @@ class RegressionNet(nn.Module):
 
     kind = "regression"
 
+    @classmethod
+    def for_study(cls, num_keypoints: int, p: Any) -> RegressionNet:
+        return cls(RegressionConfig(num_keypoints, p.regression_width))
+
     def __init__(self, config: RegressionConfig = RegressionConfig()) -> None:
         super().__init__()
         self.config = config
@@ -227,6 +236,10 @@ class YoloDetector(nn.Module):
 
     kind = "yolo"
     stride = 8
+
+    @classmethod
+    def for_study(cls, num_keypoints: int, p: Any) -> YoloDetector:
+        return cls(YoloConfig(num_keypoints, p.width, False, YOLO_BOX_PX * p.input_hw[1] / 224.0))
 
     def __init__(self, config: YoloConfig = YoloConfig()) -> None:
         super().__init__()

@@ -14,6 +14,7 @@ the model's input image, pixel centres at integers.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import nn
@@ -221,6 +222,21 @@ class SeaNet(nn.Module):
     -> (logits (N,k,H,W), class_logits (N,k))."""
 
     kind = "sea_net"
+
+    @classmethod
+    def for_task(cls, num_keypoints: int, config: Any) -> SeaNet:
+        """The network ``hsim train`` trains with a :class:`~perception.task_train_config.TaskTrainConfig`."""
+        return cls(SeaNetConfig(num_keypoints=num_keypoints, width=config.width, batchnorm=config.batchnorm,
+                                target_sigma_px=config.target_sigma_px, subpixel_radius=config.subpixel_radius,
+                                head_norm=config.head_norm, head_lr_scale=config.head_lr_scale,
+                                lam=config.class_weight, head_attend=config.head_attend,
+                                in_channels=config.in_channels, gripper_input=config.gripper_input))
+
+    @classmethod
+    def for_study(cls, num_keypoints: int, p: Any) -> SeaNet:
+        """The network a thesis study trains under preset ``p`` (:class:`perception.study.StudyPreset`)."""
+        return cls(SeaNetConfig(num_keypoints, p.width, False, p.pooling, 1.0, p.target_sigma_px, p.subpixel_radius,
+                                head_lr_scale=p.head_lr_scale, head_norm=p.head_norm))
 
     def __init__(self, config: SeaNetConfig = SeaNetConfig()) -> None:
         super().__init__()

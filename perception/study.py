@@ -36,11 +36,14 @@ from pathlib import Path
 
 import numpy as np
 
+from perception.models import MODELS as MODEL_SPECS
+from perception.models import THESIS_MODEL, model_spec
+
 #: A map that runs cells wherever it likes: ``cell_map(run_cell, calls, **kwargs)`` yields each result as it finishes.
 CellMap = Callable[..., Iterator[dict]]
 
 DATASETS = ("dual-target", "sequential", "simplified-sequential")
-MODELS = ("sea_net", "transporter", "regression", "yolo")
+MODELS = tuple(MODEL_SPECS)  # the thesis's models, in its order
 STAGE_FRACTIONS = (0.1, 0.3, 0.5, 0.7, 0.9)
 CACHE_DIR = Path("runs/study_cache")
 DATA_SEED = 20240501
@@ -58,8 +61,7 @@ THESIS = {
     "6.7": {"regression": (7, 40, 49, 54, 78), "yolo": (100, 100, 100, 100, 100), "sea_net": (59, 62, 71, 80, 87)},
     "6.8": [(98, 55, 14), (98, 63, 20), (99, 61, 38), (100, 58, 57), (100, 70, 97)],  # class, head 1, head 2
 }
-MODEL_TITLES = {"sea_net": "SEA Net", "transporter": "Transporter pick net", "regression": "Regression Model",
-                "yolo": "Modified YOLO Network"}
+MODEL_TITLES = {kind: spec.title for kind, spec in MODEL_SPECS.items()}
 
 
 @dataclass(frozen=True)
@@ -164,9 +166,9 @@ def _cells(dataset: str, models: list[str], p: StudyPreset) -> list[tuple[str, i
     """(model, stage) pairs; stage 0 = the full training set (Table 6.1 / sequential)."""
     cells: list[tuple[str, int]] = []
     if dataset == "sequential":
-        return [(m, 0) for m in models if m == "sea_net"]
+        return [(m, 0) for m in models if MODEL_SPECS[m].sequential_study]
     for m in models:
-        if m == "transporter":
+        if not MODEL_SPECS[m].class_head:  # follows the order of the targets: only dual-target has one
             if dataset != "dual-target":
                 continue
             stages = range(1, 6) if p.transporter_all_stages else [5]
@@ -177,22 +179,11 @@ def _cells(dataset: str, models: list[str], p: StudyPreset) -> list[tuple[str, i
 
 
 def _build(model: str, k: int, p: StudyPreset):
-    from perception.baselines import (RegressionConfig, RegressionNet, TransporterConfig, TransporterPickNet,
-                                      YoloConfig, YoloDetector)
-    from perception.sea_net import SeaNet, SeaNetConfig
-    if model == "sea_net":
-        return SeaNet(SeaNetConfig(k, p.width, False, p.pooling, 1.0, p.target_sigma_px, p.subpixel_radius,
-                                   head_lr_scale=p.head_lr_scale, head_norm=p.head_norm))
-    if model == "transporter":
-        return TransporterPickNet(TransporterConfig(k, p.width, False, p.target_sigma_px, p.subpixel_radius))
-    if model == "regression":
-        return RegressionNet(RegressionConfig(k, p.regression_width))
-    if model == "yolo":
-        return YoloDetector(YoloConfig(k, p.width, False, 25.0 * p.input_hw[1] / 224.0))
-    raise ValueError(f"unknown model {model!r}; choose from {MODELS}")
+    network, _config = model_spec(model).classes()
+    return network.for_study(k, p)
 
 
-HEATMAP_MODELS = ("sea_net", "transporter")
+HEATMAP_MODELS = tuple(kind for kind, spec in MODEL_SPECS.items() if spec.heatmap)
 # preset fields that only the heatmap models read; the baselines' cells do not depend on them
 _HEATMAP_ONLY_FIELDS = ("target_sigma_px", "subpixel_radius", "pooling", "transporter_all_stages",
                         "sequential_steps", "head_lr_scale", "head_norm", "heatmap_steps")
@@ -200,7 +191,7 @@ _HEATMAP_ONLY_FIELDS = ("target_sigma_px", "subpixel_radius", "pooling", "transp
 
 def _train_steps(dataset: str, model: str, p: StudyPreset) -> tuple[int, int]:
     """(min_steps, max_steps) of one model on one dataset under preset p."""
-    if model == "sea_net" and dataset == "sequential" and p.sequential_steps:
+    if MODEL_SPECS[model].sequential_study and dataset == "sequential" and p.sequential_steps:
         return p.sequential_steps, p.sequential_steps
     if model in HEATMAP_MODELS and p.heatmap_steps:
         return p.heatmap_steps, p.heatmap_steps
@@ -257,14 +248,14 @@ def run_cell(dataset: str, model_name: str, stage: int, p: StudyPreset, train, t
            "steps": res.steps, "epochs": res.epochs, "losses": res.losses, "metrics": metrics.as_dict(),
            "object_accuracy": float((_nearest_keypoint(pred.pick_uv.numpy(), test.keypoints_uv)
                                      == test.labels).mean())}
-    if model_name in ("sea_net", "transporter") and p.subpixel_radius is not None:
+    if model_name in HEATMAP_MODELS and p.subpixel_radius is not None:
         # the same weights read out with the paper's integer argmax (no sub-pixel refinement)
         cfg_subpixel = model.config
         model.config = dataclasses.replace(cfg_subpixel, subpixel_radius=None)
         out["metrics_argmax"] = {k: v for k, v in evaluate(model, test, p.input_hw)[0].as_dict().items()
                                  if k != "distances_px"}
         model.config = cfg_subpixel
-    if dataset == "dual-target" and model_name in ("sea_net", "transporter"):
+    if dataset == "dual-target" and model_name in HEATMAP_MODELS:
         out["paired"] = _paired_test(model, p)
     return out
 
@@ -294,7 +285,7 @@ def _variant_lines(dataset: str, results: dict, variants: dict[str, dict]) -> li
     lines: list[str] = []
     stages = [0] if dataset == "sequential" else list(range(1, 6))
     for name, v_results in variants.items():
-        if not any(("sea_net", s) in v_results for s in stages):
+        if not any((THESIS_MODEL, s) in v_results for s in stages):
             continue
         lines += [f"### Ablation `{name}`: {VARIANTS[name]}", "",
                   f"Cells made by `python -m hsim study {dataset} --preset cpu --models sea_net --variant {name}`.", "",
@@ -304,7 +295,7 @@ def _variant_lines(dataset: str, results: dict, variants: dict[str, dict]) -> li
         for title, res in ((f"variant `{name}`", v_results), ("this preset", results)):
             vals = []
             for s in stages:
-                r = res.get(("sea_net", s))
+                r = res.get((THESIS_MODEL, s))
                 vals += ([_pct(r["metrics"]["overall_strict"]), _pct(r["metrics"]["overall_lenient"])]
                          if r else ["not run", "not run"])
             lines.append(_row(title, vals))
@@ -333,7 +324,7 @@ def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wa
     models = sorted({m for m, _ in results}, key=MODELS.index)
     if dataset in ("dual-target", "simplified-sequential"):
         t_strict, t_len, t_heads = ("6.3", "6.4", "6.5") if dataset == "dual-target" else ("6.6", "6.7", "6.8")
-        stage_models = [m for m in models if m != "transporter" or p.transporter_all_stages]
+        stage_models = [m for m in models if MODEL_SPECS[m].class_head or p.transporter_all_stages]
         lines += _stage_table(f"Table {t_strict}: accuracy at sigma = 2 px", results, stage_models,
                               "overall_strict", THESIS[t_strict])
         lines += _stage_table(f"Table {t_len}: accuracy at sigma = 20 px", results, stage_models,
@@ -348,7 +339,7 @@ def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wa
                 th_vals = [f"{th[0]:g}", f"{th[1]:g}", f"{th[2]:g}", f"{THESIS['6.6']['sea_net'][s - 1]:g}", "-", "-",
                            f"{THESIS['6.7']['sea_net'][s - 1]:g}"]
             lines.append(_row(f"stage {s} (thesis)", th_vals))
-            r = results.get(("sea_net", s))
+            r = results.get((THESIS_MODEL, s))
             if r:
                 mt = r["metrics"]
                 lines.append(_row(f"**stage {s} (hsim)**", [_pct(mt["classification"]),
@@ -359,7 +350,7 @@ def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wa
         lines.append("")
     if dataset in ("dual-target", "sequential"):
         s_full = 5 if dataset == "dual-target" else 0
-        r = results.get(("sea_net", s_full))
+        r = results.get((THESIS_MODEL, s_full))
         th = THESIS["6.1"][dataset]
         lines += [f"### Table 6.1: SEA Net, {dataset}" + (" (stage 5, 900 training images)" if s_full else ""), "",
                   _row("", ["classification", "overall, sigma 2 px", "overall, sigma 20 px"]), "|---|---|---|---|",
@@ -382,7 +373,7 @@ def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wa
                   "*correct object* = the pick is nearest the labelled target's keypoint.", "",
                   _row("model (stage)", ["same target", "correct object", "picks pentagon", "2 px (test set)",
                                          "20 px (test set)"]), "|---|---|---|---|---|---|"]
-        for m in ("transporter", "sea_net"):
+        for m in sorted(HEATMAP_MODELS, key=lambda kind: MODEL_SPECS[kind].class_head):  # the baseline first
             for s in range(1, 6):
                 r = results.get((m, s))
                 if r and "paired" in r:
@@ -470,7 +461,7 @@ def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None
                 if cell_file(m, s, q).exists()}
 
     def report(wall_s: float) -> Path:
-        variants = {name: gather(variant_preset(p, name), ["sea_net"]) for name in VARIANTS}
+        variants = {name: gather(variant_preset(p, name), [THESIS_MODEL]) for name in VARIANTS}
         return _write_report(dataset, p, gather(p, list(MODELS)), Path(out_dir), wall_s, command, variants)
 
     todo = [(m, s) for m, s in _cells(dataset, models, p_run) if not cell_file(m, s, p_run).exists()]

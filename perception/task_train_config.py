@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-TASK_MODELS = ("sea_net", "transporter")
+from perception.models import TASK_MODELS
+
 
 
 @dataclass(frozen=True)

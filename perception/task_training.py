@@ -31,8 +31,9 @@ import torch.nn.functional as F
 
 from perception.keypoint_data import KeypointDataset
 from perception.metrics import SIGMA_LENIENT_PX, SIGMA_STRICT_PX, keypoint_similarity
-from perception.sea_net import Batch, SeaNet, SeaNetConfig, argmax_uv
-from perception.task_train_config import TASK_MODELS, TaskTrainConfig
+from perception.sea_net import Batch, SeaNet, argmax_uv
+from perception.models import model_spec
+from perception.task_train_config import TaskTrainConfig
 from perception.train_state import TrainState
 from perception.device import model_device, resolve_device
 from perception.training import _to_tensor
@@ -69,19 +70,9 @@ class TaskMetrics:
 
 
 def build_task_model(num_keypoints: int, config: TaskTrainConfig) -> torch.nn.Module:
-    if config.model == "transporter":
-        from perception.baselines import TRANSPORTER_NUM_ROLES, TransporterConfig, TransporterPickNet
-
-        return TransporterPickNet(TransporterConfig(num_keypoints=num_keypoints, channels=TRANSPORTER_NUM_ROLES,
-                                                    width=config.width, batchnorm=config.batchnorm,
-                                                    target_sigma_px=config.target_sigma_px,
-                                                    subpixel_radius=config.subpixel_radius,
-                                                    in_channels=config.in_channels))
-    return SeaNet(SeaNetConfig(num_keypoints=num_keypoints, width=config.width, batchnorm=config.batchnorm,
-                               target_sigma_px=config.target_sigma_px, subpixel_radius=config.subpixel_radius,
-                               head_norm=config.head_norm, head_lr_scale=config.head_lr_scale,
-                               lam=config.class_weight, head_attend=config.head_attend,
-                               in_channels=config.in_channels, gripper_input=config.gripper_input))
+    """The network of ``config.model`` (a row of :data:`perception.models.MODELS`), built for a task."""
+    network, _config = model_spec(config.model).classes()
+    return network.for_task(num_keypoints, config)
 
 
 @torch.no_grad()
@@ -368,7 +359,7 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
     vals = val if isinstance(val, dict) else ({} if val is None else {"val": val})
     num_classes = len(subtask_keypoints) + 1
     k = train.keypoints_uv.shape[1]
-    headless = config.model == "transporter"
+    headless = not model_spec(config.model).class_head
     if num_classes > k and not headless:
         raise ValueError(f"{num_classes} classes need at least as many keypoint channels, got {k}")
     if headless and subtask_roles is None:
@@ -431,7 +422,7 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
     if config.progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=config.steps, initial=first - 1, desc="train " + ("Transporter" if headless else "SEA Net"),
+        bar = tqdm(total=config.steps, initial=first - 1, desc="train " + model_spec(config.model).title,
                    unit="step", dynamic_ncols=True)
     try:
         for step in range(first, config.steps + 1):

@@ -33,6 +33,7 @@ import torch
 from perception.device import model_device, resolve_device
 from perception.keypoint_data import KeypointDataset, KeypointDatasetLike
 from perception.metrics import PickMetrics, pick_metrics
+from perception.models import MODELS
 from perception.sea_net import Batch, PickPrediction
 
 
@@ -322,15 +323,8 @@ def evaluate(model: torch.nn.Module, data: KeypointDataset | KeypointDatasetLike
 
 
 def model_registry() -> dict[str, tuple[type, type]]:
-    """kind -> (model class, config class) for every pick model."""
-    from perception import baselines
-    from perception.sea_net import SeaNet, SeaNetConfig
-    return {
-        "sea_net": (SeaNet, SeaNetConfig),
-        "transporter": (baselines.TransporterPickNet, baselines.TransporterConfig),
-        "regression": (baselines.RegressionNet, baselines.RegressionConfig),
-        "yolo": (baselines.YoloDetector, baselines.YoloConfig),
-    }
+    """kind -> (model class, config class) for every pick model (the rows of :data:`perception.models.MODELS`)."""
+    return {kind: spec.classes() for kind, spec in MODELS.items()}
 
 
 def build_model(kind: str, config: dict | Any) -> torch.nn.Module:

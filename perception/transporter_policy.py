@@ -10,8 +10,8 @@ lacks, from the robot's own record and no simulator state:
   placed_objects)`` (hsim's :func:`hsim.rules.order.next_subtask` on the
   robot's record: holding an object means placing it; else the next object
   not yet placed is picked; all placed is done);
-* its network has three *role* channels (``TRANSPORTER_ROLES`` in
-  :mod:`perception.baselines`): the pick point (nut handle), the nut centre
+* its network has three *role* channels (``TRANSPORTER_NUM_ROLES`` in
+  :mod:`perception.baselines`; each primitive declares its keypoints' roles): the pick point (nut handle), the nut centre
   (the handle-to-centre direction is the grasp yaw) and the place point (peg
   top). Transporter Networks pick with one network and place with another;
   here they are channels of one hourglass. A role is not an object: which nut

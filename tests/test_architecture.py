@@ -244,3 +244,54 @@ def test_flags_are_derived_from_the_config() -> None:
     cli_fields = {f.name for f in dataclasses.fields(RunConfig) if f.metadata.get("cli", True)}
     cli_fields |= {f.name for f in dataclasses.fields(RayConfig)}  # RunConfig.ray's own flags (--ray ...)
     assert cli_fields == {k.removeprefix("cfg_") for k in vars(args) if k.startswith("cfg_")}
+
+
+# -- extension points are declared data, not names compared --------------------------------
+
+def _name_tables() -> tuple[set[str], dict[str, set[Path]]]:
+    """Every primitive's, perception model's and perception's name, and the modules that hold their tables
+    (where a name may be compared: each row's own module)."""
+    from hsim.actions import ACTIONS
+    from hsim.policies.registry import POLICIES
+    from perception.models import MODELS
+
+    names = set(ACTIONS) | set(MODELS) | set(POLICIES)
+    tables = {REPO / "hsim" / "actions" / "__init__.py", REPO / "hsim" / "policies" / "registry.py",
+              REPO / "perception" / "models.py"}
+    return names, {n: tables for n in names}
+
+
+def _compared_literals(tree: ast.AST) -> list[tuple[int, str]]:
+    """(line, value) of every string literal that is an operand of ``==``, ``!=``, ``in``, ``not in`` (alone or in
+    a tuple, list or set), or a ``match`` case."""
+    out: list[tuple[int, str]] = []
+
+    def literals(node: ast.AST) -> list[str]:
+        if isinstance(node, ast.Constant) and isinstance(node.value, str):
+            return [node.value]
+        if isinstance(node, (ast.Tuple, ast.List, ast.Set)):
+            return [v for e in node.elts for v in literals(e)]
+        return []
+
+    for n in ast.walk(tree):
+        if isinstance(n, ast.Compare) and all(isinstance(op, (ast.Eq, ast.NotEq, ast.In, ast.NotIn)) for op in n.ops):
+            out += [(n.lineno, v) for side in (n.left, *n.comparators) for v in literals(side)]
+        elif isinstance(n, ast.MatchValue):
+            out += [(n.lineno, v) for v in literals(n.value)]
+    return out
+
+
+def test_no_code_compares_a_primitive_or_model_name_outside_its_table() -> None:
+    names, allowed = _name_tables()
+    assert {"pick", "place", "pick_upright", "sea_net", "transporter", "seanet", "oracle"} <= names
+    found = [f"{p.relative_to(REPO)}:{line}: {value!r}" for p in _modules()
+             for line, value in _compared_literals(ast.parse(p.read_text()))
+             if value in names and p not in allowed[value]]
+    assert not found, found
+
+
+def test_the_comparison_check_sees_every_form() -> None:
+    """The check above would catch each way of comparing a name (a check that could fail)."""
+    tree = ast.parse("a == 'pick'\n'place' != b\nc in ('x', 'oracle')\nmatch d:\n    case 'sea_net': pass\n")
+    assert sorted(v for _, v in _compared_literals(tree)) == ["oracle", "pick", "place", "sea_net", "x"]
+    assert _compared_literals(ast.parse("ACTIONS['pick']\nf(model='seanet')\n")) == []

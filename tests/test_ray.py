@@ -74,7 +74,8 @@ def test_the_flags_parse_into_a_ray_config() -> None:
     from hsim.cli.args import config_from_args
     from hsim.errors import InvalidConfig
     from hsim.loop.config import RunConfig
-    from hsim.loop.ray_cluster import LOCAL, RayConfig, ray_config_from_args
+    from hsim.cli.args import ray_config_from_args
+    from hsim.loop.ray_cluster import LOCAL, RayConfig
 
     parser = build_parser()
     for verb in ("run", "collect", "robustness"):

@@ -8,14 +8,14 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from hsim.actions.base import Action, ActionContext, ActionOutcome
+from hsim.actions.base import Action, ActionContext, ActionKind, ActionOutcome, ObjectState
 from hsim.actions.pick import Pick
 from hsim.actions.pick_upright import PickUpright
 from hsim.actions.place import Place
 from hsim.errors import InvalidTask
 
 if TYPE_CHECKING:
-    from hsim.task import Task
+    from hsim.task import SubtaskSpec, Task
 
 ACTIONS: dict[str, Action] = {a.name: a for a in (Pick(), PickUpright(), Place())}
 
@@ -23,6 +23,23 @@ ACTIONS: dict[str, Action] = {a.name: a for a in (Pick(), PickUpright(), Place()
 def action(name: str) -> Action:
     """The action a sub-task's ``primitive`` names (KeyError for an unknown one; :func:`check_task` refuses those)."""
     return ACTIONS[name]
+
+
+def next_place(task: Task, i: int) -> SubtaskSpec | None:
+    """The first place after sub-task ``i`` of the same object (None: there is none)."""
+    obj = task.subtasks[i].object
+    return next((s for s in task.subtasks[i + 1:] if s.object == obj and ACTIONS[s.primitive].kind is ActionKind.PLACE),
+                None)
+
+
+def transporter_roles(subtask: SubtaskSpec) -> tuple[int, ...]:
+    """The Transporter baseline's role channel of each of the sub-task's keypoints, in keypoint order, as its
+    primitive declares them (ValueError where the primitive has fewer roles than the sub-task keypoints)."""
+    roles = ACTIONS[subtask.primitive].transporter_roles
+    if len(subtask.keypoints) > len(roles):
+        raise ValueError(f"the Transporter baseline has no roles for a {subtask.primitive!r} with "
+                         f"{len(subtask.keypoints)} keypoints")
+    return roles[:len(subtask.keypoints)]
 
 
 def check_task(task: Task) -> None:
@@ -33,7 +50,7 @@ def check_task(task: Task) -> None:
             raise InvalidTask(f"{task.source}: sub-task {st.name!r}: primitive {st.primitive!r} is not one of "
                               f"{sorted(ACTIONS)}")
         need = ACTIONS[st.primitive].keypoints
-        extra = getattr(ACTIONS[st.primitive], "optional_keypoints", 0)
+        extra = ACTIONS[st.primitive].optional_keypoints
         if not need <= len(st.keypoints) <= need + extra:
             takes = f"{need}" if not extra else f"{need} to {need + extra}"
             raise InvalidTask(f"{task.source}: sub-task {st.name!r}: primitive {st.primitive!r} takes {takes} "
@@ -43,4 +60,5 @@ def check_task(task: Task) -> None:
                               f"keypoint and takes no target_offset_m")
 
 
-__all__ = ["ACTIONS", "Action", "ActionContext", "ActionOutcome", "action", "check_task"]
+__all__ = ["ACTIONS", "Action", "ActionContext", "ActionKind", "ActionOutcome", "ObjectState", "action", "check_task",
+           "next_place", "transporter_roles"]

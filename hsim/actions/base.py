@@ -17,13 +17,22 @@ from typing import TYPE_CHECKING, ClassVar, Protocol
 
 import numpy as np
 
-from hsim.failures import Failure
+from hsim.failures import Failure, FailureKind
 
 if TYPE_CHECKING:
     from controllers import GraspRecord, MotionPrimitives, PrimitiveResult, RobotIO, StepHook
     from controllers.clearance import HandClearance
+    from controllers.pick_choice import PlaceGoal
     from hsim.targets import Targets3D
     from hsim.task import ObjectSpec, SubtaskSpec, Task
+
+
+class ActionKind(str, Enum):
+    """What an action is to the sub-task order and to the checks that plan ahead: a pick takes a free object
+    into the empty hand, a place puts the held object down at a target."""
+
+    PICK = "pick"
+    PLACE = "place"
 
 
 class ObjectState(str, Enum):
@@ -70,6 +79,17 @@ class ActionContext:
     clearance: HandClearance | None = None
 
 
+def failed(result: PrimitiveResult, kind: FailureKind, detail: str, grasp_detail: str) -> ActionOutcome:
+    """The outcome of a failed primitive, from the controllers' typed error: a missed or lost grasp
+    (:class:`controllers.GraspFailed`) is ``GRASP_FAILED``, retried with a fresh look (``grasp_detail: reason``);
+    any other controller error is ``kind`` (``detail: reason``)."""
+    from controllers import GraspFailed
+
+    if isinstance(result.error, GraspFailed):
+        return ActionOutcome(result, Failure(FailureKind.GRASP_FAILED, f"{grasp_detail}: {result.failure}"), retry=True)
+    return ActionOutcome(result, Failure(kind, f"{detail}: {result.failure}"))
+
+
 @dataclass(frozen=True)
 class ActionOutcome:
     """How an action ended.
@@ -92,21 +112,40 @@ class ActionOutcome:
 
 
 class Action(Protocol):
-    """One kind of primitive, as the loop and the sub-task order see it."""
+    """One kind of primitive, as the loop, the sub-task order and the checks that plan ahead see it.
+
+    Attributes (declared data; nothing outside ``hsim/actions`` compares a primitive's name):
+        name: what a sub-task's ``primitive`` says.
+        kind: a pick or a place (:class:`ActionKind`).
+        requires, needs_empty_hand, leaves, park_after: its precondition and effect (:mod:`hsim.order`).
+        keypoints, optional_keypoints: how many keypoints a sub-task gives it, and how many more it may.
+        takes_target_offset: whether a sub-task's ``target_offset_m`` applies.
+        transporter_roles: the Transporter baseline's role channel of each keypoint, in keypoint order
+            (see ``perception.baselines.TRANSPORTER_NUM_ROLES``); empty where the baseline has none.
+    """
 
     name: ClassVar[str]
+    kind: ClassVar[ActionKind]
     requires: ClassVar[ObjectState]
     needs_empty_hand: ClassVar[bool]
     leaves: ClassVar[ObjectState]
     park_after: ClassVar[bool]
     keypoints: ClassVar[int]
+    optional_keypoints: ClassVar[int]
     takes_target_offset: ClassVar[bool]
+    transporter_roles: ClassVar[tuple[int, ...]]
 
     def ready(self, state: ObjectState, holding: str | None) -> bool: ...
 
     def not_ready_reason(self, obj: str, holding: str | None) -> str: ...
 
     def run(self, ctx: ActionContext) -> ActionOutcome: ...
+
+    def plan_reach(self, primitives: MotionPrimitives, q_rad: np.ndarray, points_world_m: list[np.ndarray],
+                   obj: ObjectSpec, goal: PlaceGoal | None, clearance: HandClearance | None) -> None:
+        """Raise ControllerError unless a pick of ``obj`` at these keypoints (world m, in the sub-task's order)
+        from joints ``q_rad`` leads to ``goal``: the rejection test of wide resets (:mod:`hsim.reach`) asks
+        every pick. A place plans nothing."""
 
 
 class ActionBase:
@@ -118,7 +157,14 @@ class ActionBase:
     leaves: ClassVar[ObjectState]
     park_after: ClassVar[bool]
     keypoints: ClassVar[int]
+    kind: ClassVar[ActionKind]
+    optional_keypoints: ClassVar[int] = 0
     takes_target_offset: ClassVar[bool] = False  # whether a sub-task's target_offset_m applies
+    transporter_roles: ClassVar[tuple[int, ...]] = ()
+
+    def plan_reach(self, primitives: MotionPrimitives, q_rad: np.ndarray, points_world_m: list[np.ndarray],
+                   obj: ObjectSpec, goal: PlaceGoal | None, clearance: HandClearance | None) -> None:
+        return None
 
     def ready(self, state: ObjectState, holding: str | None) -> bool:
         return state is self.requires and (holding is None or not self.needs_empty_hand)

@@ -14,27 +14,36 @@ the hand, and the hand's lean) is what a later place uses.
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from controllers import ControllerError, PrimitiveResult
+from controllers import ControllerError, MotionPrimitives, PrimitiveResult
 from controllers.pick_choice import PlaceGoal, choose_pick, pre_grasp_min_z_m
-from hsim.actions.base import ActionBase, ActionContext, ActionOutcome, ObjectState
+from hsim.actions.base import ActionBase, ActionContext, ActionKind, ActionOutcome, ObjectState, failed
 from hsim.actions.place import target_yaw_and_period
-from hsim.failures import Failure, FailureKind
+from hsim.failures import FailureKind
 from hsim.placement import yaw_quat_wxyz
 
-GRASP_FAILED = "GraspFailed"  # controllers' exception class name for a missed grasp
+if TYPE_CHECKING:
+    from controllers.clearance import HandClearance
+    from hsim.task import ObjectSpec, SubtaskSpec
 
 
 class Pick(ActionBase):
     name: ClassVar[str] = "pick"
+    kind: ClassVar[ActionKind] = ActionKind.PICK
     requires: ClassVar[ObjectState] = ObjectState.FREE
     needs_empty_hand: ClassVar[bool] = True
     leaves: ClassVar[ObjectState] = ObjectState.HELD
     park_after: ClassVar[bool] = False
     keypoints: ClassVar[int] = 2
+    transporter_roles: ClassVar[tuple[int, ...]] = (0, 1)  # the pick point, the centre that gives the yaw
+
+    def plan_reach(self, primitives: MotionPrimitives, q_rad: np.ndarray, points_world_m: list[np.ndarray],
+                   obj: ObjectSpec, goal: PlaceGoal | None, clearance: HandClearance | None) -> None:
+        handle, center = points_world_m
+        choose_pick(primitives, q_rad, handle, center, obj.grasp_offset_m, goal, clearance)
 
     def run(self, ctx: ActionContext) -> ActionOutcome:
         st, obj = ctx.subtask, ctx.obj
@@ -49,9 +58,7 @@ class Pick(ActionBase):
                   lean_deg=round(math.degrees(lean), 1))
         if res.success and res.grasp is not None:
             return ActionOutcome(res, grasp=res.grasp)
-        if res.failure_kind == GRASP_FAILED:
-            return ActionOutcome(res, Failure(FailureKind.GRASP_FAILED, f"grasp failed: {res.failure}"), retry=True)
-        return ActionOutcome(res, Failure(FailureKind.PICK_FAILED, f"pick failed: {res.failure}"))
+        return failed(res, FailureKind.PICK_FAILED, "pick failed", "grasp failed")
 
     @staticmethod
     def _choose(ctx: ActionContext, handle: np.ndarray, center: np.ndarray,
@@ -91,7 +98,7 @@ def place_hint(ctx: ActionContext) -> tuple[np.ndarray | None, PlaceGoal | None]
             if not t.all_valid:
                 return None, None
             target = st.target_world_m(t.pos_world_m[0])
-            if st.primitive != "place":
+            if action_of(st).kind is not ActionKind.PLACE:
                 return target, None
             yaw, period = target_yaw_and_period(ctx.task, st.keypoints, {n: t[n] for n in st.keypoints})
             return target, PlaceGoal(target, yaw, period)
@@ -112,7 +119,8 @@ def perceived_fixture_poses(ctx: ActionContext) -> dict[str, tuple[np.ndarray, n
         if not t.all_valid:
             continue
         yaw = 0.0
-        place = next((s for s in task.subtasks if s.primitive == "place" and s.keypoints[0] == kp.name), None)
+        place = next((s for s in task.subtasks
+                      if action_of(s).kind is ActionKind.PLACE and s.keypoints[0] == kp.name), None)
         if place is not None and len(place.keypoints) > 1:
             pts = ctx.back_project(place.keypoints)
             if pts.all_valid:
@@ -122,3 +130,10 @@ def perceived_fixture_poses(ctx: ActionContext) -> dict[str, tuple[np.ndarray, n
         origin = t.pos_world_m[0] - np.array([c * off[0] - s * off[1], s * off[0] + c * off[1], off[2]])
         out[f.body] = (origin, yaw_quat_wxyz(yaw))
     return out
+
+
+def action_of(subtask: SubtaskSpec) -> ActionBase:
+    """The action a sub-task's primitive names (the table is imported here, late: it lists this module)."""
+    from hsim.actions import action
+
+    return action(subtask.primitive)

@@ -14,13 +14,20 @@ same as a handle pick's, so ``place`` carries it on unchanged.
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from hsim.actions.base import ActionBase, ActionContext, ActionOutcome, ObjectState
-from hsim.actions.pick import GRASP_FAILED, grasp_fields, place_hint
-from hsim.failures import Failure, FailureKind
+from controllers import MotionPrimitives
+from controllers.pick_choice import PlaceGoal, choose_pick
+
+from hsim.actions.base import ActionBase, ActionContext, ActionKind, ActionOutcome, ObjectState, failed
+from hsim.actions.pick import grasp_fields, place_hint
+from hsim.failures import FailureKind
+
+if TYPE_CHECKING:
+    from controllers.clearance import HandClearance
+    from hsim.task import ObjectSpec
 
 #: How far the stand-in handle point lies from the axis (the pick needs a direction; it grasps back on the axis).
 AXIS_ARM_M = 0.025
@@ -55,6 +62,12 @@ def clear_closing_turn_rad(axis_world_m: np.ndarray, closing_dir: np.ndarray, ob
                                                                       obstacles_xy_m))
 
 
+def radial_xy(primitives: MotionPrimitives, point_world_m: np.ndarray) -> np.ndarray:
+    """The unit horizontal direction (3,) from the arm's base to ``point_world_m``."""
+    radial = np.append(np.asarray(point_world_m[:2], dtype=float) - primitives.base_xy_world_m, 0.0)
+    return radial / max(float(np.linalg.norm(radial)), 1e-9)
+
+
 def other_objects_xy_m(ctx: ActionContext) -> np.ndarray:
     """(N, 2) world m: the keypoints of the task's other objects that this decision sees."""
     bodies = {o.body for o in ctx.task.objects if o.name != ctx.obj.name}
@@ -67,19 +80,28 @@ def other_objects_xy_m(ctx: ActionContext) -> np.ndarray:
 
 class PickUpright(ActionBase):
     name: ClassVar[str] = "pick_upright"
+    kind: ClassVar[ActionKind] = ActionKind.PICK
     requires: ClassVar[ObjectState] = ObjectState.FREE
     needs_empty_hand: ClassVar[bool] = True
     leaves: ClassVar[ObjectState] = ObjectState.HELD
     park_after: ClassVar[bool] = False
     keypoints: ClassVar[int] = 1
+    transporter_roles: ClassVar[tuple[int, ...]] = (0,)  # the pick point
+
+    def plan_reach(self, primitives: MotionPrimitives, q_rad: np.ndarray, points_world_m: list[np.ndarray],
+                   obj: ObjectSpec, goal: PlaceGoal | None, clearance: HandClearance | None) -> None:
+        """Straight down, the fingers square to the line from the arm's base, as :meth:`run` grasps where no
+        other object stands close by."""
+        (axis_point,) = points_world_m
+        handle = axis_point + AXIS_ARM_M * radial_xy(primitives, axis_point)
+        choose_pick(primitives, q_rad, handle, axis_point, -AXIS_ARM_M, goal, clearance, leans_rad=(0.0,),
+                    straight_descent=False)
 
     def run(self, ctx: ActionContext) -> ActionOutcome:
         st = ctx.subtask
         axis_point = ctx.targets[st.keypoints[0]]
         hint, _goal = place_hint(ctx)
-        base = ctx.primitives.base_xy_world_m
-        radial = np.append(np.asarray(axis_point[:2], dtype=float) - base, 0.0)
-        radial /= max(float(np.linalg.norm(radial)), 1e-9)
+        radial = radial_xy(ctx.primitives, axis_point)
         closing = _rotate_xy(radial, math.pi / 2.0)  # the fingers close across the handle direction
         radial = _rotate_xy(radial, clear_closing_turn_rad(axis_point, closing, other_objects_xy_m(ctx)))
         handle = axis_point + AXIS_ARM_M * radial  # grasped AXIS_ARM_M back from it: on the axis
@@ -90,6 +112,4 @@ class PickUpright(ActionBase):
                   **grasp_fields(res))
         if res.success and res.grasp is not None:
             return ActionOutcome(res, grasp=res.grasp)
-        if res.failure_kind == GRASP_FAILED:
-            return ActionOutcome(res, Failure(FailureKind.GRASP_FAILED, f"grasp failed: {res.failure}"), retry=True)
-        return ActionOutcome(res, Failure(FailureKind.PICK_FAILED, f"pick failed: {res.failure}"))
+        return failed(res, FailureKind.PICK_FAILED, "pick failed", "grasp failed")

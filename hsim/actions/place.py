@@ -19,9 +19,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from hsim.actions.base import ActionBase, ActionContext, ActionOutcome
-from hsim.failures import Failure, FailureKind
-from hsim.actions.base import ObjectState
+from hsim.actions.base import ActionBase, ActionContext, ActionKind, ActionOutcome, ObjectState, failed
+from hsim.failures import FailureKind
 from hsim.task import KeypointSpec, Task
 
 
@@ -61,6 +60,7 @@ def target_yaw_and_period(task: Task, names: tuple[str, ...],
 
 class Place(ActionBase):
     name: ClassVar[str] = "place"
+    kind: ClassVar[ActionKind] = ActionKind.PLACE
     requires: ClassVar[ObjectState] = ObjectState.HELD
     needs_empty_hand: ClassVar[bool] = False
     leaves: ClassVar[ObjectState] = ObjectState.PLACED
@@ -68,6 +68,7 @@ class Place(ActionBase):
     keypoints: ClassVar[int] = 1
     optional_keypoints: ClassVar[int] = 1  # the target's yaw
     takes_target_offset: ClassVar[bool] = True  # a drop released over a quadrant, seen at the bin's dividers
+    transporter_roles: ClassVar[tuple[int, ...]] = (2,)  # the place point (the baseline reads no yaw)
 
     def run(self, ctx: ActionContext) -> ActionOutcome:
         names = ctx.subtask.keypoints
@@ -76,8 +77,6 @@ class Place(ActionBase):
         res = ctx.run_primitive("place", lambda: ctx.primitives.place(
             ctx.io, peg, ctx.grasp, hook=ctx.hook, target_yaw_rad=yaw,
             yaw_period_rad=period, straight_descent=ctx.clearance is not None), peg)
-        if not res.success and res.failure_kind == "GraspFailed":  # it slipped out on the way: pick it again
-            return ActionOutcome(res, Failure(FailureKind.GRASP_FAILED, f"place: {res.failure}"), retry=True)
-        if not res.success:
-            return ActionOutcome(res, Failure(FailureKind.PLACE_FAILED, f"place failed: {res.failure}"))
+        if not res.success:  # a grasp lost on the way is retried: pick it again
+            return failed(res, FailureKind.PLACE_FAILED, "place failed", "place")
         return ActionOutcome(res)

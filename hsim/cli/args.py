@@ -32,7 +32,11 @@ import typing
 from pathlib import Path
 from typing import Any, Union
 
+from hsim.errors import InvalidConfig
 from hsim.schema import attribute_docs
+
+if typing.TYPE_CHECKING:
+    from hsim.loop.ray_cluster import RayConfig
 
 
 def _flag(f: dataclasses.Field) -> str:
@@ -134,3 +138,24 @@ def config_from_args(cls: type, args: argparse.Namespace, **fixed: Any) -> Any:
 
 def add_json_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+
+
+def ray_config_from_args(args: Any) -> RayConfig | None:
+    """The :class:`~hsim.loop.ray_cluster.RayConfig` of a command line parsed with :func:`add_ray_arguments`,
+    None without ``--ray``."""
+    from hsim.loop.ray_cluster import RayConfig, import_ray
+
+    if getattr(args, "cfg_address", None) is None:
+        if getattr(args, "cfg_gpus_per_worker", 0.0):
+            raise InvalidConfig("--ray-gpus-per-worker needs --ray")
+        return None
+    import_ray()  # without the extra: one line, before any work
+    return config_from_args(RayConfig, args)
+
+
+def add_ray_arguments(parser: Any) -> None:
+    """``--ray [ADDRESS]`` and ``--ray-gpus-per-worker`` (from :class:`~hsim.loop.ray_cluster.RayConfig`), off by
+    default."""
+    from hsim.loop.ray_cluster import RayConfig
+
+    add_config_arguments(parser, RayConfig, overrides={"address": None})

@@ -8,7 +8,7 @@ import sys
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
 from hsim.demos.collect import CollectConfig
-from hsim.loop.ray_cluster import add_ray_arguments, ray_config_from_args
+from hsim.cli.args import add_ray_arguments, ray_config_from_args
 
 HELP = "record oracle demonstrations (MCAP) for training SEA Net"
 

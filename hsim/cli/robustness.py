@@ -8,7 +8,7 @@ import json
 import sys
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
-from hsim.loop.ray_cluster import add_ray_arguments, ray_config_from_args
+from hsim.cli.args import add_ray_arguments, ray_config_from_args
 from hsim.robustness import RobustnessRequest
 
 HELP = "run a checkpoint, not retrained, over named scene changes (light, surfaces, camera, clutter, layout)"

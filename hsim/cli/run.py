@@ -9,7 +9,7 @@ from pathlib import Path
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
 from hsim.loop.config import RunConfig
-from hsim.loop.ray_cluster import add_ray_arguments, ray_config_from_args
+from hsim.cli.args import add_ray_arguments, ray_config_from_args
 
 HELP = "run closed-loop episodes and report task success"
 

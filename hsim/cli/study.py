@@ -11,11 +11,13 @@ from pathlib import Path
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
 from hsim.errors import StudyError
-from hsim.loop.ray_cluster import RayConfig, add_ray_arguments, ray_config_from_args
+from perception.models import MODELS as PERCEPTION_MODELS
+from hsim.cli.args import add_ray_arguments, ray_config_from_args
+from hsim.loop.ray_cluster import RayConfig
 
 HELP = "train and test SEA Net and its baselines on the thesis's synthetic studies"
 DATASETS = ("dual-target", "sequential", "simplified-sequential")
-MODELS = ("sea_net", "transporter", "regression", "yolo")
+MODELS = tuple(PERCEPTION_MODELS)
 
 
 @dataclass(frozen=True)

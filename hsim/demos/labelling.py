@@ -22,7 +22,6 @@ segmentation agrees with them.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -157,7 +156,3 @@ def label_report(demos: list[LabelledDemo]) -> dict[str, float]:
         "visible_fraction": float(np.concatenate([d.visible for d in demos]).mean()),
         "frames_per_class": np.bincount(labels).tolist(),
     }
-
-
-def write_report(path: Path, report: dict) -> None:
-    path.write_text(json.dumps(report, indent=2))

@@ -16,6 +16,8 @@ from hsim.outputs import check_output_file, write_error
 from hsim.demos.labelling import DEFAULT_WINDOW_S, demo_files, label_demo, label_report
 from hsim.scene import load
 from hsim.policies.checkpoints import task_meta
+from hsim.actions import transporter_roles
+from perception.models import model_spec
 
 VAL_FRACTION = 0.2
 
@@ -237,7 +239,7 @@ def train_from_demos(request: TrainRequest, config: Any = None, progress: bool =
         scene = load(request.scene)
         task = scene.task
         classes = len(task.subtasks) + 1
-        if config.model != "transporter" and len(task.keypoints) < classes:  # before any rendering
+        if model_spec(config.model).class_head and len(task.keypoints) < classes:  # before any rendering
             raise HsimError(f"{task.source}: SEA Net's class head reads one logit per keypoint channel, and the "
                             f"task has {len(task.keypoints)} keypoints for {classes} classes (its sub-tasks and "
                             "done): give it at least as many keypoints")
@@ -260,11 +262,9 @@ def train_from_demos(request: TrainRequest, config: Any = None, progress: bool =
         labelling_s = time.perf_counter() - t0
         subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
         subtask_roles = None
-        if config.model == "transporter":
-            from perception.baselines import transporter_roles
-
+        if not model_spec(config.model).class_head:
             try:
-                subtask_roles = [list(transporter_roles(st.primitive, len(st.keypoints))) for st in task.subtasks]
+                subtask_roles = [list(transporter_roles(st)) for st in task.subtasks]
             except ValueError as exc:
                 raise HsimError(str(exc)) from None
 

@@ -23,7 +23,6 @@ would let two runs each lock a different file of the same name.
 from __future__ import annotations
 
 import fcntl
-import json
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -33,10 +32,9 @@ from typing import Any
 
 from hsim.errors import OutputError, ResumeMismatch, RunFolderLocked, RunFolderOccupied
 from hsim.loop.config import RunConfig
-from hsim.outputs import check_output_folder
+from hsim.outputs import SUMMARY_FILE, check_output_folder, read_summary
 
 LOCK_FILE = ".hsim.lock"
-SUMMARY_FILE = "summary.json"
 EPISODE_GLOB = "episode_*.mcap"
 
 # What a resumed run must share with the recorded one: every setting that can change an episode's outcome.
@@ -103,15 +101,12 @@ def _previous_files(path: Path) -> list[Path]:
 
 
 def _read_summary(path: Path) -> dict[str, Any] | None:
-    p = path / SUMMARY_FILE
-    if not p.exists():
-        return None
     try:
-        data = json.loads(p.read_bytes())
-    except (OSError, ValueError) as exc:  # UnicodeDecodeError is a ValueError
-        raise ResumeMismatch(f"cannot resume {path}: its {SUMMARY_FILE} is unreadable ({type(exc).__name__}); "
+        data = read_summary(path)
+    except ValueError as exc:
+        raise ResumeMismatch(f"cannot resume {path}: its {SUMMARY_FILE} is unreadable ({exc}); "
                              f"use --overwrite to start again") from None
-    if not isinstance(data, dict) or not isinstance(data.get("episodes_list", []), list):
+    if data is not None and not isinstance(data.get("episodes_list", []), list):
         raise ResumeMismatch(f"cannot resume {path}: its {SUMMARY_FILE} is not a run summary; use --overwrite")
     return data
 

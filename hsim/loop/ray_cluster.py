@@ -74,25 +74,6 @@ def import_ray() -> ModuleType:
     return ray
 
 
-def ray_config_from_args(args: Any) -> RayConfig | None:
-    """The :class:`RayConfig` of a command line parsed with :func:`add_ray_arguments`, None without ``--ray``."""
-    from hsim.cli.args import config_from_args
-
-    if getattr(args, "cfg_address", None) is None:
-        if getattr(args, "cfg_gpus_per_worker", 0.0):
-            raise InvalidConfig("--ray-gpus-per-worker needs --ray")
-        return None
-    import_ray()  # without the extra: one line, before any work
-    return config_from_args(RayConfig, args)
-
-
-def add_ray_arguments(parser: Any) -> None:
-    """``--ray [ADDRESS]`` and ``--ray-gpus-per-worker`` (from :class:`RayConfig`), off by default."""
-    from hsim.cli.args import add_config_arguments
-
-    add_config_arguments(parser, RayConfig, overrides={"address": None})
-
-
 @contextmanager
 def ray_session(config: RayConfig, num_cpus: int) -> Iterator[ModuleType]:
     """Ray, initialised for the block: a local instance with ``num_cpus`` CPUs, or the cluster joined.
@@ -142,5 +123,4 @@ def cluster_cpus(ray: ModuleType) -> int:
     return int(ray.cluster_resources().get("CPU", 0))
 
 
-__all__ = ["INSTALL_HINT", "LOCAL", "RayConfig", "add_ray_arguments", "cluster_cpus", "import_ray",
-           "ray_config_from_args", "ray_session"]
+__all__ = ["INSTALL_HINT", "LOCAL", "RayConfig", "cluster_cpus", "import_ray", "ray_session"]

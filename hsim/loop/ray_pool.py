@@ -51,19 +51,17 @@ import socket
 import tempfile
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from hsim.errors import HsimError, RayClusterError, SignalInterrupt, WorkerFailed
-from hsim.failures import FailureKind
 from hsim.loop.config import RunConfig
 from hsim.loop.ray_cluster import RayConfig, cluster_cpus, import_ray, ray_session
-from hsim.loop.workers import (MAX_TRIES, STOP_TIMEOUT_S, SeedFeed, crash_for_test, drain_unreported,
-                               worker_died_entry)
+from hsim.loop.pool import STOP_TIMEOUT_S, EpisodePool
+from hsim.loop.workers import crash_for_test
 
 ray = import_ray()
 
@@ -200,18 +198,12 @@ class _Actor:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-@dataclass
-class _Tries:
-    exits: list[str] = field(default_factory=list)
-    wall_s: float = 0.0
-
-
 def _describe_death(exc: BaseException) -> str:
     """How an actor ended, as far as the driver can tell (Ray does not pass on a remote process's exit signal)."""
     return "its node died" if isinstance(exc, getattr(ray.exceptions, "NodeDiedError", ())) else "the Ray actor died"
 
 
-class RayPool:
+class RayPool(EpisodePool):
     """The Ray actors of one run (see the module's docstring); the interface of :class:`~hsim.loop.workers.WorkerPool`.
 
     Args:
@@ -220,14 +212,12 @@ class RayPool:
         on_note: where a line goes when an actor dies or the count is clamped (None: nowhere).
     """
 
+    BOOT_DEATHS_MESSAGE: ClassVar[str] = "Ray workers keep ending while they start ({how}); run without --ray to see why"
+
     def __init__(self, config: RunConfig, workers: int, on_note: Callable[[str], None] | None = None) -> None:
-        self._config = config
+        super().__init__(config, on_note)
         self._ray_config: RayConfig = config.ray or RayConfig()
-        self._on_note = on_note
         self._actors: list[_Actor] = []
-        self._tries: dict[int, _Tries] = {}
-        self._boot_deaths = 0
-        self._unreported: deque[dict[str, Any]] = deque()  # finished, not yet taken by the runner
         self.boot_s: list[float] = []  # each actor's start-up (resources built), as it reported it
         self._stack = ExitStack()
         try:
@@ -253,32 +243,19 @@ class RayPool:
         handle = EpisodeActor.options(**options).remote(self._config, self._ray_config.gpus_per_worker)
         self._actors.append(_Actor(handle, handle.ready.remote(), reserved=reserved))
 
-    def _note(self, line: str) -> None:
-        if self._on_note:
-            self._on_note(line)
-
     # -- running ------------------------------------------------------------------
-    def run(self, seeds: Iterator[int]) -> Iterator[dict[str, Any]]:
-        """Each episode's summary.json entry as it finishes (in the order they finish)."""
-        feed = SeedFeed(seeds)
-        while True:
-            self._dispatch(feed)
-            if feed.finished(self._actors):
-                return
-            waiting = {(a.boot if a.boot is not None else a.ref): a for a in self._actors
-                       if a.boot is not None or a.ref is not None}
-            done, _ = ray.wait(list(waiting), num_returns=1, timeout=_WAIT_S)
-            for ref in done:
-                self._unreported.extend(self._service(waiting[ref], ref, feed.more))
-            self._dispatch(feed)  # a free actor gets its next seed before the runner handles these entries
-            yield from drain_unreported(self._unreported)
+    def _slots(self) -> list[_Actor]:
+        return self._actors
 
-    def _dispatch(self, feed: SeedFeed) -> None:
-        for a in self._actors:
-            task = feed.task_for(a)
-            if task is not None:
-                a.task, a.reserved, a.started_s = task, None, time.perf_counter()
-                a.ref = a.handle.run.remote(*task)
+    def _serve_ready(self, more: bool) -> Iterator[dict[str, Any]]:
+        waiting = {(a.boot if a.boot is not None else a.ref): a for a in self._actors
+                   if a.boot is not None or a.ref is not None}
+        done, _ = ray.wait(list(waiting), num_returns=1, timeout=_WAIT_S)
+        for ref in done:
+            yield from self._service(waiting[ref], ref, more)
+
+    def _dispatch(self, a: _Actor, task: tuple[int, int]) -> None:
+        a.ref = a.handle.run.remote(*task)
 
     def _service(self, a: _Actor, ref: Any, more: bool) -> Iterator[dict[str, Any]]:
         booting = a.boot is not None
@@ -290,7 +267,10 @@ class RayPool:
                 raise cause if isinstance(cause, BaseException) else WorkerFailed(str(exc)) from None
             raise cause from None
         except ray.exceptions.RayActorError as exc:  # it died
-            yield from self._died(a, _describe_death(exc), more)
+            with suppress(Exception):
+                ray.kill(a.handle)
+            self._actors.remove(a)
+            yield from self._runner_ended(a, _describe_death(exc), more)
             return
         if booting:
             a.boot, a.ready, a.info = None, True, result
@@ -299,7 +279,7 @@ class RayPool:
         kind, payload, blob = result
         a.task, a.ref = None, None
         if kind == "done":
-            self._tries.pop(payload["seed"], None)
+            self._finished(payload["seed"])
             yield self._deliver(payload, blob)
 
     def _deliver(self, entry: dict[str, Any], blob: bytes | None) -> dict[str, Any]:
@@ -318,33 +298,6 @@ class RayPool:
         finally:
             tmp.unlink(missing_ok=True)
         return path
-
-    def _died(self, a: _Actor, how: str, more: bool) -> Iterator[dict[str, Any]]:
-        with suppress(Exception):
-            ray.kill(a.handle)
-        self._actors.remove(a)
-        if not a.ready:
-            self._boot_deaths += 1
-            if self._boot_deaths > self._size:
-                raise WorkerFailed(f"Ray workers keep ending while they start ({how}); run without --ray to see why")
-        if a.task is None:
-            if a.reserved is not None or more:
-                self._start(reserved=a.reserved)
-            return
-        seed, attempt = a.task
-        tries = self._tries.setdefault(seed, _Tries())
-        tries.exits.append(how)
-        tries.wall_s += time.perf_counter() - a.started_s
-        if attempt < MAX_TRIES:
-            self._note(f"the worker running seed {seed} died ({how}); running it again in a fresh worker")
-            self._start(reserved=(seed, attempt + 1))
-            return
-        del self._tries[seed]
-        self._note(f"the worker running seed {seed} died again ({how}); seed {seed} is recorded as "
-                   f"{FailureKind.WORKER_DIED.value}")
-        if more:
-            self._start()
-        yield worker_died_entry(seed, tries.exits, tries.wall_s, None)
 
     # -- stopping -----------------------------------------------------------------
     def stop(self, signum: int = signal.SIGTERM, timeout_s: float = STOP_TIMEOUT_S) -> list[dict[str, Any]]:
@@ -393,11 +346,6 @@ class RayPool:
         finally:
             self._stack.close()
 
-    def __enter__(self) -> RayPool:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 __all__ = ["ACTOR_THREADS", "EpisodeActor", "RayPool", "TEMP_PREFIX"]

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from hsim.outputs import SUMMARY_FILE
 from hsim.errors import SignalInterrupt
 from hsim.failures import count_by_kind
 from hsim.loop.config import RunConfig
@@ -91,7 +92,7 @@ def _wide_reset_figures(entries: list[dict[str, Any]]) -> dict[str, Any]:
 def _write_summary(config: RunConfig, entries: list[dict[str, Any]], interrupted: bool,
                    interrupted_by: str | None = None) -> dict[str, Any]:
     summary = summarize(config, entries, interrupted, interrupted_by)
-    path = config.out_dir / "summary.json"
+    path = config.out_dir / SUMMARY_FILE
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(summary, indent=2))
     tmp.replace(path)

@@ -42,25 +42,20 @@ import pickle
 import signal
 import time
 import traceback
-from collections import deque
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from contextlib import suppress
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
-from hsim.errors import HsimError, WorkerFailed
-from hsim.failures import FailureKind
+from hsim.errors import HsimError
 from hsim.loop.config import RunConfig
-from hsim.loop.stats import EpisodeStats
+from hsim.loop.pool import MAX_TRIES, STOP_TIMEOUT_S, EpisodePool, worker_died_entry
 from hsim.signals import PARENT_DIED, STOP_SIGNALS, die_with_parent, ignore_stop_signals, start_quietly, stop_on_signals
 
 #: The test hook's environment variable (see the module's docstring).
 CRASH_ENV = "HSIM_TEST_CRASH_SEEDS"
-#: Tries of one episode before it is recorded as ``worker_died``.
-MAX_TRIES = 2
-STOP_TIMEOUT_S = 30.0
 
 
 # -- the worker ---------------------------------------------------------------------------
@@ -130,27 +125,6 @@ def _serve(config: RunConfig, conn: Connection, parent_pid: int) -> None:
                 continue
 
 
-def worker_died_entry(seed: int, exits: list[str], wall_s: float, mcap: Path | None) -> dict[str, Any]:
-    """The summary.json entry of an episode whose worker died on each of its :data:`MAX_TRIES` tries.
-
-    Args:
-        exits: how each try's worker ended, e.g. ``"killed by SIGKILL"``.
-        wall_s: the tries' wall time together.
-        mcap: what reached the run folder of its file, if anything (``hsim inspect`` reports it truncated).
-    """
-    return {
-        "seed": seed,
-        "success": False,
-        "wall_s": round(wall_s, 3),
-        "sim_s": 0.0,
-        "mcap": None if mcap is None else str(mcap),
-        "failure": f"the worker process running the episode died on each of its {MAX_TRIES} tries "
-                   f"({', '.join(exits)})",
-        "failure_kind": FailureKind.WORKER_DIED.value,
-        "stats": EpisodeStats().as_dict(),
-    }
-
-
 # -- the parent -----------------------------------------------------------------------------
 
 
@@ -189,51 +163,7 @@ class _Worker:
     started_s: float = 0.0
 
 
-@dataclass
-class _Tries:
-    exits: list[str] = field(default_factory=list)
-    wall_s: float = 0.0
-
-
-def drain_unreported(unreported: deque[dict[str, Any]]) -> Iterator[dict[str, Any]]:
-    """Hand the runner each finished entry, removing it only once the runner asked for the next one: a stop
-    that lands meanwhile finds it still there, and the pool's ``stop`` returns it (the runner drops a seed it
-    already listed)."""
-    while unreported:
-        yield unreported[0]
-        unreported.popleft()
-
-
-class SeedFeed:
-    """Tasks ``(seed, attempt)`` for a pool's idle workers: a worker's reserved retry first, else the next seed,
-    drawn one at a time (the local pool and the Ray pool hand out work the same way)."""
-
-    def __init__(self, seeds: Iterable[int]) -> None:
-        self._seeds = iter(seeds)
-        self.more = True
-        """Whether seeds may remain undrawn."""
-
-    def task_for(self, slot: Any) -> tuple[int, int] | None:
-        """The task for ``slot`` (a worker with ``ready``, ``task`` and ``reserved``), or None: busy, booting, or
-        nothing left to run."""
-        if not slot.ready or slot.task is not None:
-            return None
-        if slot.reserved is not None:
-            return slot.reserved
-        if not self.more:
-            return None
-        seed = next(self._seeds, None)
-        if seed is None:
-            self.more = False
-            return None
-        return (seed, 1)
-
-    def finished(self, slots: Iterable[Any]) -> bool:
-        """Whether every seed was drawn and no slot holds or awaits a task."""
-        return not self.more and not any(s.task or s.reserved for s in slots)
-
-
-class WorkerPool:
+class WorkerPool(EpisodePool):
     """The worker processes of one run (see the module's docstring).
 
     Args:
@@ -242,15 +172,14 @@ class WorkerPool:
         on_note: where a line goes when a worker dies (None: nowhere).
     """
 
+    BOOT_DEATHS_MESSAGE: ClassVar[str] = ("worker processes keep ending while they start ({how}); run with "
+                                          "--workers 1 to see why")
+
     def __init__(self, config: RunConfig, workers: int, on_note: Callable[[str], None] | None = None) -> None:
-        self._config = config
+        super().__init__(config, on_note)
         self._size = workers
-        self._on_note = on_note
         self._ctx = mp.get_context("spawn")
         self._workers: list[_Worker] = []
-        self._tries: dict[int, _Tries] = {}
-        self._boot_deaths = 0
-        self._unreported: deque[dict[str, Any]] = deque()  # finished, not yet taken by the runner
         try:
             for _ in range(workers):
                 self._start()
@@ -268,34 +197,18 @@ class WorkerPool:
         finally:
             child_conn.close()
 
-    def _note(self, line: str) -> None:
-        if self._on_note:
-            self._on_note(line)
-
     # -- running ------------------------------------------------------------------
-    def run(self, seeds: Iterator[int]) -> Iterator[dict[str, Any]]:
-        """Each episode's summary.json entry as it finishes (in the order they finish)."""
-        feed = SeedFeed(seeds)
-        while True:
-            self._dispatch_idle(feed)
-            if feed.finished(self._workers):
-                return
-            objects = [w.conn for w in self._workers] + [w.process.sentinel for w in self._workers]
-            ready = set(wait(objects))
-            for w in list(self._workers):
-                if w.conn in ready or w.process.sentinel in ready:
-                    self._unreported.extend(self._service(w, feed.more))
-            self._dispatch_idle(feed)  # a free worker gets its next seed before the runner handles these entries
-            yield from drain_unreported(self._unreported)
+    def _slots(self) -> list[_Worker]:
+        return self._workers
 
-    def _dispatch_idle(self, feed: SeedFeed) -> None:
-        for w in self._workers:
-            task = feed.task_for(w)
-            if task is not None:
-                self._dispatch(w, task)
+    def _serve_ready(self, more: bool) -> Iterator[dict[str, Any]]:
+        objects = [w.conn for w in self._workers] + [w.process.sentinel for w in self._workers]
+        ready = set(wait(objects))
+        for w in list(self._workers):
+            if w.conn in ready or w.process.sentinel in ready:
+                yield from self._service(w, more)
 
     def _dispatch(self, w: _Worker, task: tuple[int, int]) -> None:
-        w.task, w.reserved, w.started_s = task, None, time.perf_counter()
         with suppress(OSError):  # it just died: its sentinel says so next
             w.conn.send(task)
 
@@ -314,7 +227,7 @@ class WorkerPool:
             w.process.join(5.0)
         w.conn.close()
         self._workers.remove(w)
-        yield from self._died(w, _describe_exit(w.process.exitcode), more)
+        yield from self._runner_ended(w, _describe_exit(w.process.exitcode), more)
 
     def _message(self, w: _Worker, msg: tuple) -> dict[str, Any] | None:
         kind = msg[0]
@@ -322,7 +235,7 @@ class WorkerPool:
             w.ready = True
         elif kind == "done":
             w.task = None
-            self._tries.pop(msg[1], None)
+            self._finished(msg[1])
             return msg[2]
         elif kind == "error":
             _, _seed, blob, tb = msg
@@ -333,34 +246,9 @@ class WorkerPool:
             raise exc from _RemoteTraceback(tb)
         return None
 
-    def _died(self, w: _Worker, how: str, more: bool) -> Iterator[dict[str, Any]]:
-        if not w.ready:
-            self._boot_deaths += 1
-            if self._boot_deaths > self._size:
-                raise WorkerFailed(f"worker processes keep ending while they start ({how}); run with --workers 1 "
-                                   f"to see why")
-        if w.task is None:  # idle or booting: its place is taken, with the retry it was to run, if any
-            if w.reserved is not None or more:
-                self._start(reserved=w.reserved)
-            return
-        seed, attempt = w.task
-        tries = self._tries.setdefault(seed, _Tries())
-        tries.exits.append(how)
-        tries.wall_s += time.perf_counter() - w.started_s
-        if attempt < MAX_TRIES:
-            self._note(f"the worker running seed {seed} died ({how}); running it again in a fresh worker")
-            self._start(reserved=(seed, attempt + 1))
-            return
-        del self._tries[seed]
-        self._note(f"the worker running seed {seed} died again ({how}); seed {seed} is recorded as "
-                   f"{FailureKind.WORKER_DIED.value}")
-        if more:
-            self._start()
-        yield self._worker_died_entry(seed, tries)
-
-    def _worker_died_entry(self, seed: int, tries: _Tries) -> dict[str, Any]:
+    def _died_mcap(self, seed: int) -> Path | None:
         mcap = self._config.out_dir / f"episode_{seed}.mcap"
-        return worker_died_entry(seed, tries.exits, tries.wall_s, mcap if self._config.log and mcap.exists() else None)
+        return mcap if self._config.log and mcap.exists() else None
 
     # -- stopping -----------------------------------------------------------------
     def stop(self, signum: int = signal.SIGTERM, timeout_s: float = STOP_TIMEOUT_S) -> list[dict[str, Any]]:
@@ -402,12 +290,6 @@ class WorkerPool:
         """Stop whatever still runs (SIGTERM)."""
         if self._workers:
             self.stop()
-
-    def __enter__(self) -> WorkerPool:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 __all__ = ["CRASH_ENV", "MAX_TRIES", "WorkerPool", "crash_for_test", "worker_died_entry"]

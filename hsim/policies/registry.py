@@ -55,6 +55,8 @@ class PolicyEntry:
         follows_task_order: its sub-task comes from the task's order and the robot's record.
         build_learned: for a learned policy, builds it from the loaded checkpoint.
         build_for_episode: for a policy bound to an episode's state, builds it per episode.
+        reference: the perception the tools' tables and plots set beside a learned one (ground truth seen
+            through the same camera: what is left is the controller's error).
     """
 
     name: str
@@ -64,6 +66,7 @@ class PolicyEntry:
     follows_task_order: bool = False
     build_learned: LearnedBuilder | None = None
     build_for_episode: Callable[[EpisodeView], PerceptionPolicy] | None = None
+    reference: bool = False
 
 
 def _view(model: Any, meta: dict[str, Any], path: Path) -> Any:
@@ -93,7 +96,7 @@ def _seanet(model: Any, meta: dict[str, Any], path: Path, task: Task, settings: 
 
 def _transporter(model: Any, meta: dict[str, Any], path: Path, task: Task, settings: Any) -> PerceptionPolicy:
     from hsim.order import next_subtask, record_states
-    from perception.baselines import transporter_roles
+    from hsim.actions import transporter_roles
     from perception.transporter_policy import SubtaskStep, TransporterPolicy
 
     def next_step(held: str | None, placed: tuple[str, ...]) -> int | None:
@@ -101,7 +104,7 @@ def _transporter(model: Any, meta: dict[str, Any], path: Path, task: Task, setti
 
     try:
         steps = [SubtaskStep(st.name, tuple(task.keypoint_index(k) for k in st.keypoints),
-                             transporter_roles(st.primitive, len(st.keypoints))) for st in task.subtasks]
+                             transporter_roles(st)) for st in task.subtasks]
         return TransporterPolicy(model, steps, next_step, len(task.keypoint_names),
                                  (task.camera.height, task.camera.width), settings,
                                  checkpoint_path=str(path), view=_view(model, meta, path),
@@ -120,11 +123,16 @@ POLICIES: dict[str, PolicyEntry] = {e.name: e for e in (
     PolicyEntry("seanet", "SEA Net, the learned policy (default checkpoint: the one shipped beside the scene)",
                 model_kind="sea_net", ships_default=True, build_learned=_seanet),
     PolicyEntry("oracle", "ground-truth keypoints projected through the same camera, for separating perception "
-                          "errors from control errors", build_for_episode=_oracle),
+                          "errors from control errors", build_for_episode=_oracle, reference=True),
     PolicyEntry("transporter", "the Transporter pick-net baseline: no class head, follows the task's order "
                                "(needs --checkpoint from `hsim train --model transporter`)",
                 model_kind="transporter", follows_task_order=True, build_learned=_transporter),
 )}
+
+#: the perception the tools set beside a learned one (the oracle)
+REFERENCE_PERCEPTION: str = next(e.name for e in POLICIES.values() if e.reference)
+#: the perceptions whose decisions are learned (a checkpoint's)
+LEARNED_PERCEPTIONS: tuple[str, ...] = tuple(e.name for e in POLICIES.values() if e.model_kind)
 
 #: model kind -> the perception that runs it
 PERCEPTION_OF_KIND: dict[str, str] = {e.model_kind: e.name for e in POLICIES.values() if e.model_kind}
