@@ -45,7 +45,8 @@ def run(sim_s: float, image_rate_hz: float, decision_period_s: float, image_form
 
     from hsim.failures import Outcome
     from hsim.log.messages import DecisionMessage, EventKind, EventMessage
-    from hsim.log.writer import EpisodeLogger, LogRates, draw_overlay
+    from hsim.log.images import ImageEncoding, draw_overlay
+    from hsim.log.writer import EpisodeLogger, LogRates
     from hsim.render import CameraRenderer
     from hsim.scene import load
 
@@ -71,7 +72,7 @@ def run(sim_s: float, image_rate_hz: float, decision_period_s: float, image_form
         log = None
         t_log = t_stream_render = 0.0
         if logging:
-            log = EpisodeLogger(log_dir, 0, scene=str(SCENE), perception="benchmark", image_format=image_format,
+            log = EpisodeLogger(log_dir, 0, scene=str(SCENE), perception="benchmark", encoding=ImageEncoding(image_format),
                                 rates=LogRates(image_rate_hz=image_rate_hz))
             log.log_calibration(0.0, cam.name, cam.K, cam.width_px, cam.height_px, cam.T_world_cam)
         next_decision_s = 0.0

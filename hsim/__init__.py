@@ -20,8 +20,7 @@ if not _os.environ.get("MUJOCO_GL") and not _os.environ.get("DISPLAY"):
 _os.environ.setdefault("LP_NUM_THREADS", "1")
 
 from hsim.errors import HsimError
-
-__version__ = "0.1.0"
+from hsim.version import __version__
 
 try:  # one Gymnasium id per task scene (hsim/NutAssembly-v0, ...): gymnasium.make works after import hsim
     import gymnasium as _gymnasium  # noqa: F401

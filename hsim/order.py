@@ -18,7 +18,7 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 
 from hsim.actions import action
-from hsim.actions.base import ObjectState
+from hsim.task import ObjectState
 from hsim.task import SubtaskSpec, Task
 
 

@@ -10,7 +10,6 @@ reproducibly and lets the objects settle on the table.
 from __future__ import annotations
 
 import importlib.util
-import math
 import os
 import re
 from dataclasses import dataclass, replace
@@ -20,10 +19,10 @@ from typing import TYPE_CHECKING, Any
 import mujoco
 import numpy as np
 
-from hsim.actions import check_task
-from hsim.errors import CameraNotFound, InvalidTask, MalformedScene, SceneNotFound
+from hsim.errors import CameraNotFound, MalformedScene, SceneNotFound
 from hsim.placement import Placement, sample_placement, yaw_quat_wxyz
 from hsim.task import Task, load_task, task_path_for
+from hsim.validation import validate_task
 from perception.camera import CameraModel, T_world_cam_from_mujoco, intrinsics_from_fovy
 
 if TYPE_CHECKING:
@@ -77,38 +76,6 @@ def _first_line(msg: str) -> str:
         detail = f" ({tinyxml.group(3).strip()})" if tinyxml.group(3) else ""
         return f"malformed XML at line {tinyxml.group(2)}: {tinyxml.group(1)}{detail}"
     return text
-
-
-def _check_names(model: mujoco.MjModel, task: Task, scene_path: Path) -> None:
-    def has(obj: mujoco.mjtObj, name: str) -> bool:
-        return isinstance(name, str) and mujoco.mj_name2id(model, obj, name) >= 0
-
-    if not has(mujoco.mjtObj.mjOBJ_CAMERA, task.camera.name):
-        cams = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
-        raise CameraNotFound(
-            f"{scene_path}: no camera {task.camera.name!r}, which the task's perception uses "
-            f"(cameras in the scene: {cams}); add it to the MJCF or change 'camera' in {task.source}"
-        )
-    checks: list[tuple[mujoco.mjtObj, str, list[str]]] = [
-        (mujoco.mjtObj.mjOBJ_BODY, "body", task.body_names()),
-        (mujoco.mjtObj.mjOBJ_SITE, "site", [task.robot.grip_site] + [k.site for k in task.keypoints if k.site]),
-        (mujoco.mjtObj.mjOBJ_JOINT, "joint", [*task.robot.arm_joints, *task.robot.gripper_joints] + [o.joint for o in task.objects]),
-        (mujoco.mjtObj.mjOBJ_ACTUATOR, "actuator", [*task.robot.arm_actuators, *task.robot.gripper_actuators]),
-    ]
-    for obj, kind, names in checks:
-        for name in names:
-            if not has(obj, name):
-                raise InvalidTask(f"{task.source}: names {kind} {name!r}, which {scene_path} does not have")
-    for o in task.objects:
-        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, o.joint)
-        if model.jnt_type[jid] != mujoco.mjtJoint.mjJNT_FREE:
-            raise InvalidTask(f"{task.source}: object {o.name!r} joint {o.joint!r} is not a free joint")
-    for name, q in zip(task.robot.arm_joints, task.robot.init_qpos):
-        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
-        lo, hi = model.jnt_range[jid]
-        if not math.isfinite(q) or (model.jnt_limited[jid] and not lo <= q <= hi):
-            raise InvalidTask(f"{task.source}: init_qpos {q!r} of joint {name!r} is outside its range "
-                              f"[{lo:.4g}, {hi:.4g}] rad")
 
 
 @dataclass
@@ -236,8 +203,7 @@ def load(path: str | Path, task_path: str | Path | None = None,
         raise SceneNotFound(f"scene file {path} does not exist (try scenes/nut_assembly.xml)")
     model, handles = _compile(path, randomization)
     task = load_task(task_path if task_path is not None else task_path_for(path))
-    check_task(task)
-    _check_names(model, task, path)
+    validate_task(task, model, path)
     from hsim.truth import fixture_apart_pairs, fixture_tops, rigid_keypoint_pairs
 
     task = replace(task, rigid_pairs=rigid_keypoint_pairs(model, task), apart_pairs=fixture_apart_pairs(model, task),

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from enum import Enum
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -39,6 +40,14 @@ def _range(values: Any, where: str) -> tuple[float, float]:
     if not lo <= hi:
         raise InvalidTask(f"{where}: range [{lo}, {hi}] has min > max")
     return lo, hi
+
+
+class ObjectState(str, Enum):
+    """Where a task object stands in the task: the state its sub-tasks' primitives require and leave."""
+
+    FREE = "free"
+    HELD = "held"
+    PLACED = "placed"
 
 
 @dataclass(frozen=True)
@@ -157,7 +166,7 @@ class SubtaskSpec:
         target_offset_m: where the step acts, from its first keypoint, world frame, m (default: at it). A
             drop over an empty bin quadrant is seen at a feature the camera can find (the crossing of the
             bin's dividers) and released this far from it. Only a primitive that declares it takes one
-            (:func:`hsim.actions.check_task`).
+            (:func:`hsim.validation.check_task`).
     """
 
     name: str

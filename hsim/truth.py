@@ -13,9 +13,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from hsim.actions.base import ObjectState
 from hsim.success.base import WorldPoints
-from hsim.task import KeypointSpec, Task
+from hsim.task import KeypointSpec, ObjectState, Task
 from perception.fixture_fit import FixtureTop, TopShape
 from perception.rigid_keypoints import ApartPair, RigidPair
 

@@ -11,11 +11,39 @@ pixels; the loop back-projects.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from perception.camera import CameraModel
+
+if TYPE_CHECKING:
+    from perception.fixture_fit import FixtureTop
+    from perception.rigid_keypoints import ApartPair, RigidPair
+
+
+@dataclass(frozen=True)
+class KeypointGeometry:
+    """What a learned policy knows of the task's keypoints besides their pixels.
+
+    Attributes:
+        plane_z_m: (K,) world z of the plane a keypoint lies on where it has no surface of its own (a hole's
+            centre; NaN elsewhere): a heightmap view places such keypoints on it. Its length is K.
+        rigid_pairs: keypoints on one rigid body and their distance (read out together).
+        apart_pairs: keypoints on two fixtures and their least distance (read out together too).
+        fixture_tops: fixtures' top faces and their keypoints (fitted to the depth image,
+            :mod:`perception.fixture_fit`).
+    """
+
+    plane_z_m: np.ndarray
+    rigid_pairs: tuple[RigidPair, ...] = ()
+    apart_pairs: tuple[ApartPair, ...] = ()
+    fixture_tops: tuple[FixtureTop, ...] = ()
+
+    @classmethod
+    def unknown(cls, num_keypoints: int) -> KeypointGeometry:
+        """K keypoints of which nothing is known (no plane, no pairs)."""
+        return cls(np.full(num_keypoints, np.nan))
 
 DONE = "done"
 

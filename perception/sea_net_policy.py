@@ -26,9 +26,9 @@ import torch
 import torch.nn.functional as F
 
 from perception.device import resolve_device
-from perception.policy import DONE, Decision, Observation
-from perception.fixture_fit import FixtureTop, assign_tops, fit_top, merge_candidates
-from perception.rigid_keypoints import (ApartPair, RigidPair, best_joint_read, distance_rules, linked_groups,
+from perception.policy import DONE, Decision, KeypointGeometry, Observation
+from perception.fixture_fit import assign_tops, fit_top, merge_candidates
+from perception.rigid_keypoints import (RigidPair, best_joint_read, distance_rules, linked_groups,
                                         peak_candidates)
 from perception.sea_net import SeaNet, argmax_uv
 from perception.training import _to_tensor
@@ -111,14 +111,10 @@ class SeaNetPolicy:
         subtask_keypoints: keypoint indices each sub-task uses.
         image_hw: (H, W) of the camera's frames.
         view: what the network looks at (default: the camera's RGB image).
-        keypoint_plane_z_m: (K,) world z of the plane a keypoint lies on where it has no surface
-            of its own (NaN elsewhere); a heightmap view places such keypoints on it.
-        rigid_pairs: keypoints on one rigid body and their distance (read out together, see
-            :class:`PolicyConfig`).
-        apart_pairs: keypoints on two fixtures and their least distance (read out together too).
-        fixture_tops: fixtures' top faces and their keypoints: in a view with world points, each face
-            is fitted to the depth image at its channels' peaks and the fixtures are told apart by
-            their shapes (:mod:`perception.fixture_fit`).
+        geometry: the keypoints' planes, rigid and apart pairs, fixture tops
+            (:class:`~perception.policy.KeypointGeometry`; None: nothing known). In a view with world points
+            the pairs are read out together (see :class:`PolicyConfig`) and each fixture top is fitted to the
+            depth image at its channels' peaks, the fixtures told apart by their shapes.
     """
 
     name = "seanet"
@@ -132,8 +128,7 @@ class SeaNetPolicy:
     def __init__(self, model: SeaNet, subtask_names: list[str], subtask_keypoints: list[list[int]],
                  image_hw: tuple[int, int], config: PolicyConfig = PolicyConfig(),
                  checkpoint_path: str | None = None, view: ViewSpec | None = None,
-                 keypoint_plane_z_m: np.ndarray | None = None, rigid_pairs: tuple[RigidPair, ...] = (),
-                 apart_pairs: tuple[ApartPair, ...] = (), fixture_tops: tuple[FixtureTop, ...] = ()) -> None:
+                 geometry: KeypointGeometry | None = None) -> None:
         # channels-last lets oneDNN run the convolutions about 1.5x faster on this CPU (benchmarks/seanet_latency.py)
         self.device = resolve_device(config.device)
         self.model = model.eval().to(self.device, memory_format=torch.channels_last)
@@ -143,12 +138,11 @@ class SeaNetPolicy:
         self.config = config
         self.checkpoint_path = checkpoint_path
         self.view = view or ViewSpec()
-        k = model.config.num_keypoints
-        self.keypoint_plane_z_m = (np.full(k, np.nan) if keypoint_plane_z_m is None
-                                   else np.asarray(keypoint_plane_z_m, dtype=np.float64))
-        self.rigid_pairs = tuple(rigid_pairs)
-        self.apart_pairs = tuple(apart_pairs)
-        self.fixture_tops = tuple(fixture_tops)
+        geometry = geometry or KeypointGeometry.unknown(model.config.num_keypoints)
+        self.keypoint_plane_z_m = np.asarray(geometry.plane_z_m, dtype=np.float64)
+        self.rigid_pairs = tuple(geometry.rigid_pairs)
+        self.apart_pairs = tuple(geometry.apart_pairs)
+        self.fixture_tops = tuple(geometry.fixture_tops)
         torch.set_num_threads(config.num_threads)
 
     @torch.no_grad()

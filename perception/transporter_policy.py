@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 
 from perception.device import resolve_device
-from perception.policy import DONE, Decision, Observation
+from perception.policy import DONE, Decision, KeypointGeometry, Observation
 from perception.sea_net import argmax_uv
 from perception.sea_net_policy import PolicyConfig, ViewedInput
 from perception.views import ViewSpec
@@ -59,19 +59,18 @@ class TransporterPolicy:
         steps: the task's sub-tasks in order, each with its keypoints' roles.
         next_step: the task's order: (held object, placed objects) -> index of the next
             step, or None when all are done.
-        num_keypoints: K of the decision's keypoint array.
         image_hw: (H, W) of the camera's frames.
         view: what the network looks at (default: the camera's RGB image).
-        keypoint_plane_z_m: (K,) plane z of hole keypoints, NaN elsewhere (see SeaNetPolicy).
+        geometry: the task's K keypoints (:class:`~perception.policy.KeypointGeometry`: their planes; the
+            decision's keypoint array has K rows).
     """
 
     name = "transporter"
     needs_segmentation = False
 
-    def __init__(self, model: torch.nn.Module, steps: list[SubtaskStep], next_step: NextStep, num_keypoints: int,
-                 image_hw: tuple[int, int], config: PolicyConfig = PolicyConfig(),
-                 checkpoint_path: str | None = None, view: ViewSpec | None = None,
-                 keypoint_plane_z_m: np.ndarray | None = None) -> None:
+    def __init__(self, model: torch.nn.Module, steps: list[SubtaskStep], next_step: NextStep,
+                 geometry: KeypointGeometry, image_hw: tuple[int, int], config: PolicyConfig = PolicyConfig(),
+                 checkpoint_path: str | None = None, view: ViewSpec | None = None) -> None:
         for st in steps:
             if len(st.roles) != len(st.keypoints) or max(st.roles, default=-1) >= model.config.channels:
                 raise ValueError(f"sub-task {st.name} needs roles {st.roles} for its {len(st.keypoints)} keypoints "
@@ -80,13 +79,12 @@ class TransporterPolicy:
         self.model = model.eval().to(self.device, memory_format=torch.channels_last)  # faster convolutions, as SEA Net's policy
         self.steps = list(steps)
         self.next_step = next_step
-        self.num_keypoints = int(num_keypoints)
+        self.num_keypoints = len(geometry.plane_z_m)
         self.image_hw = tuple(image_hw)
         self.config = config
         self.checkpoint_path = checkpoint_path
         self.view = view or ViewSpec()
-        self.keypoint_plane_z_m = (np.full(num_keypoints, np.nan) if keypoint_plane_z_m is None
-                                   else np.asarray(keypoint_plane_z_m, dtype=np.float64))
+        self.keypoint_plane_z_m = np.asarray(geometry.plane_z_m, dtype=np.float64)
         torch.set_num_threads(config.num_threads)
 
     @torch.no_grad()

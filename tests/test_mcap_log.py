@@ -15,13 +15,8 @@ from hsim.errors import InvalidConfig, McapReadError, TruncatedMcap
 from hsim.failures import Failure, FailureKind, Outcome
 from hsim.log.messages import DecisionMessage, EventKind, EventMessage
 from hsim.log.reader import iter_records, read_episode
-from hsim.log.writer import (
-    EpisodeLogger,
-    LogRates,
-    camera_topic,
-    draw_overlay,
-    quat_wxyz_from_matrix,
-)
+from hsim.log.images import ImageEncoding, draw_overlay
+from hsim.log.writer import EpisodeLogger, LogRates, camera_topic, quat_wxyz_from_matrix
 
 JOINTS = [f"robot0_joint{i}" for i in range(1, 8)]
 BODIES = ["SquareNut_main", "RoundNut_main"]
@@ -70,7 +65,7 @@ def write_synthetic_episode(out_dir: Path, seed: int, rendered, *, sim_s: float 
     rgb0, depth0, cam = rendered
     rng = np.random.default_rng(seed)
     log = EpisodeLogger(out_dir, seed, scene="scenes/nut_assembly.xml", perception="oracle",
-                        image_format=image_format)
+                        encoding=ImageEncoding(image_format))
     truth = Truth(log.path, cam.name, cam.K, cam.T_world_cam)
     log.log_calibration(0.0, cam.name, cam.K, cam.width_px, cam.height_px, cam.T_world_cam)
     decision_times = {0.0: "pick_square", 1.0: "place_square"}
@@ -355,7 +350,7 @@ def test_log_rates_are_validated(kwargs):
 
 def test_bad_inputs_are_rejected(tmp_path):
     with pytest.raises(InvalidConfig, match="'gif'"):
-        EpisodeLogger(tmp_path, 0, image_format="gif")
+        EpisodeLogger(tmp_path, 0, encoding=ImageEncoding("gif"))
     with EpisodeLogger(tmp_path, 0) as log:
         with pytest.raises(ValueError, match="uint8"):
             log.log_image(0.0, "cam", np.zeros((4, 4, 3), np.float32))

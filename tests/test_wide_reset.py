@@ -186,7 +186,7 @@ def test_a_place_with_a_yaw_keypoint_takes_one_or_two_keypoints() -> None:
     raw = json.loads(D2.with_suffix(".task.json").read_text())
     task_from_dict(raw)
     raw["subtasks"][1]["keypoints"] = ["peg1_top", "peg1_corner", "peg2_top"]
-    from hsim.actions import check_task
+    from hsim.validation import check_task
 
     with pytest.raises(InvalidTask, match="takes 1 to 2 keypoints"):
         check_task(task_from_dict(raw))

@@ -12,7 +12,6 @@ from hsim.actions.base import Action, ActionContext, ActionKind, ActionOutcome, 
 from hsim.actions.pick import Pick
 from hsim.actions.pick_upright import PickUpright
 from hsim.actions.place import Place
-from hsim.errors import InvalidTask
 
 if TYPE_CHECKING:
     from hsim.task import SubtaskSpec, Task
@@ -21,7 +20,8 @@ ACTIONS: dict[str, Action] = {a.name: a for a in (Pick(), PickUpright(), Place()
 
 
 def action(name: str) -> Action:
-    """The action a sub-task's ``primitive`` names (KeyError for an unknown one; :func:`check_task` refuses those)."""
+    """The action a sub-task's ``primitive`` names (KeyError for an unknown one; :mod:`hsim.validation`
+    refuses those when the scene loads)."""
     return ACTIONS[name]
 
 
@@ -42,23 +42,5 @@ def transporter_roles(subtask: SubtaskSpec) -> tuple[int, ...]:
     return roles[:len(subtask.keypoints)]
 
 
-def check_task(task: Task) -> None:
-    """Every sub-task names a known primitive with as many keypoints as it takes, and a target offset only
-    where the primitive takes one (InvalidTask otherwise)."""
-    for st in task.subtasks:
-        if st.primitive not in ACTIONS:
-            raise InvalidTask(f"{task.source}: sub-task {st.name!r}: primitive {st.primitive!r} is not one of "
-                              f"{sorted(ACTIONS)}")
-        need = ACTIONS[st.primitive].keypoints
-        extra = ACTIONS[st.primitive].optional_keypoints
-        if not need <= len(st.keypoints) <= need + extra:
-            takes = f"{need}" if not extra else f"{need} to {need + extra}"
-            raise InvalidTask(f"{task.source}: sub-task {st.name!r}: primitive {st.primitive!r} takes {takes} "
-                              f"keypoints, got {len(st.keypoints)}")
-        if any(st.target_offset_m) and not ACTIONS[st.primitive].takes_target_offset:
-            raise InvalidTask(f"{task.source}: sub-task {st.name!r}: primitive {st.primitive!r} acts at its "
-                              f"keypoint and takes no target_offset_m")
-
-
-__all__ = ["ACTIONS", "Action", "ActionContext", "ActionKind", "ActionOutcome", "ObjectState", "action", "check_task",
+__all__ = ["ACTIONS", "Action", "ActionContext", "ActionKind", "ActionOutcome", "ObjectState", "action",
            "next_place", "transporter_roles"]

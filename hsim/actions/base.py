@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, ClassVar, Protocol
 import numpy as np
 
 from hsim.failures import Failure, FailureKind
+from hsim.task import ObjectState
 
 if TYPE_CHECKING:
     from controllers import GraspRecord, MotionPrimitives, PrimitiveResult, RobotIO, StepHook
@@ -33,14 +34,6 @@ class ActionKind(str, Enum):
 
     PICK = "pick"
     PLACE = "place"
-
-
-class ObjectState(str, Enum):
-    """Where a task object stands in the task: the state its sub-tasks' primitives require and leave."""
-
-    FREE = "free"
-    HELD = "held"
-    PLACED = "placed"
 
 
 @dataclass

@@ -161,9 +161,9 @@ class HsimEnv(gym.Env):
         self._ended, self._end_failure = False, None
         if self.config.log_dir is not None:
             logger = open_episode_log(self._run_config, self._resources, ep, None)
-            ep.logger = logger.__enter__()
+            entered = logger.__enter__()
             self._stack = logger
-            ep.log_start()
+            ep.recorder.start(entered)
         try:
             failure = ep.begin()
         except EpisodeCutShort as exc:
@@ -307,6 +307,6 @@ class HsimEnv(gym.Env):
             outcome = Outcome(False, Failure(FailureKind.INTERRUPTED, "interrupted (the environment was reset or "
                                                                       "closed before the episode's end)"),
                               interrupted=True)
-        ep.log_state()
+        ep.recorder.log_state()
         logger.close(outcome)
-        ep.logger = None
+        ep.recorder.logger = None

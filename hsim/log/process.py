@@ -57,7 +57,8 @@ import numpy as np
 from hsim.errors import DiskFull, HsimError, OutputError
 from hsim.failures import Failure, FailureKind, Outcome, interrupted_outcome
 from hsim.log.messages import DecisionMessage, EpisodeMessage, EventMessage, LabelMessage
-from hsim.log.writer import EpisodeLogger, LogRates, encode_rgb, episode_path, is_due, next_on_grid
+from hsim.log.images import encode_rgb
+from hsim.log.writer import EpisodeLogger, LogRates, episode_path, is_due, next_on_grid
 from hsim.outputs import is_disk_full
 from hsim.signals import STOP_SIGNALS, ignore_stop_signals, start_quietly, stops_held
 

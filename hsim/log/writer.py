@@ -1,55 +1,18 @@
 """The episode logger: one MCAP file per episode, timestamped in simulation time.
 
-:class:`EpisodeLogger` writes ``DIR/episode_<seed>.mcap`` through foxglove-sdk
-(protobuf-encoded Foxglove well-known schemas where one exists, JSON with a
-JSON schema for hsim's own messages) so that Foxglove shows every topic without
-configuration:
+:class:`EpisodeLogger` writes ``DIR/episode_<seed>.mcap`` through foxglove-sdk: Foxglove's well-known
+schemas where one exists (images, depth, calibration, ``/tf``, ``/joint_states``, the 3D scene), JSON with a
+JSON schema generated from :mod:`hsim.log.messages` for hsim's own messages (decision, event, label, and
+``/hsim/episode``, the outcome, always the last). The topics and what each holds: ``docs/episode_log.md``.
+Every timestamp is simulation time, ``round(t_s * 1e9)`` ns.
 
-=============================  =============================  ==========================
-topic                          schema                         what
-=============================  =============================  ==========================
-``/camera/<name>/image``       ``foxglove.CompressedImage``   RGB frames (PNG or JPEG)
-``/camera/<name>/depth``       ``foxglove.RawImage``          32FC1 depth, metres (z_cam)
-``/camera/<name>/calibration`` ``foxglove.CameraCalibration`` K, P, size; frame = camera
-``/camera/<name>/overlay``     ``foxglove.CompressedImage``   decision frame, keypoints drawn
-``/camera/<name>/keypoints``   ``foxglove.ImageAnnotations``  the decision's keypoints, for
-                                                              Foxglove's image panel
-``/tf``                        ``foxglove.FrameTransforms``   world -> body / ee / target / camera
-``/joint_states``              ``foxglove.JointStates``       name, position, velocity, effort
-``/hsim/scene``                ``foxglove.SceneUpdate``       3D: table, pegs, targets, planned
-                                                              paths, grasp (:mod:`hsim.log.scene3d`)
-``/hsim/decision``             ``hsim.Decision`` (JSON)       sub-task, pixels, 3D target
-``/hsim/event``                ``hsim.Event`` (JSON)          primitive start/end, grasp, ...
-``/hsim/label``                ``hsim.Label`` (JSON)          demonstrations' ground truth
-``/hsim/episode``              ``hsim.Episode`` (JSON)        the outcome; the LAST message
-=============================  =============================  ==========================
-
-hsim's JSON messages are the dataclasses of :mod:`hsim.log.messages`; each
-channel's JSON schema is generated from its dataclass.
-
-Every timestamp (MCAP ``log_time``/``publish_time`` and the messages' own
-``timestamp``) is simulation time, ``round(t_s * 1e9)`` nanoseconds.
-
-Crash safety. The file is written in place (no temporary name), so a crash
-leaves whatever reached the disk. foxglove-sdk's writer buffers the current
-chunk in memory; the logger calls ``MCAPWriter.flush()`` (which finishes the
-chunk and flushes the file) every ``LogRates.flush_period_s`` of simulation
-time and after every decision, so a hard kill loses at most that much of the
-log; :func:`hsim.log.reader.read_episode` reports such a file as truncated with
-the messages it recovered. An exception (``KeyboardInterrupt`` and
-``SystemExit`` included) escaping a ``with EpisodeLogger(...)`` block writes a
-final ``/hsim/episode`` that says ``interrupted`` / ``failure`` and closes the
-file properly, so it reads as complete and says what happened.
-
-The logger owns a private ``foxglove.Context``: two loggers (or a live
-Foxglove server on the default context) never see each other's channels.
-
-A failed write (a full disk above all) ends the episode's logging at once:
-the first ``OSError`` under foxglove-sdk's writer (:mod:`hsim.log.logfile`)
-is raised by the logging call that met it as one
-:class:`~hsim.errors.DiskFull` (ENOSPC, EDQUOT) or
-:class:`~hsim.errors.OutputError`, nothing more is written, and ``close``
-closes the file quietly: what reached the disk reads back as a truncated log.
+Crash safety: the file is written in place and flushed every ``LogRates.flush_period_s`` of simulation
+time and after every decision, so a hard kill loses at most that much (:func:`hsim.log.reader.read_episode`
+reads such a file as truncated); an exception escaping a ``with EpisodeLogger(...)`` block writes a final
+``/hsim/episode`` that says ``interrupted`` or ``failure`` and closes the file properly. A failed write (a
+full disk above all) is raised once, by the logging call that met it, as :class:`~hsim.errors.DiskFull` or
+:class:`~hsim.errors.OutputError`; nothing more is written and ``close`` closes quietly. Each logger owns a
+private ``foxglove.Context``: two loggers never see each other's channels.
 """
 
 from __future__ import annotations
@@ -64,7 +27,6 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, Mapping, Sequence
 
-import cv2
 import foxglove
 import mujoco
 import numpy as np
@@ -98,6 +60,7 @@ from foxglove.messages import (
 
 from hsim.errors import HsimError, InvalidConfig
 from hsim.failures import Failure, FailureKind, Outcome, interrupted_outcome
+from hsim.log.images import ImageEncoding, encode_rgb
 from hsim.log.logfile import LogFile, quiet_failed_writes
 from hsim.log.messages import (
     EPISODE_SCHEMA_VERSION,
@@ -118,7 +81,6 @@ from hsim.schema import json_schema, to_jsonable
 WORLD_FRAME = "world"
 TOPIC_TF = "/tf"
 TOPIC_JOINT_STATES = "/joint_states"
-IMAGE_FORMATS = ("png", "jpeg")
 _EPS_S = 1e-9
 
 
@@ -199,85 +161,6 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
-def encode_rgb(rgb: np.ndarray, image_format: str, jpeg_quality: int = 90) -> bytes:
-    """(H, W, 3) uint8 RGB -> PNG or JPEG bytes."""
-    _check_rgb(rgb)
-    bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
-    if image_format == "png":
-        ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-    else:
-        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
-    if not ok:
-        raise ValueError(f"OpenCV could not encode a {rgb.shape} image as {image_format}")
-    return buf.tobytes()
-
-
-def _check_rgb(rgb: np.ndarray) -> None:
-    if not (isinstance(rgb, np.ndarray) and rgb.dtype == np.uint8 and rgb.ndim == 3 and rgb.shape[2] == 3):
-        raise ValueError(
-            f"an RGB image must be an (H, W, 3) uint8 array, got "
-            f"{getattr(rgb, 'shape', None)} {getattr(rgb, 'dtype', type(rgb).__name__)}"
-        )
-
-
-def draw_overlay(
-    rgb: np.ndarray,
-    pixels_uv: np.ndarray | Sequence[Sequence[float]],
-    labels: Sequence[str] | None = None,
-    heatmap: np.ndarray | None = None,
-    heatmap_alpha: float = 0.45,
-) -> np.ndarray:
-    """The decision frame with its keypoints (and optionally a heatmap) drawn on it.
-
-    Args:
-        rgb: (H, W, 3) uint8 RGB frame; not modified.
-        pixels_uv: (N, 2) keypoint pixels, u right / v down (OpenCV); may be empty.
-        labels: N names written next to the keypoints (``None``: their indices).
-        heatmap: optional (H, W) float array (e.g. the chosen channel's softmax), any
-            scale; normalised to [0, 1], colour-mapped and blended under the keypoints.
-        heatmap_alpha: blend weight of the heatmap in [0, 1].
-    Returns:
-        (H, W, 3) uint8 RGB image.
-    """
-    _check_rgb(rgb)
-    h, w = rgb.shape[:2]
-    out = rgb.copy()
-    if heatmap is not None:
-        hm = np.asarray(heatmap, dtype=np.float32)
-        if hm.shape != (h, w):
-            raise ValueError(f"heatmap must be (H, W) = {(h, w)}, got {hm.shape}")
-        lo, hi = float(np.nanmin(hm)), float(np.nanmax(hm))
-        norm = np.zeros_like(hm) if hi <= lo else (hm - lo) / (hi - lo)
-        colour = cv2.applyColorMap((np.nan_to_num(norm) * 255).astype(np.uint8), cv2.COLORMAP_JET)
-        colour = cv2.cvtColor(colour, cv2.COLOR_BGR2RGB)
-        out = cv2.addWeighted(out, 1.0 - heatmap_alpha, colour, heatmap_alpha, 0.0)
-    pts = np.asarray(pixels_uv, dtype=np.float64).reshape(-1, 2)
-    names = list(labels) if labels is not None else [str(i) for i in range(len(pts))]
-    if len(names) != len(pts):
-        raise ValueError(f"{len(pts)} keypoints but {len(names)} labels")
-    scale = max(h, w) / 256.0
-    radius = max(4, int(round(6 * scale)))
-    thickness = max(1, int(round(scale)))
-    font, font_scale = cv2.FONT_HERSHEY_SIMPLEX, max(0.3, 0.4 * scale)
-    palette = [(255, 60, 60), (60, 255, 60), (60, 140, 255), (255, 220, 0), (255, 0, 255), (0, 255, 255)]
-    for i, ((u, v), name) in enumerate(zip(pts, names)):
-        if not (math.isfinite(u) and math.isfinite(v)):
-            continue
-        c = palette[i % len(palette)]
-        centre = (int(round(u)), int(round(v)))
-        cv2.circle(out, centre, radius + thickness, (0, 0, 0), 1, lineType=cv2.LINE_AA)
-        cv2.circle(out, centre, radius, c, thickness, lineType=cv2.LINE_AA)
-        if 0 <= centre[0] < w and 0 <= centre[1] < h:
-            out[centre[1], centre[0]] = c  # the keypoint pixel itself
-        (tw, th), _ = cv2.getTextSize(name, font, font_scale, 1)
-        x = centre[0] + radius + 2 if centre[0] + radius + 2 + tw < w else centre[0] - radius - 2 - tw
-        y = centre[1] - radius if centre[1] - radius - th >= 0 else centre[1] + radius + th
-        org = (max(0, x), y)
-        cv2.putText(out, name, org, font, font_scale, (0, 0, 0), 2, cv2.LINE_AA)
-        cv2.putText(out, name, org, font, font_scale, c, 1, cv2.LINE_AA)
-    return out
-
-
 # -- the logger --------------------------------------------------------------------
 
 
@@ -304,9 +187,9 @@ class EpisodeLogger:
         scene / perception / checkpoint / appearance: written into ``/hsim/episode`` (appearance: the
             episode's drawn scene randomisation, :meth:`hsim.randomize.AppearanceSample.as_dict`).
         rates: :class:`LogRates` (default 4 Hz images, 50 Hz state, 1 s flushes).
-        image_format: ``"png"`` (lossless, the default: the log is also a dataset) or ``"jpeg"``.
-        jpeg_quality: 1..100, for ``"jpeg"``.
-        overwrite: replace an existing file of the same name (a re-run of the seed).
+        encoding: how camera frames are compressed (:class:`~hsim.log.images.ImageEncoding`: PNG by default).
+
+    A file of the same name is replaced (a re-run of the seed).
     """
 
     def __init__(
@@ -319,22 +202,15 @@ class EpisodeLogger:
         checkpoint: str | Path | None = None,
         appearance: dict[str, Any] | None = None,
         rates: LogRates | None = None,
-        image_format: str = "png",
-        jpeg_quality: int = 90,
-        overwrite: bool = True,
+        encoding: ImageEncoding = ImageEncoding(),
     ) -> None:
-        if image_format not in IMAGE_FORMATS:
-            raise InvalidConfig(f"image_format must be one of {IMAGE_FORMATS}, got {image_format!r}")
-        if not (isinstance(jpeg_quality, int) and 1 <= jpeg_quality <= 100):
-            raise InvalidConfig(f"jpeg_quality must be an int in 1..100, got {jpeg_quality!r}")
         self.rates = rates if rates is not None else LogRates()
         self.seed = int(seed)
         self.scene = str(scene)
         self.perception = str(perception)
         self.checkpoint = None if checkpoint is None else str(checkpoint)
         self.appearance = appearance
-        self.image_format = image_format
-        self.jpeg_quality = jpeg_quality
+        self.encoding = encoding
         self.path = episode_path(out_dir, self.seed)
         self.path.parent.mkdir(parents=True, exist_ok=True)
 
@@ -346,7 +222,7 @@ class EpisodeLogger:
         )
         quiet_failed_writes()
         try:
-            self._file = LogFile(self.path, overwrite=overwrite)
+            self._file = LogFile(self.path, overwrite=True)
         except OSError as exc:
             raise write_error(self.path, exc, "episode log") from None
         self._failure: HsimError | None = None  # the write error met, once raised to the caller
@@ -432,8 +308,8 @@ class EpisodeLogger:
     def _log_compressed(self, t_s: float, camera: str, kind: str, rgb: np.ndarray) -> None:
         self._check_open()
         t_ns = seconds_to_ns(t_s)
-        data = encode_rgb(rgb, self.image_format, self.jpeg_quality)
-        msg = CompressedImage(timestamp=_stamp(t_ns), frame_id=camera, data=data, format=self.image_format)
+        data = encode_rgb(rgb, self.encoding.image_format, self.encoding.jpeg_quality)
+        msg = CompressedImage(timestamp=_stamp(t_ns), frame_id=camera, data=data, format=self.encoding.image_format)
         self._emit(self._camera(camera, kind), msg, t_ns)
         self._logged(camera_topic(camera, kind), t_ns)
 

@@ -37,27 +37,26 @@ from controllers import RobotIO, Workspace, bind
 from controllers.clearance import HandClearance
 from controllers.gripper import opening_fraction
 from controllers.primitives import GraspRecord, MotionPrimitives, PrimitiveResult
-from hsim.actions import ActionContext, action
+from hsim.actions import Action, ActionContext, ActionOutcome, action
 from hsim.camera import perception_camera
 from hsim.faults import CAMERA_PERIOD_S, MAX_DROPPED_IN_A_ROW, EpisodeFaults, finger_geom_ids
 from hsim.failures import Failure, FailureKind, Outcome
-from hsim.log.messages import DecisionMessage, EventKind, EventMessage, LabelMessage
-from hsim.log.writer import quat_wxyz_from_matrix
+from hsim.log.messages import EventKind
 from hsim.loop.config import RunConfig
 from hsim.loop.decisions import gate_decision, order_decision
-from hsim.loop.drawings import primitive_drawings, static_drawings, targets_drawing
 from hsim.loop.diagnosis import DecisionCheck, check_decision, diagnose, unmet_at_end
 from hsim.loop.held import held_verdict, object_keypoint_names
 from hsim.reach import unreachable_reason
-from hsim.task import Task
+from hsim.task import SubtaskSpec, Task
+from hsim.loop.recorder import EpisodeRecorder, refresh_kinematics
 from hsim.loop.stats import EpisodeStats
 from hsim.targets import Targets3D, back_project_keypoints
 from hsim.policies.registry import LoadedPolicy, load_policy
 from hsim.render import CameraRenderer
-from hsim.actions.base import ObjectState
+from hsim.task import ObjectState
 from hsim.order import record_states
 from hsim.scene import Scene
-from hsim.truth import keypoint_body_ids, keypoint_visibility, keypoints_world, task_success
+from hsim.truth import task_success
 from perception.policy import Decision, Observation, PerceptionPolicy
 
 
@@ -111,18 +110,6 @@ class StepOutcome:
 
     ended: bool
     failure: Failure | None = None
-
-
-def refresh_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
-    """World poses (bodies, geoms, sites, cameras, lights) of the current joint positions.
-
-    After ``mj_step`` they are those of the step's start, one step behind ``qpos``; a frame
-    rendered then would not be the frame of the logged joint states. Recomputing them changes
-    no physics (the next step recomputes them from ``qpos`` anyway).
-    """
-    mujoco.mj_kinematics(model, data)
-    mujoco.mj_comPos(model, data)
-    mujoco.mj_camlight(model, data)
 
 
 #: How close the hand may come to a peg: in the rejection test (to the true pegs) and in the loop (to the
@@ -223,43 +210,18 @@ class Episode:
         self.primitives = resources.primitives
         self.renderer = resources.renderer
         self.stats = EpisodeStats()
-        self.logger: Any = None
-        self.target_world: np.ndarray | None = None
+        self.recorder = EpisodeRecorder(scene, self.data, self.robot, self.camera, self.renderer,
+                                        demo_labels=config.demo_frame_rate_hz is not None)
+        self.event = self.recorder.event
         self.last_check: DecisionCheck | None = None
-        self._gripper_closed = False
-        self._last_gripper_change_t = 0.0
-        self._expert_phase = 0
         self.loop_state = LoopState()
         task = self.task
-        self._pose_bodies = [(b, scene.body_id(b)) for b in dict.fromkeys(
-            [o.body for o in task.objects] + list(task.success.target_bodies) + [f.body for f in task.fixtures])]
-        self._grip_site = scene.site_id(task.robot.grip_site)
-        self._joint_names = [*task.robot.arm_joints, *task.robot.gripper_joints]
-        self._joint_qadr = np.array([scene.joint_qpos_adr(j) for j in self._joint_names])
-        self._joint_vadr = np.array([scene.joint_dof_adr(j) for j in self._joint_names])
         spec = config.fault_spec
         self.faults = None if not spec.any else EpisodeFaults(
             spec, seed, self.model, finger_geom_ids(self.model, task.robot.finger_bodies),
             [(o.body, scene.body_id(o.body)) for o in task.objects])
 
-    # -- logging -----------------------------------------------------------------
-    def _poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        d = self.data
-        poses = {"ee": (d.site_xpos[self._grip_site].copy(), quat_wxyz_from_matrix(d.site_xmat[self._grip_site]))}
-        for b, bid in self._pose_bodies:
-            poses[b] = (d.xpos[bid].copy(), d.xquat[bid].copy())
-        if self.target_world is not None:
-            poses["target"] = (self.target_world.copy(), np.array([1.0, 0.0, 0.0, 0.0]))
-        return poses
-
-    def log_state(self) -> None:
-        """``/tf`` and ``/joint_states`` of the current state."""
-        d, t = self.data, float(self.data.time)
-        self.logger.log_transforms(t, self._poses())
-        efforts = np.concatenate([d.actuator_force[self.robot.arm_actuator_ids],
-                                  np.zeros(len(self.task.robot.gripper_joints))])
-        self.logger.log_joint_states(t, self._joint_names, d.qpos[self._joint_qadr], d.qvel[self._joint_vadr], efforts)
-
+    # -- what runs between decisions ------------------------------------------------------
     def _hook(self, _io: RobotIO) -> bool:
         """Called after every control step: checks, logging, time limit (on the loop's own simulation state)."""
         data = self.data
@@ -272,23 +234,8 @@ class Episode:
             self.stats.nan = True
         over = float(np.max(np.maximum(self.robot.arm_q_min_rad - q, q - self.robot.arm_q_max_rad)))
         self.stats.joint_limit_violation_rad = max(self.stats.joint_limit_violation_rad, over)
-        t = float(data.time)
-        closed = bool(data.ctrl[self.robot.gripper_actuator_ids[0]] < 0.5 * self.robot.open_ctrl[0])
-        if closed != self._gripper_closed:
-            self._gripper_closed = closed
-            self._last_gripper_change_t = t
-        if self.logger is not None:
-            state_due, image_due = self.logger.due_state(t), self.logger.due_image(t)
-            label_due = image_due and self.config.demo_frame_rate_hz is not None
-            if state_due or image_due:
-                refresh_kinematics(self.model, data)
-            if state_due or label_due:  # a label frame's state is logged with it, at any frame rate
-                self.log_state()
-            if image_due:
-                self.logger.log_camera_frame(t, self.camera.name, data, self.renderer)
-                if label_due:
-                    self._log_label(t)
-        if t > self.task.time_limit_s:
+        self.recorder.step()
+        if float(data.time) > self.task.time_limit_s:
             raise EpisodeTimeout(f"timeout: time limit {self.task.time_limit_s:.0f} s of simulated time reached")
         return True
 
@@ -302,7 +249,7 @@ class Episode:
         t0 = time.perf_counter()
         self._wait_for_frame()
         refresh_kinematics(self.model, self.data)
-        want_rgb = need_rgb or self.logger is not None or self.faults is not None
+        want_rgb = need_rgb or self.recorder.active or self.faults is not None
         rgb = self.renderer.rgb(self.data) if want_rgb else None
         depth = self.renderer.depth_m(self.data)
         if self.faults is not None:
@@ -329,75 +276,12 @@ class Episode:
             g = self.io.gripper_command()
             self.primitives.tracker.hold(self.io, self.io.arm_q_rad(), CAMERA_PERIOD_S, g, self._hook)
 
-    def _log_decision(self, obs: Observation, decision: Decision, targets: Any) -> None:
-        if self.logger is None:
-            return
-        from hsim.log.writer import draw_overlay
-
-        t = obs.time_s
-        names = list(self.task.keypoint_names)
-        self.logger.log_image(t, self.camera.name, obs.rgb)
-        self.logger.log_depth(t, self.camera.name, obs.depth_m)
-        chosen = [] if decision.subtask is None else list(self.task.subtasks[decision.subtask].keypoints)
-        idx = [names.index(k) for k in chosen]
-        self.logger.log_decision(t, DecisionMessage(
-            sub_task=decision.subtask_name,
-            sub_task_index=decision.subtask,
-            camera=self.camera.name,
-            labels=chosen,
-            pixels_uv=decision.keypoints_uv[idx].tolist() if idx else [],
-            all_pixels_uv={n: decision.keypoints_uv[i].tolist() for i, n in enumerate(names)},
-            confidence=float(decision.confidence),
-            class_probs=None if decision.class_probs is None else decision.class_probs.tolist(),
-            target_world_m={n: targets[n].tolist() for n in targets.names},
-        ))
-        self.logger.log_scene(t, [targets_drawing(targets, decision.subtask_name)])
-        overlay = draw_overlay(obs.rgb, decision.keypoints_uv[idx] if idx else np.zeros((0, 2)), chosen,
-                               heatmap=decision.heatmap)
-        self.logger.log_overlay(t, self.camera.name, overlay)
-
-    def _log_label(self, t: float) -> None:
-        """Ground truth for a demonstration frame (same timestamp as its image)."""
-        kp = keypoints_world(self.model, self.data, self.task)
-        uv, z = self.camera.project(kp)
-        seg = self.renderer.segmentation_body(self.data)
-        windows = np.array([k.visibility_window_px for k in self.task.keypoints])
-        visible = keypoint_visibility(uv, z, keypoint_body_ids(self.model, self.task), seg, windows)
-        self.logger.log_label(t, LabelMessage(
-            camera=self.camera.name, keypoint_names=list(self.task.keypoint_names),
-            keypoints_world_m=kp.tolist(), visible=visible.tolist(), gripper_closed=self._gripper_closed))
-
-    def log_start(self) -> None:
-        """The log's first messages: the camera's calibration and the static 3D scene (table, target bodies)."""
-        cam = self.camera
-        self.logger.log_calibration(0.0, cam.name, cam.K, cam.width_px, cam.height_px, cam.T_world_cam)
-        self.logger.log_scene(0.0, static_drawings(self.model, self.data, self.task))
-
-    def event(self, kind: str | EventKind, t_s: float | None = None, **fields: Any) -> None:
-        """Log an ``/hsim/event`` (now, or at ``t_s``)."""
-        if self.logger is not None:
-            t = float(self.data.time) if t_s is None else t_s
-            self.logger.log_event(t, EventMessage(kind=EventKind(kind), **fields))
-
-    def _expert_boundary(self, t: float) -> None:
-        """The expert finished a sub-task at ``t`` (a grasp that held, a release on the peg)."""
-        self._expert_phase += 1
-        self.event(EventKind.EXPERT_PHASE, t, phase=self._expert_phase)
-
     def run_primitive(self, name: str, call: Callable[[], PrimitiveResult], target: np.ndarray | None) -> PrimitiveResult:
         """Run one primitive call, with its events and figures."""
-        self.target_world = None if target is None else np.asarray(target, dtype=float)
-        self.event(EventKind.PRIMITIVE_START, primitive=name,
-                   target_world_m=None if target is None else np.asarray(target).tolist())
-        t_start, start_world_m = float(self.data.time), self.data.site_xpos[self._grip_site].copy()
+        start = self.recorder.primitive_start(name, target)
         res = call()
         self.stats.add(res)
-        if self.logger is not None:  # its planned path, known now, drawn from its start
-            drawn = primitive_drawings(len(self.stats.primitives), name, start_world_m, res)
-            if drawn:
-                self.logger.log_scene(t_start, drawn)
-        self.event(EventKind.PRIMITIVE_END, primitive=name, success=res.success, reason=res.failure,
-                   sim_s=res.sim_s, wall_s=res.wall_s)
+        self.recorder.primitive_end(len(self.stats.primitives), name, start, res)
         return res
 
     def park(self) -> PrimitiveResult:
@@ -459,59 +343,79 @@ class Episode:
         Raises:
             EpisodeTimeout: the task's time limit passed during the action.
         """
-        task, config, st = self.task, self.config, self.loop_state
-        grasps, placed = st.grasps, st.placed
-        holding = obs.held_object
-        t0 = time.perf_counter()
-        targets = back_project_keypoints(decision, task, self.camera, obs.depth_m)
-        latency["back_project"] = time.perf_counter() - t0
-        self.stats.decisions += 1
-        self._log_decision(obs, decision, targets)
-        self.last_check = check_decision(self.model, self.data, task, self.camera, decision)
-        self.stats.decision_checks.append(self.last_check)
+        targets = self._perceive(obs, decision, latency)
         wrong = self.check_hold(obs, decision)
         if wrong is not None:
             return wrong
         if decision.done:
             return StepOutcome(ended=True)
-        if decision.confidence < config.min_confidence or not targets.all_valid:
-            st.looks += 1
-            why = ("low confidence" if decision.confidence < config.min_confidence
-                   else "no valid depth at " + ", ".join(n for n, v in zip(targets.names, targets.valid) if not v))
-            self.event(EventKind.LOOK_AGAIN, reason=why, confidence=float(decision.confidence))
-            if st.looks >= config.max_looks:
-                return StepOutcome(True, Failure(FailureKind.UNSURE_PERCEPTION,
-                                                 f"perception: {why} for {st.looks} looks in a row "
-                                                 f"({decision.subtask_name})"))
-            self.park()
-            return StepOutcome(ended=False)
-        st.looks = 0
-        sub = task.subtasks[decision.subtask]
+        unsure = self._unsure(decision, targets)
+        if unsure is not None:
+            return unsure
+        self.loop_state.looks = 0
+        sub, holding = self.task.subtasks[decision.subtask], obs.held_object
         act = action(sub.primitive)
-        state = record_states(task, holding)[sub.object]
-        if not act.ready(state, holding):
+        if not act.ready(record_states(self.task, holding)[sub.object], holding):
             return StepOutcome(True, Failure(FailureKind.CLASS_WRONG, f"perception class wrong: {sub.name} chosen "
                                                                      f"while {act.not_ready_reason(sub.object, holding)}"))
-        ctx = ActionContext(
-            io=self.io, primitives=self.primitives, hook=self._hook, task=task, subtask=sub,
-            obj=task.object(sub.object), targets=targets, grasp=grasps.get(sub.object),
-            back_project=lambda names: back_project_keypoints(decision, task, self.camera, obs.depth_m, names),
-            run_primitive=self.run_primitive, event=self.event, clearance=self.resources.clearance)
         before = self.sightings(decision, obs) if act.leaves is ObjectState.HELD else {}
         t_ik = time.perf_counter()
-        out = act.run(ctx)
+        out = act.run(self._context(sub, decision, obs, targets))
         res = out.result
         latency["ik"] = res.ik[0].wall_s if res is not None and res.ik else time.perf_counter() - t_ik
         self.stats.decision_latency_s.append(latency)
+        return self._book(sub, act, out, before)
+
+    def _perceive(self, obs: Observation, decision: Decision, latency: dict[str, float]) -> Targets3D:
+        """The decision's keypoints back-projected, logged, and checked against ground truth for the diagnosis."""
+        t0 = time.perf_counter()
+        targets = back_project_keypoints(decision, self.task, self.camera, obs.depth_m)
+        latency["back_project"] = time.perf_counter() - t0
+        self.stats.decisions += 1
+        self.recorder.decision(obs, decision, targets)
+        self.last_check = check_decision(self.model, self.data, self.task, self.camera, decision)
+        self.stats.decision_checks.append(self.last_check)
+        return targets
+
+    def _unsure(self, decision: Decision, targets: Targets3D) -> StepOutcome | None:
+        """Look again (parked) when the policy is unsure or a pixel has no depth; the episode ends after
+        ``max_looks`` such looks in a row. None: the decision can be acted on."""
+        config, st = self.config, self.loop_state
+        if decision.confidence >= config.min_confidence and targets.all_valid:
+            return None
+        st.looks += 1
+        why = ("low confidence" if decision.confidence < config.min_confidence
+               else "no valid depth at " + ", ".join(n for n, v in zip(targets.names, targets.valid) if not v))
+        self.event(EventKind.LOOK_AGAIN, reason=why, confidence=float(decision.confidence))
+        if st.looks >= config.max_looks:
+            return StepOutcome(True, Failure(FailureKind.UNSURE_PERCEPTION,
+                                             f"perception: {why} for {st.looks} looks in a row "
+                                             f"({decision.subtask_name})"))
+        self.park()
+        return StepOutcome(ended=False)
+
+    def _context(self, sub: SubtaskSpec, decision: Decision, obs: Observation, targets: Targets3D) -> ActionContext:
+        """What the sub-task's action gets: the robot, the decision's targets, the robot's own grasp record."""
+        task = self.task
+        return ActionContext(
+            io=self.io, primitives=self.primitives, hook=self._hook, task=task, subtask=sub,
+            obj=task.object(sub.object), targets=targets, grasp=self.loop_state.grasps.get(sub.object),
+            back_project=lambda names: back_project_keypoints(decision, task, self.camera, obs.depth_m, names),
+            run_primitive=self.run_primitive, event=self.event, clearance=self.resources.clearance)
+
+    def _book(self, sub: SubtaskSpec, act: Action, out: ActionOutcome, before: dict[str, Targets3D]) -> StepOutcome:
+        """The robot's record after an action (what it holds, what it placed, its retries), and the park after
+        it where it asks for one."""
+        st = self.loop_state
         if act.requires is ObjectState.HELD:
-            grasps.pop(sub.object, None)  # the action used the grasp up, whatever its result
+            st.grasps.pop(sub.object, None)  # the action used the grasp up, whatever its result
         if out.success:
             if act.leaves is ObjectState.HELD:
-                grasps[sub.object] = out.grasp
+                st.grasps[sub.object] = out.grasp
                 st.unchecked = (sub.object, before)
             elif act.leaves is ObjectState.PLACED:
-                placed.append(sub.object)
-            self._expert_boundary(self._last_gripper_change_t)
+                st.placed.append(sub.object)
+            self.recorder.expert_boundary()
             if act.park_after if sub.park_after is None else sub.park_after:
                 park = self.park()
                 if not park.success:
@@ -519,7 +423,7 @@ class Episode:
             return StepOutcome(ended=False)
         if out.retry:
             st.retries += 1
-            if st.retries > config.max_grasp_failures:
+            if st.retries > self.config.max_grasp_failures:
                 return StepOutcome(True, Failure(out.failure.kind, f"{out.failure.detail} ({st.retries} attempts)"))
             self.park()
             return StepOutcome(ended=False)
@@ -627,8 +531,7 @@ def run_episode(config: RunConfig, seed: int, resources: Resources | None = None
         policy = policy_for(ep) if policy_for else resources.policy.for_episode(ep)
         checkpoint = getattr(policy, "checkpoint_path", None)
         if config.log:
-            ep.logger = stack.enter_context(open_episode_log(config, resources, ep, checkpoint))
-            ep.log_start()
+            ep.recorder.start(stack.enter_context(open_episode_log(config, resources, ep, checkpoint)))
         apply_faults(stack, ep, resources)
         rejected = unreachable_reason(ep.model, ep.data, ep.task, resources.primitives, resources.reach_clearance)
         if rejected is not None:  # a wide reset's sample the arm cannot do: recorded, not run
@@ -653,7 +556,7 @@ def run_episode(config: RunConfig, seed: int, resources: Resources | None = None
         if ep.task.fixtures:  # a wide reset: where the pegs went, the overlap redraws, whether it was run
             entry["accepted"] = rejected is None
             entry["placement"] = ep.placement.as_dict()
-        if ep.logger is not None:
-            ep.log_state()  # the final state, unconditionally
-            ep.logger.close(Outcome(success=failure is None, failure=failure, stats=stats))
+        if ep.recorder.active:
+            ep.recorder.log_state()  # the final state, unconditionally
+            ep.recorder.logger.close(Outcome(success=failure is None, failure=failure, stats=stats))
     return entry

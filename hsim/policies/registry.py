@@ -28,7 +28,7 @@ from hsim.policies.checkpoints import default_checkpoint, load_for_task
 from hsim.scene import Scene
 from hsim.task import Task
 from perception.camera import CameraModel
-from perception.policy import PerceptionPolicy
+from perception.policy import KeypointGeometry, PerceptionPolicy
 
 
 class EpisodeView(Protocol):
@@ -90,8 +90,8 @@ def _seanet(model: Any, meta: dict[str, Any], path: Path, task: Task, settings: 
     view = _view(model, meta, path)
     return SeaNetPolicy(model, list(task.subtask_names), subtask_keypoints, (task.camera.height, task.camera.width),
                         settings, checkpoint_path=str(path), view=view,
-                        keypoint_plane_z_m=task.keypoint_plane_z_m, rigid_pairs=task.rigid_pairs,
-                        apart_pairs=task.apart_pairs, fixture_tops=task.fixture_tops)
+                        geometry=KeypointGeometry(task.keypoint_plane_z_m, task.rigid_pairs, task.apart_pairs,
+                                                  task.fixture_tops))
 
 
 def _transporter(model: Any, meta: dict[str, Any], path: Path, task: Task, settings: Any) -> PerceptionPolicy:
@@ -105,10 +105,9 @@ def _transporter(model: Any, meta: dict[str, Any], path: Path, task: Task, setti
     try:
         steps = [SubtaskStep(st.name, tuple(task.keypoint_index(k) for k in st.keypoints),
                              transporter_roles(st)) for st in task.subtasks]
-        return TransporterPolicy(model, steps, next_step, len(task.keypoint_names),
+        return TransporterPolicy(model, steps, next_step, KeypointGeometry(task.keypoint_plane_z_m),
                                  (task.camera.height, task.camera.width), settings,
-                                 checkpoint_path=str(path), view=_view(model, meta, path),
-                                 keypoint_plane_z_m=task.keypoint_plane_z_m)
+                                 checkpoint_path=str(path), view=_view(model, meta, path))
     except ValueError as exc:
         raise CheckpointError(f"{path}: {exc}") from None
 
