@@ -16,14 +16,11 @@ a model a reader can check against a real robot cell:
               of 5% (per joint and step, then clipped to the actuator's range). The joint-space tracking
               is feedback; the settle check waits for the arm to stop.
 ``push``      one horizontal impulse of 0.5 N s on one nut (drawn per episode), in a direction and at a
-              time drawn in [3, 15] s of simulated time, spread over 0.1 s. robosuite's nuts weigh 16 and
-              19 g, so this is a kick of ~30 m/s: a nut resting on the table is thrown ~15 m, off the table
-              and out of every view (measured), and only a nut in the hand or on its peg survives it. The
-              loop then fails as ``unsure_perception`` (it looks, finds no nut, and stops) rather than
-              acting on a remembered position.
-``nudge``     the same push at 0.03 N s (~2 m/s), which slides a resting nut 9 cm (the square one) or
-              4.5 cm (the round one) across the table (measured): a push a nut can take and stay in reach. A pushed nut is found again by the next look;
-              a grasp that closes on nothing is retried from a fresh look.
+              time drawn in [3, 15] s of simulated time, spread over 0.1 s: enough to throw a resting nut
+              off the table, so the loop, finding no nut, ends as ``unsure_perception`` rather than act on
+              a remembered position.
+``nudge``     the same push at 0.03 N s, which slides a resting nut a few centimetres and leaves it in
+              reach: the next look finds it again; a grasp that closes on nothing is retried.
 ``friction``  the finger pads' sliding friction is halved. A nut that slips out of the hand on its way
               to the peg is noticed (the fingers close on nothing before the lowering) and picked again
               from a fresh look.
@@ -33,7 +30,7 @@ Every fault is drawn from its own random stream of the episode seed
 (``default_rng([seed, STREAM_TAG, k])``), so a fault changes nothing else an
 episode draws, and with every fault off no code path of the loop changes:
 per-seed outcomes are identical to a run without this module
-(``tests/data/golden_outcomes.json``).
+(``tests/data/golden_outcomes.json``). What each fault does to the loop, measured: ``docs/faults.md``.
 """
 
 from __future__ import annotations

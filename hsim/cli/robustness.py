@@ -18,7 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "robustness", help=HELP,
         description="For every variant of a variants file (default: the project's own, scenes/<task>.variants.json; "
-        "the format is hsim/randomize.py's) run the checkpoint and the oracle on the same seeds and print a table "
+        "the format is docs/randomization.md) run the checkpoint and the oracle on the same seeds and print a table "
         "with 95% Wilson intervals; writes OUT/robustness.json, .md and .png. A variant that moves the camera "
         "gets a copy of the scene with the camera moved, calibrated with hsim calibrate and run with its "
         "calibration file.",
