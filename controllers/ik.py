@@ -262,6 +262,30 @@ class IKSolver:
         """
         t0 = time.perf_counter()
         cfg = self.config
+        p_t, R_t, q0, posture = self._checked_target(pos_world_m, R_world_grip, q_init, q_posture)
+        self._set_target_and_seed(p_t, R_t, q0, posture)
+        pos_err, rot_err, it = self._iterate(p_t, R_t)
+        q = self._configuration.data.qpos[self.robot.arm_qpos_adr].copy()
+        converged = pos_err <= cfg.position_tol_m and rot_err <= cfg.rotation_tol_deg
+        result = IKResult(q=q, position_error_m=pos_err, rotation_error_deg=rot_err, iterations=it,
+                          converged=converged, wall_s=time.perf_counter() - t0,
+                          target_pos_world_m=p_t.copy(), target_R_world_grip=R_t.copy())
+        if not converged and raise_on_failure:
+            raise TargetUnreachable(
+                f"IK did not reach grip target {np.round(p_t, 4).tolist()}: residual "
+                f"{pos_err * 1e3:.1f} mm, {rot_err:.2f} deg after {it} iterations "
+                f"(tolerance {cfg.position_tol_m * 1e3:.1f} mm, {cfg.rotation_tol_deg:.2f} deg)"
+            )
+        return result
+
+    def _checked_target(self, pos_world_m: np.ndarray, R_world_grip: np.ndarray, q_init: np.ndarray,
+                        q_posture: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The target and seed of :meth:`solve` as float arrays, checked: (p_t (3,) world m, R_t (3, 3),
+        q0 (n_arm,) rad and the posture (n_arm,) rad, both clipped into the ranges minus the margin).
+
+        Raises:
+            InvalidTarget: a target or seed that is not finite, not a rotation, or outside the workspace.
+        """
         p_t = np.asarray(pos_world_m, dtype=float)
         R_t = np.asarray(R_world_grip, dtype=float)
         if p_t.shape != (3,) or not np.all(np.isfinite(p_t)):
@@ -275,16 +299,25 @@ class IKSolver:
             raise InvalidTarget(f"IK seed {q_init!r} is not {self.robot.n_arm} finite joint values")
         q0 = np.clip(q0, self._lo, self._hi)
         posture = q0 if q_posture is None else np.clip(np.asarray(q_posture, dtype=float), self._lo, self._hi)
+        return p_t, R_t, q0, posture
 
+    def _set_target_and_seed(self, p_t: np.ndarray, R_t: np.ndarray, q0: np.ndarray, posture: np.ndarray) -> None:
+        """Set the frame task on the target pose, the posture task on ``posture`` and the configuration to
+        the seed ``q0`` (the non-arm coordinates at the model's ``qpos0``)."""
         target = mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(R_t), p_t)
         self._frame_task.set_target(target)
         q_full = self.robot.model.qpos0.copy()
         q_full[self.robot.arm_qpos_adr] = posture
         self._posture_task.set_target(q_full)
         q_full[self.robot.arm_qpos_adr] = q0
+        self._configuration.update(q_full)
+
+    def _iterate(self, p_t: np.ndarray, R_t: np.ndarray) -> tuple[float, float, int]:
+        """Differential-IK iterations from the seed :meth:`_set_target_and_seed` set, until the grip site is
+        within tolerance of (p_t, R_t), stalls or runs out of iterations: (position error m, rotation error
+        deg, iterations)."""
+        cfg = self.config
         conf = self._configuration
-        conf.update(q_full)
-        arm = self.robot.arm_qpos_adr
         site = self.robot.grip_site_id
 
         def residual() -> tuple[float, float]:
@@ -314,15 +347,4 @@ class IKSolver:
                     break
             if done():
                 break
-        q = conf.data.qpos[arm].copy()
-        converged = pos_err <= cfg.position_tol_m and rot_err <= cfg.rotation_tol_deg
-        result = IKResult(q=q, position_error_m=pos_err, rotation_error_deg=rot_err, iterations=it,
-                          converged=converged, wall_s=time.perf_counter() - t0,
-                          target_pos_world_m=p_t.copy(), target_R_world_grip=R_t.copy())
-        if not converged and raise_on_failure:
-            raise TargetUnreachable(
-                f"IK did not reach grip target {np.round(p_t, 4).tolist()}: residual "
-                f"{pos_err * 1e3:.1f} mm, {rot_err:.2f} deg after {it} iterations "
-                f"(tolerance {cfg.position_tol_m * 1e3:.1f} mm, {cfg.rotation_tol_deg:.2f} deg)"
-            )
-        return result
+        return pos_err, rot_err, it

@@ -21,7 +21,6 @@ millimetres off that line.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,6 +63,23 @@ class PickChoice:
     pre_grasp_min_z_m: float | None = None
 
 
+@dataclass(frozen=True)
+class PickSearch:
+    """Which picks :func:`choose_pick` tries, and along which trajectories it checks their descents.
+
+    Attributes:
+        leans_rad: the hand's leans tried, in order, rad (see :data:`LEANS_RAD`).
+        straight_descent: the descents follow the straight joint-space line, as the primitives move with
+            their ``straight_descent`` (what a task with obstacles uses); False: ruckig's profiles.
+    """
+
+    leans_rad: tuple[float, ...] = LEANS_RAD
+    straight_descent: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "leans_rad", tuple(self.leans_rad))
+
+
 def pre_grasp_min_z_m(primitives: MotionPrimitives, clearance: HandClearance | None) -> float | None:
     """How high a pre-grasp must be for the fingertips to pass :data:`ABOVE_OBSTACLES_M` over every obstacle
     where it now stands (None without obstacles): over the pegs, then straight down between them."""
@@ -74,18 +90,20 @@ def pre_grasp_min_z_m(primitives: MotionPrimitives, clearance: HandClearance | N
 
 def choose_pick(primitives: MotionPrimitives, q_now: np.ndarray, handle_world_m: np.ndarray,
                 center_world_m: np.ndarray, grasp_offset_m: float, place: PlaceGoal | None = None,
-                clearance: HandClearance | None = None, leans_rad: Sequence[float] = LEANS_RAD,
-                straight_descent: bool = True) -> PickChoice:
-    """The first lean of ``leans_rad`` whose pick (and, given ``place``, the place after it) solves at every
-    waypoint and keeps the open hand clear of ``clearance``'s obstacles on its way there and down (from
+                clearance: HandClearance | None = None, search: PickSearch | None = None) -> PickChoice:
+    """The first lean of ``search.leans_rad`` whose pick (and, given ``place``, the place after it) solves at
+    every waypoint and keeps the open hand clear of ``clearance``'s obstacles on its way there and down (from
     ``q_now`` to the pre-grasp as the primitives move between waypoints, and the descents as
     :meth:`~controllers.MotionPrimitives.pick` and :meth:`~controllers.MotionPrimitives.place` move with
-    ``straight_descent``).
+    ``search.straight_descent``). ``search`` defaults to :class:`PickSearch` (every lean of
+    :data:`LEANS_RAD`, straight descents).
 
     Raises:
         InvalidTarget / WorkspaceViolation: keypoints that make no grasp at all.
         TargetUnreachable: no lean works; the message gives each lean's reason.
     """
+    search = search if search is not None else PickSearch()
+    straight_descent = search.straight_descent
     hint = None if place is None else place.peg_top_world_m
     reasons: list[str] = []
     pre_z = pre_grasp_min_z_m(primitives, clearance)
@@ -96,7 +114,7 @@ def choose_pick(primitives: MotionPrimitives, q_now: np.ndarray, handle_world_m:
         path = plan_trajectory(q_from, q_to, primitives.trajectory_config, straight=straight)
         return clearance.hit_path(path.q_rad)
 
-    for lean in leans_rad:
+    for lean in search.leans_rad:
         label = "straight down" if lean == 0.0 else f"leaning {math.degrees(lean):+.0f} deg"
         try:
             plan = primitives.plan_pick(q_now, handle_world_m, center_world_m, grasp_offset_m, hint, lean_rad=lean,
@@ -131,4 +149,4 @@ def _first(exc: Exception) -> str:
     return str(exc).split(";")[0].strip()[:160]
 
 
-__all__ = ["ABOVE_OBSTACLES_M", "LEANS_RAD", "PickChoice", "PlaceGoal", "choose_pick", "pre_grasp_min_z_m"]
+__all__ = ["ABOVE_OBSTACLES_M", "LEANS_RAD", "PickChoice", "PickSearch", "PlaceGoal", "choose_pick", "pre_grasp_min_z_m"]

@@ -36,6 +36,10 @@ Failures are reported, not raised: the result's ``failure`` holds the reason
 and ``error`` the exception itself (``InvalidTarget``,
 ``TargetUnreachable``, ``GraspFailed``, ``TrackingAborted``,
 ``SimulationDiverged``: :mod:`controllers.errors`).
+
+The grasp's geometry (hand orientations, grasp points, wrist branches) lives in
+:mod:`controllers.grasp_geometry`, the results in :mod:`controllers.primitive_results`;
+both are importable from here as well.
 """
 
 from __future__ import annotations
@@ -43,108 +47,35 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from controllers.errors import ControllerError, GraspFailed, InvalidConfig, InvalidTarget, TargetUnreachable
-from controllers.gripper import GraspCheckConfig, GraspState, check_grasp
+from controllers.grasp_geometry import (
+    TWO_PI,
+    R_world_grip_tilted,
+    R_world_grip_topdown,
+    azimuth_rad,
+    branches_rad,
+    fingertip_depth_tilted_m,
+    grasp_point_world_m,
+    grip_yaw_rad,
+    limit_margin_rad,
+    place_turns_rad,
+    wrap_pi,
+)
+from controllers.gripper import GraspCheckConfig, check_grasp
 from controllers.ik import IKConfig, IKResult, IKSolver, Workspace
+from controllers.primitive_results import GraspRecord, PickPlan, PrimitiveResult
 from controllers.robot import BoundRobot
 from controllers.sensors import RobotIO, StepHook, TruthUnavailable
-from controllers.tracking import Tracker, TrackingConfig, TrackingResult
+from controllers.tracking import Tracker, TrackingConfig
 from controllers.trajectory import TrajectoryConfig, plan
 
-TWO_PI = 2.0 * math.pi
 
-
-# -- small pure maths -------------------------------------------------------------------
-def wrap_pi(angle_rad: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (angle_rad + math.pi) % TWO_PI - math.pi
-
-
-def R_world_grip_topdown(yaw_rad: float) -> np.ndarray:
-    """Grip frame pointing straight down (z = -world z) with its x axis (the fingers' closing
-    direction) at azimuth ``yaw_rad`` in the world xy plane. (3, 3)."""
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    return np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
-
-
-def R_world_grip_tilted(yaw_rad: float, tilt_rad: float) -> np.ndarray:
-    """:func:`R_world_grip_topdown` turned by ``tilt_rad`` about its own x axis (the closing direction): the
-    approach leans in the vertical plane across the fingers, whose pads stay parallel to a bar they close on.
-    With the x axis at ``yaw_rad``, a positive tilt puts the hand above +y (the fingertips towards -y). (3, 3).
-    ``tilt_rad`` 0 gives exactly :func:`R_world_grip_topdown`."""
-    R = R_world_grip_topdown(yaw_rad)
-    if tilt_rad == 0.0:
-        return R
-    c, s = math.cos(tilt_rad), math.sin(tilt_rad)
-    return R @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def fingertip_depth_tilted_m(fingertip_depth_m: float, fingertip_half_width_m: float, tilt_rad: float) -> float:
-    """How far the lowest fingertip corner reaches below the grip site when the hand is tilted by
-    ``tilt_rad`` about its closing axis (the fingertip a box ``2 * fingertip_half_width_m`` wide across it)."""
-    return fingertip_depth_m * math.cos(tilt_rad) + fingertip_half_width_m * abs(math.sin(tilt_rad))
-
-
-def grip_yaw_rad(R_world_grip: np.ndarray) -> float:
-    """Azimuth of the grip frame's x axis in the world xy plane, rad."""
-    return math.atan2(R_world_grip[1, 0], R_world_grip[0, 0])
-
-
-def azimuth_rad(vec_xy: np.ndarray) -> float:
-    """Azimuth of a world vector's xy part, rad."""
-    return math.atan2(vec_xy[1], vec_xy[0])
-
-
-def grasp_point_world_m(handle_world_m: np.ndarray, center_world_m: np.ndarray,
-                        grasp_offset_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Grasp point ``grasp_offset_m`` beyond the handle keypoint along centre -> handle.
-
-    Returns:
-        (grasp point (3,) world m, at the handle keypoint's height; unit horizontal
-        centre -> handle direction (3,)).
-    """
-    d = np.asarray(handle_world_m, float) - np.asarray(center_world_m, float)
-    d[2] = 0.0
-    u = d / np.linalg.norm(d)
-    p = np.asarray(handle_world_m, float) + grasp_offset_m * u
-    return p, u
-
-
-def place_turns_rad(target_yaw_rad: float, period_rad: float | None) -> list[float]:
-    """The hand turns to try when placing on a peg at ``target_yaw_rad`` that looks the same turned by
-    ``period_rad``: the peg's yaw taken into [-period / 2, period / 2), then the other turns by whole periods,
-    nearest first (one turn without a period)."""
-    if period_rad is None:
-        return [target_yaw_rad]
-    if not (math.isfinite(period_rad) and period_rad > 0):
-        raise InvalidTarget(f"yaw period {period_rad!r} must be a positive number")
-    base = (target_yaw_rad + period_rad / 2.0) % period_rad - period_rad / 2.0
-    n = max(1, int(round(TWO_PI / period_rad)))
-    ks = sorted(range(-(n // 2), n - n // 2), key=lambda k: (abs(k), -k))
-    return [base + k * period_rad for k in ks]
-
-
-def limit_margin_rad(q: float, lo: float, hi: float) -> float:
-    """Distance of ``q`` inside [lo, hi] (negative outside)."""
-    return min(q - lo, hi - q)
-
-
-def branches_rad(q_guess: float, lo: float, hi: float, margin: float = 0.0) -> list[float]:
-    """The values q_guess + 2 pi k inside [lo + margin, hi - margin]."""
-    out = []
-    for k in range(-2, 3):
-        q = q_guess + k * TWO_PI
-        if lo + margin <= q <= hi - margin:
-            out.append(q)
-    return out
-
-
-# -- configs and results ----------------------------------------------------------------
+# -- configs ------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class PrimitiveConfig:
     """Geometry and timing of the pick / place primitives (world frame, metres, seconds).
@@ -196,102 +127,25 @@ class PrimitiveConfig:
                 raise InvalidConfig(f"PrimitiveConfig.{name} must be a finite number, got {v!r}")
 
 
-@dataclass(frozen=True, eq=False)
-class GraspRecord:
-    """What a pick learnt about the held object, from perceived keypoints at grasp time.
+@dataclass(frozen=True)
+class PickApproach:
+    """How :meth:`MotionPrimitives.pick` comes down to the grasp (the defaults: straight down, ruckig's moves).
 
     Attributes:
-        center_grip_m: (3,) perceived object centre in the grip-site frame, m.
-        handle_dir_grip: (3,) unit centre -> handle direction in the grip-site frame.
-        opening_m: finger opening after closing, m.
-        tilt_rad: the hand's tilt about its closing axis at the grasp (:func:`R_world_grip_tilted`); a place
-            keeps it, so the object goes down level as it was picked.
-        q_grasp_rad / q_pre_rad: (n_arm,) the arm where the fingers closed and above it, rad (a put-back
-            returns there); None for a record made without moving.
-        grip_world_m: (3,) where the grip site was when the fingers closed, world m (forward kinematics).
-        wrist_load_N: how much the wrist sensor's force changed from before the close to after the lift, N
-            (the held object's weight, and more if it is caught on something; 0 without a sensor).
+        lean_rad: the hand's lean about its closing axis, out along centre -> handle (negative: in, over the
+            object), within +-90 degrees (see :meth:`MotionPrimitives.plan_pick`; 0: straight down).
+        straight_descent: the moves down to the grasp, up to the lift and back after a miss follow the
+            straight joint-space line (:func:`controllers.trajectory.plan`'s ``straight``), as a clearance
+            check along that line assumes.
+        pre_grasp_min_z_m: the pre-grasp at least this high, world m (see :meth:`MotionPrimitives.plan_pick`;
+            None: the config's approach height only).
+
+    The values are checked when the pick plans (a bad one fails the pick's result, :class:`InvalidTarget`).
     """
 
-    center_grip_m: np.ndarray
-    handle_dir_grip: np.ndarray
-    opening_m: float
-    tilt_rad: float = 0.0
-    q_grasp_rad: np.ndarray | None = None
-    q_pre_rad: np.ndarray | None = None
-    grip_world_m: np.ndarray | None = None
-    wrist_load_N: float = 0.0
-
-
-@dataclass(frozen=True, eq=False)
-class PickPlan:
-    """The waypoints of a pick, solved (:meth:`MotionPrimitives.plan_pick`).
-
-    Attributes:
-        center / u: (3,) the object's centre keypoint and the unit centre -> handle direction, world.
-        p_grasp: (3,) where the grip site closes, world m.
-        R: (3, 3) the hand's orientation.
-        q_pre / q_grasp / q_lift: arm configurations above, at and after the grasp, rad.
-        tilt_rad: the hand's tilt about its closing axis (0: straight down).
-    """
-
-    center: np.ndarray
-    u: np.ndarray
-    p_grasp: np.ndarray
-    R: np.ndarray
-    q_pre: np.ndarray
-    q_grasp: np.ndarray
-    q_lift: np.ndarray
-    tilt_rad: float = 0.0
-
-    def grasp_record(self) -> GraspRecord:
-        """The record a pick on this plan would make, were the hand exactly at its target."""
-        return GraspRecord(center_grip_m=self.R.T @ (self.center - self.p_grasp), handle_dir_grip=self.R.T @ self.u,
-                           opening_m=0.0, tilt_rad=self.tilt_rad)
-
-
-@dataclass(eq=False)
-class PrimitiveResult:
-    """Outcome of one primitive.
-
-    Attributes:
-        name: 'pick', 'place' or 'move_to_joints'.
-        success: the motion completed (and, for pick, the grasp holds).
-        failure: reason, None on success.
-        error: the controller error behind ``failure`` (None on success); callers branch on its type
-            (``isinstance(res.error, GraspFailed)``), never on its name.
-        ik: the IK solve of every waypoint used (all converged when success; wrist-branch
-            candidates that were not chosen are not listed).
-        ruckig_wall_s: ruckig ``calculate`` wall time per segment, s.
-        segment_durations_s: planned duration per segment, s.
-        sim_s / wall_s: simulated / wall time of the primitive, s.
-        tracking: accumulated tracking figures.
-        grasp: pick only: what was grasped.
-        grasp_state: the last grasp check.
-    """
-
-    name: str
-    success: bool = False
-    failure: str | None = None
-    error: ControllerError | None = None
-    ik: list[IKResult] = field(default_factory=list)
-    ruckig_wall_s: list[float] = field(default_factory=list)
-    segment_durations_s: list[float] = field(default_factory=list)
-    sim_s: float = 0.0
-    wall_s: float = 0.0
-    tracking: TrackingResult = field(default_factory=TrackingResult)
-    grasp: GraspRecord | None = None
-    grasp_state: GraspState | None = None
-
-    @property
-    def failure_kind(self) -> str | None:
-        """The class name of :attr:`error` (for logs and messages)."""
-        return None if self.error is None else type(self.error).__name__
-
-    @property
-    def ik_wall_s(self) -> list[float]:
-        """Wall time per IK target, s."""
-        return [r.wall_s for r in self.ik]
+    lean_rad: float = 0.0
+    straight_descent: bool = False
+    pre_grasp_min_z_m: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -513,8 +367,7 @@ class MotionPrimitives:
 
     def pick(self, io: RobotIO, handle_world_m: np.ndarray, center_world_m: np.ndarray,
              grasp_offset_m: float, hook: StepHook | None = None,
-             place_hint_world_m: np.ndarray | None = None, lean_rad: float = 0.0,
-             straight_descent: bool = False, pre_grasp_min_z_m: float | None = None) -> PrimitiveResult:
+             place_hint_world_m: np.ndarray | None = None, approach: PickApproach | None = None) -> PrimitiveResult:
         """Grasp an object by its handle and lift it.
 
         Args:
@@ -524,11 +377,8 @@ class MotionPrimitives:
             hook: step hook, see :mod:`controllers.tracking`.
             place_hint_world_m: (3,) roughly where the object will be placed, used only to choose
                 the wrist branch (default: assume the base yaw at placing equals the grasp's).
-            lean_rad: the hand's lean out along centre -> handle (see :meth:`plan_pick`; 0: straight down).
-            straight_descent: the moves down to the grasp, up to the lift and back after a miss follow the
-                straight joint-space line (:func:`controllers.trajectory.plan`'s ``straight``), as a
-                clearance check along that line assumes.
-            pre_grasp_min_z_m: the pre-grasp at least this high (see :meth:`plan_pick`).
+            approach: the lean, the descents and the least pre-grasp height (default :class:`PickApproach`:
+                straight down, ruckig's moves).
 
         Returns:
             A :class:`PrimitiveResult` with ``grasp`` set on success. On a missed grasp
@@ -537,10 +387,12 @@ class MotionPrimitives:
         """
         cfg = self.config
         r = self.robot
+        approach = approach if approach is not None else PickApproach()
+        straight_descent = approach.straight_descent
 
         def body(res: PrimitiveResult) -> None:
             plan = self.plan_pick(io.arm_q_rad(), handle_world_m, center_world_m, grasp_offset_m,
-                                  place_hint_world_m, res, lean_rad, pre_grasp_min_z_m)
+                                  place_hint_world_m, res, approach.lean_rad, approach.pre_grasp_min_z_m)
             center, u, q_pre, q_grasp, q_lift = plan.center, plan.u, plan.q_pre, plan.q_grasp, plan.q_lift
 
             self._move(io, q_pre, r.open_ctrl, hook, res)
@@ -682,3 +534,11 @@ class MotionPrimitives:
             self._move(io, grasp.q_pre_rad, r.open_ctrl, hook, res, straight=True)
 
         return self._run("put_back", io, body)
+
+
+# The grasp geometry and the results are defined beside this module and importable from here too.
+__all__ = [
+    "TWO_PI", "GraspRecord", "MotionPrimitives", "PickApproach", "PickPlan", "PrimitiveConfig", "PrimitiveResult",
+    "R_world_grip_tilted", "R_world_grip_topdown", "azimuth_rad", "branches_rad", "fingertip_depth_tilted_m",
+    "grasp_point_world_m", "grip_yaw_rad", "limit_margin_rad", "place_turns_rad", "wrap_pi",
+]

@@ -110,12 +110,14 @@ class TrackingResult:
 
 
 def computed_torque(M_arm: np.ndarray, bias_arm: np.ndarray, q: np.ndarray, qd: np.ndarray,
-                    q_des: np.ndarray, qd_des: np.ndarray, qdd_des: np.ndarray, kp: float, kd: float) -> np.ndarray:
+                    q_des: np.ndarray, qd_des: np.ndarray, qdd_des: np.ndarray, gains: TrackingConfig) -> np.ndarray:
     """tau = M (qdd_des + kp e + kd ed) + bias, all (n,) / (n, n), SI units (rad, N m).
 
     ``bias`` is every velocity/position-dependent generalised force to cancel:
-    ``qfrc_bias - qfrc_passive`` in MuJoCo's terms.
+    ``qfrc_bias - qfrc_passive`` in MuJoCo's terms. ``gains`` gives ``kp`` (1/s^2) and ``kd`` (1/s), e.g.
+    ``TrackingConfig(natural_freq_rad_s=10.0)`` for kp = 100, kd = 20.
     """
+    kp, kd = gains.kp, gains.kd
     return M_arm @ (qdd_des + kp * (q_des - q) + kd * (qd_des - qd)) + bias_arm
 
 
@@ -147,7 +149,7 @@ class Tracker:
         r = self.robot
         q, qd = io.arm_q_rad(), io.arm_qd_rad_s()
         M_arm, bias = io.arm_dynamics(self._M)
-        tau = computed_torque(M_arm, bias, q, qd, q_des, qd_des, qdd_des, self.config.kp, self.config.kd)
+        tau = computed_torque(M_arm, bias, q, qd, q_des, qd_des, qdd_des, self.config)
         ratio = float(np.max(np.abs(tau) / self._lim))
         res.max_torque_ratio = max(res.max_torque_ratio, ratio)
         if ratio > 1.0:

@@ -15,7 +15,7 @@ import pytest
 
 from controllers import InvalidConfig, InvalidTarget, MotionPrimitives, RobotIO, TargetUnreachable, Workspace, bind
 from controllers.clearance import HandClearance
-from controllers.pick_choice import PlaceGoal, choose_pick
+from controllers.pick_choice import PickSearch, PlaceGoal, choose_pick
 from controllers.primitives import R_world_grip_tilted, R_world_grip_topdown, fingertip_depth_tilted_m
 from controllers.trajectory import TrajectoryConfig, plan
 from hsim.actions.place import target_yaw_and_period
@@ -112,7 +112,7 @@ def test_choose_pick_leans_only_where_straight_down_is_blocked(d1) -> None:
     q0 = np.array(scene.task.robot.init_qpos)
     data, handle, center, goal, clearance = _sample(scene, robot, BLOCKED_D1, "RoundNut")
     with pytest.raises(TargetUnreachable, match="hit peg2"):
-        choose_pick(prims, q0, handle, center, 0.0095, goal, clearance, leans_rad=(0.0,))
+        choose_pick(prims, q0, handle, center, 0.0095, goal, clearance, PickSearch(leans_rad=(0.0,)))
     choice = choose_pick(prims, q0, handle, center, 0.0095, goal, clearance)
     assert choice.lean_rad != 0.0
     assert clearance.hit_path(plan(choice.plan.q_pre, choice.plan.q_grasp, prims.trajectory_config, straight=True).q_rad) is None
@@ -154,7 +154,7 @@ def test_a_sample_straight_down_cannot_do_is_accepted_and_solved_leaning(tmp_pat
     _, handle, center, goal, clearance = _sample(scene, bind(scene.task.robot, scene.model), seed, nut)
     with pytest.raises(TargetUnreachable):  # the sample the rejection test used to refuse
         choose_pick(prims, np.array(scene.task.robot.init_qpos), handle, center, scene.task.object(nut).grasp_offset_m,
-                    goal, clearance, leans_rad=(0.0,))
+                    goal, clearance, PickSearch(leans_rad=(0.0,)))
     config = RunConfig(scene=path, perception="oracle", episodes=1, seed=seed, workers=1, out_dir=tmp_path / "r",
                        log_process=False)
     e = run_episodes(config, progress=False, on_note=None)["episodes_list"][0]

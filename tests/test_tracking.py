@@ -101,7 +101,8 @@ def test_computed_torque_is_inverse_dynamics():
     M = np.array([[2.0, 0.1], [0.1, 1.0]])
     bias = np.array([0.5, -0.2])
     q = np.array([0.1, 0.2])
-    tau = computed_torque(M, bias, q, np.zeros(2), q, np.zeros(2), np.array([1.0, -1.0]), kp=100.0, kd=20.0)
+    tau = computed_torque(M, bias, q, np.zeros(2), q, np.zeros(2), np.array([1.0, -1.0]),
+                          TrackingConfig(natural_freq_rad_s=10.0, damping_ratio=1.0))
     np.testing.assert_allclose(tau, M @ [1.0, -1.0] + bias)
 
 

@@ -19,7 +19,8 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 
 from controllers import ControllerError, MotionPrimitives, PrimitiveResult
-from controllers.pick_choice import PlaceGoal, choose_pick, pre_grasp_min_z_m
+from controllers.pick_choice import PickSearch, PlaceGoal, choose_pick, pre_grasp_min_z_m
+from controllers.primitives import PickApproach
 from hsim.actions.base import ActionBase, ActionContext, ActionKind, ActionOutcome, ObjectState, failed
 from hsim.actions.place import target_yaw_and_period
 from hsim.failures import FailureKind
@@ -52,8 +53,8 @@ class Pick(ActionBase):
         lean, pre_z = self._choose(ctx, handle, center, goal)
         res = ctx.run_primitive("pick", lambda: ctx.primitives.pick(
             ctx.io, handle, center, obj.grasp_offset_m, hook=ctx.hook,
-            place_hint_world_m=hint, lean_rad=lean, straight_descent=ctx.clearance is not None,
-            pre_grasp_min_z_m=pre_z), handle)
+            place_hint_world_m=hint, approach=PickApproach(lean_rad=lean, straight_descent=ctx.clearance is not None,
+                                                           pre_grasp_min_z_m=pre_z)), handle)
         ctx.event("grasp", object=st.object, success=res.success, reason=res.failure, **grasp_fields(res),
                   lean_deg=round(math.degrees(lean), 1))
         if res.success and res.grasp is not None:
@@ -71,7 +72,7 @@ class Pick(ActionBase):
         try:
             choice = choose_pick(ctx.primitives, ctx.io.arm_q_rad(), handle, center,
                                  ctx.obj.grasp_offset_m, goal, ctx.clearance,
-                                 straight_descent=ctx.clearance is not None)
+                                 PickSearch(straight_descent=ctx.clearance is not None))
         except ControllerError:
             return 0.0, pre_grasp_min_z_m(ctx.primitives, ctx.clearance)
         return choice.lean_rad, choice.pre_grasp_min_z_m

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 
 from controllers import MotionPrimitives
-from controllers.pick_choice import PlaceGoal, choose_pick
+from controllers.pick_choice import PickSearch, PlaceGoal, choose_pick
 
 from hsim.actions.base import ActionBase, ActionContext, ActionKind, ActionOutcome, ObjectState, failed
 from hsim.actions.pick import grasp_fields, place_hint
@@ -94,8 +94,8 @@ class PickUpright(ActionBase):
         other object stands close by."""
         (axis_point,) = points_world_m
         handle = axis_point + AXIS_ARM_M * radial_xy(primitives, axis_point)
-        choose_pick(primitives, q_rad, handle, axis_point, -AXIS_ARM_M, goal, clearance, leans_rad=(0.0,),
-                    straight_descent=False)
+        choose_pick(primitives, q_rad, handle, axis_point, -AXIS_ARM_M, goal, clearance,
+                    PickSearch(leans_rad=(0.0,), straight_descent=False))
 
     def run(self, ctx: ActionContext) -> ActionOutcome:
         st = ctx.subtask
