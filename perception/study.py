@@ -303,105 +303,130 @@ def _variant_lines(dataset: str, results: dict, variants: dict[str, dict]) -> li
     return lines
 
 
-def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wall_s: float,
-                  command: str, variants: dict[str, dict] | None = None) -> Path:
-    from perception.metrics import save_box_plot
-    out_dir.mkdir(parents=True, exist_ok=True)
-    slug = dataset.replace("-", "_")
-    lines = [f"# {dataset} study, preset `{p.name}`", "",
-             f"Made by `{command}` on {platform.node() or 'this machine'} "
-             f"({platform.processor() or platform.machine()}), study wall time of the cells in this run "
-             f"{wall_s / 60:.1f} min (cached cells not re-timed; per-cell training times below).", "",
-             "All accuracies in percent, OKS with gamma 0.5 (eq. 2.19), distances in 224x224 pixels. "
-             "Thesis numbers are copied from the thesis; hsim numbers are measured.", "",
-             "Preset: " + ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(p).items()), "",
-             "Beyond the paper in this preset: "
-             + ("soft-argmax read-out (radius %s px at the model input); " % p.subpixel_radius
-                if p.subpixel_radius else "none; ")
-             + (f"Gaussian targets sigma {p.target_sigma_px} px; " if p.target_sigma_px else "one-hot targets; ")
-             + (f"shift augmentation {p.shift_px} px; " if p.shift_px else "no augmentation; ")
-             + ("cosine learning-rate decay." if p.cosine else "constant learning rate."), ""]
-    models = sorted({m for m, _ in results}, key=MODELS.index)
-    if dataset in ("dual-target", "simplified-sequential"):
-        t_strict, t_len, t_heads = ("6.3", "6.4", "6.5") if dataset == "dual-target" else ("6.6", "6.7", "6.8")
-        stage_models = [m for m in models if MODEL_SPECS[m].class_head or p.transporter_all_stages]
-        lines += _stage_table(f"Table {t_strict}: accuracy at sigma = 2 px", results, stage_models,
-                              "overall_strict", THESIS[t_strict])
-        lines += _stage_table(f"Table {t_len}: accuracy at sigma = 20 px", results, stage_models,
-                              "overall_lenient", THESIS[t_len])
-        lines += [f"### Table {t_heads}: SEA Net per head (sigma = 2 px)", "",
-                  _row("stage", ["classification", "head 1 (2 px)", "head 2 (2 px)", "overall (2 px)",
-                                 "head 1 (20 px)", "head 2 (20 px)", "overall (20 px)"]), "|" + "---|" * 8]
-        for s in range(1, 6):
-            th = THESIS[t_heads][s - 1]
-            th_vals = [f"{v:g}" for v in th] + ["-"] * (7 - len(th))
-            if dataset == "simplified-sequential":
-                th_vals = [f"{th[0]:g}", f"{th[1]:g}", f"{th[2]:g}", f"{THESIS['6.6']['sea_net'][s - 1]:g}", "-", "-",
-                           f"{THESIS['6.7']['sea_net'][s - 1]:g}"]
-            lines.append(_row(f"stage {s} (thesis)", th_vals))
-            r = results.get((THESIS_MODEL, s))
-            if r:
-                mt = r["metrics"]
-                lines.append(_row(f"**stage {s} (hsim)**", [_pct(mt["classification"]),
-                                                           *[_pct(x) for x in mt["per_head_strict"]],
-                                                           _pct(mt["overall_strict"]),
-                                                           *[_pct(x) for x in mt["per_head_lenient"]],
-                                                           _pct(mt["overall_lenient"])]))
-        lines.append("")
-    if dataset in ("dual-target", "sequential"):
-        s_full = 5 if dataset == "dual-target" else 0
-        r = results.get((THESIS_MODEL, s_full))
-        th = THESIS["6.1"][dataset]
-        lines += [f"### Table 6.1: SEA Net, {dataset}" + (" (stage 5, 900 training images)" if s_full else ""), "",
-                  _row("", ["classification", "overall, sigma 2 px", "overall, sigma 20 px"]), "|---|---|---|---|",
-                  _row("thesis", [f"{v:g}" for v in th])]
+def _report_header(dataset: str, p: StudyPreset, wall_s: float, command: str) -> list[str]:
+    """The report's opening: the command and machine that made it, the protocol, the preset and what it adds."""
+    return [f"# {dataset} study, preset `{p.name}`", "",
+            f"Made by `{command}` on {platform.node() or 'this machine'} "
+            f"({platform.processor() or platform.machine()}), study wall time of the cells in this run "
+            f"{wall_s / 60:.1f} min (cached cells not re-timed; per-cell training times below).", "",
+            "All accuracies in percent, OKS with gamma 0.5 (eq. 2.19), distances in 224x224 pixels. "
+            "Thesis numbers are copied from the thesis; hsim numbers are measured.", "",
+            "Preset: " + ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(p).items()), "",
+            "Beyond the paper in this preset: "
+            + ("soft-argmax read-out (radius %s px at the model input); " % p.subpixel_radius
+               if p.subpixel_radius else "none; ")
+            + (f"Gaussian targets sigma {p.target_sigma_px} px; " if p.target_sigma_px else "one-hot targets; ")
+            + (f"shift augmentation {p.shift_px} px; " if p.shift_px else "no augmentation; ")
+            + ("cosine learning-rate decay." if p.cosine else "constant learning rate."), ""]
+
+
+def _per_head_table(dataset: str, results: dict, table: str) -> list[str]:
+    """Table 6.5 (dual-target) or 6.8 (simplified-sequential): SEA Net's class and per-head accuracy per stage."""
+    lines = [f"### Table {table}: SEA Net per head (sigma = 2 px)", "",
+             _row("stage", ["classification", "head 1 (2 px)", "head 2 (2 px)", "overall (2 px)",
+                            "head 1 (20 px)", "head 2 (20 px)", "overall (20 px)"]), "|" + "---|" * 8]
+    for s in range(1, 6):
+        th = THESIS[table][s - 1]
+        th_vals = [f"{v:g}" for v in th] + ["-"] * (7 - len(th))
+        if dataset == "simplified-sequential":
+            th_vals = [f"{th[0]:g}", f"{th[1]:g}", f"{th[2]:g}", f"{THESIS['6.6']['sea_net'][s - 1]:g}", "-", "-",
+                       f"{THESIS['6.7']['sea_net'][s - 1]:g}"]
+        lines.append(_row(f"stage {s} (thesis)", th_vals))
+        r = results.get((THESIS_MODEL, s))
         if r:
             mt = r["metrics"]
-            lines.append(_row("**hsim**", [_pct(mt["classification"]), _pct(mt["overall_strict"]),
-                                           _pct(mt["overall_lenient"])]))
-            names = {"sequential": ["square", "pentagon", "star", "triangle"]}.get(dataset, ["pentagon", "triangle"])
-            lines += ["", "Per head (each channel's argmax against its own keypoint):", "",
-                      _row("head", ["sigma 2 px", "sigma 20 px"]), "|---|---|---|"]
-            for i, nm in enumerate(names):
-                lines.append(_row(nm, [_pct(mt["per_head_strict"][i]), _pct(mt["per_head_lenient"][i])]))
-        lines.append("")
-    lines += _variant_lines(dataset, results, variants or {})
-    if dataset == "dual-target":
-        lines += ["### Section 4.2: the Transporter pick net's failure, and SEA Net's head removing it", "",
-                  "Paired test (Fig. 4.2): 100 pairs of images identical but for the cue (square vs circle). "
-                  "*Same target* = the model picks the same object in both images of a pair (ignores the cue); "
-                  "*correct object* = the pick is nearest the labelled target's keypoint.", "",
-                  _row("model (stage)", ["same target", "correct object", "picks pentagon", "2 px (test set)",
-                                         "20 px (test set)"]), "|---|---|---|---|---|---|"]
-        for m in sorted(HEATMAP_MODELS, key=lambda kind: MODEL_SPECS[kind].class_head):  # the baseline first
-            for s in range(1, 6):
-                r = results.get((m, s))
-                if r and "paired" in r:
-                    pr = r["paired"]
-                    lines.append(_row(f"{MODEL_TITLES[m]} ({s})", [_pct(pr["same_target_rate"]),
-                                                                   _pct(pr["correct_object_rate"]),
-                                                                   _pct(pr["picks_pentagon_rate"]),
-                                                                   _pct(r["metrics"]["overall_strict"]),
-                                                                   _pct(r["metrics"]["overall_lenient"])]))
-        lines.append("")
+            lines.append(_row(f"**stage {s} (hsim)**", [_pct(mt["classification"]),
+                                                       *[_pct(x) for x in mt["per_head_strict"]],
+                                                       _pct(mt["overall_strict"]),
+                                                       *[_pct(x) for x in mt["per_head_lenient"]],
+                                                       _pct(mt["overall_lenient"])]))
+    return lines + [""]
+
+
+def _stage_tables(dataset: str, p: StudyPreset, results: dict, models: list[str]) -> list[str]:
+    """The staged datasets' tables: accuracy per model and stage at 2 px and 20 px, then SEA Net per head."""
+    t_strict, t_len, t_heads = ("6.3", "6.4", "6.5") if dataset == "dual-target" else ("6.6", "6.7", "6.8")
+    stage_models = [m for m in models if MODEL_SPECS[m].class_head or p.transporter_all_stages]
+    return (_stage_table(f"Table {t_strict}: accuracy at sigma = 2 px", results, stage_models,
+                         "overall_strict", THESIS[t_strict])
+            + _stage_table(f"Table {t_len}: accuracy at sigma = 20 px", results, stage_models,
+                           "overall_lenient", THESIS[t_len])
+            + _per_head_table(dataset, results, t_heads))
+
+
+def _table_6_1(dataset: str, results: dict) -> list[str]:
+    """Table 6.1's row of ``dataset`` (dual-target: stage 5), beside the thesis's, with SEA Net's heads."""
+    s_full = 5 if dataset == "dual-target" else 0
+    r = results.get((THESIS_MODEL, s_full))
+    th = THESIS["6.1"][dataset]
+    lines = [f"### Table 6.1: SEA Net, {dataset}" + (" (stage 5, 900 training images)" if s_full else ""), "",
+             _row("", ["classification", "overall, sigma 2 px", "overall, sigma 20 px"]), "|---|---|---|---|",
+             _row("thesis", [f"{v:g}" for v in th])]
+    if r:
+        mt = r["metrics"]
+        lines.append(_row("**hsim**", [_pct(mt["classification"]), _pct(mt["overall_strict"]),
+                                       _pct(mt["overall_lenient"])]))
+        names = {"sequential": ["square", "pentagon", "star", "triangle"]}.get(dataset, ["pentagon", "triangle"])
+        lines += ["", "Per head (each channel's argmax against its own keypoint):", "",
+                  _row("head", ["sigma 2 px", "sigma 20 px"]), "|---|---|---|"]
+        for i, nm in enumerate(names):
+            lines.append(_row(nm, [_pct(mt["per_head_strict"][i]), _pct(mt["per_head_lenient"][i])]))
+    return lines + [""]
+
+
+def _paired_test_table(results: dict) -> list[str]:
+    """Section 4.2: the heatmap models' paired test (Fig. 4.2) per stage, the Transporter baseline first."""
+    lines = ["### Section 4.2: the Transporter pick net's failure, and SEA Net's head removing it", "",
+             "Paired test (Fig. 4.2): 100 pairs of images identical but for the cue (square vs circle). "
+             "*Same target* = the model picks the same object in both images of a pair (ignores the cue); "
+             "*correct object* = the pick is nearest the labelled target's keypoint.", "",
+             _row("model (stage)", ["same target", "correct object", "picks pentagon", "2 px (test set)",
+                                    "20 px (test set)"]), "|---|---|---|---|---|---|"]
+    for m in sorted(HEATMAP_MODELS, key=lambda kind: MODEL_SPECS[kind].class_head):  # the baseline first
+        for s in range(1, 6):
+            r = results.get((m, s))
+            if r and "paired" in r:
+                pr = r["paired"]
+                lines.append(_row(f"{MODEL_TITLES[m]} ({s})", [_pct(pr["same_target_rate"]),
+                                                               _pct(pr["correct_object_rate"]),
+                                                               _pct(pr["picks_pentagon_rate"]),
+                                                               _pct(r["metrics"]["overall_strict"]),
+                                                               _pct(r["metrics"]["overall_lenient"])]))
+    return lines + [""]
+
+
+def _readout_ablation(results: dict) -> list[str]:
+    """The cells read out both ways (soft-argmax and integer argmax, the same weights); none: no lines."""
     argmax_rows = [(m, s, r) for (m, s), r in sorted(results.items()) if "metrics_argmax" in r]
-    if argmax_rows:
-        lines += ["### Read-out ablation: the same weights, soft-argmax vs the paper's integer argmax", "",
-                  _row("model (stage)", ["2 px soft-argmax", "2 px argmax", "20 px soft-argmax", "20 px argmax"]),
-                  "|---|---|---|---|---|"]
-        for m, s, r in argmax_rows:
-            lines.append(_row(f"{MODEL_TITLES[m]} ({s})", [_pct(r["metrics"]["overall_strict"]),
-                                                           _pct(r["metrics_argmax"]["overall_strict"]),
-                                                           _pct(r["metrics"]["overall_lenient"]),
-                                                           _pct(r["metrics_argmax"]["overall_lenient"])]))
-        lines.append("")
-    lines += ["### Cells", "", _row("model", ["stage", "train images", "steps", "epochs", "train s", "test s",
-                                             "final loss"]), "|" + "---|" * 8]
+    if not argmax_rows:
+        return []
+    lines = ["### Read-out ablation: the same weights, soft-argmax vs the paper's integer argmax", "",
+             _row("model (stage)", ["2 px soft-argmax", "2 px argmax", "20 px soft-argmax", "20 px argmax"]),
+             "|---|---|---|---|---|"]
+    for m, s, r in argmax_rows:
+        lines.append(_row(f"{MODEL_TITLES[m]} ({s})", [_pct(r["metrics"]["overall_strict"]),
+                                                       _pct(r["metrics_argmax"]["overall_strict"]),
+                                                       _pct(r["metrics"]["overall_lenient"]),
+                                                       _pct(r["metrics_argmax"]["overall_lenient"])]))
+    return lines + [""]
+
+
+def _cells_table(results: dict) -> list[str]:
+    """One row per cell, in the models' order then by stage: its data, steps, wall times and final loss."""
+    lines = ["### Cells", "", _row("model", ["stage", "train images", "steps", "epochs", "train s", "test s",
+                                            "final loss"]), "|" + "---|" * 8]
     for (m, s), r in sorted(results.items(), key=lambda kv: (MODELS.index(kv[0][0]), kv[0][1])):
         lines.append(_row(MODEL_TITLES[m], [s, r["train_images"], r["steps"], r["epochs"],
                                             f"{r['train_wall_s']:.0f}", f"{r['test_wall_s']:.1f}",
                                             f"{r['losses'][-1]:.4f}" if r["losses"] else "-"]))
-    lines.append("")
+    return lines + [""]
+
+
+def _box_plots(dataset: str, p: StudyPreset, results: dict, models: list[str], out_dir: Path) -> list[str]:
+    """Write each model's box plot of the distances per stage (Figs. 6.12-6.13) as PNG; the report's lines for them."""
+    from perception.metrics import save_box_plot
+
+    slug = dataset.replace("-", "_")
     plots = []
     for m in models:
         groups = {(f"stage {s}" if s else "all"): np.array(r["metrics"]["distances_px"])
@@ -410,17 +435,59 @@ def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wa
             path = out_dir / f"{slug}_{p.name}_{m}_boxplot.png"
             save_box_plot(path, groups, f"{dataset}: {MODEL_TITLES[m]}, distance to ground truth")
             plots.append(path)
-    if plots:
-        lines += ["### Box plots (Figs. 6.12-6.13)", ""] + [f"![{pl.stem}]({pl.name})" for pl in plots] + [""]
-    md = out_dir / f"{slug}_{p.name}.md"
+    if not plots:
+        return []
+    return ["### Box plots (Figs. 6.12-6.13)", ""] + [f"![{pl.stem}]({pl.name})" for pl in plots] + [""]
+
+
+def _write_report(dataset: str, p: StudyPreset, results: dict, out_dir: Path, wall_s: float,
+                  command: str, variants: dict[str, dict] | None = None) -> Path:
+    """Write ``out_dir/<dataset>_<preset>.md`` (the thesis's tables beside the cells') and its box plots.
+
+    ``results``: the preset's cells by (model, stage); ``variants``: each variant's SEA Net cells, shown
+    as ablations. Returns the markdown's path.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lines = _report_header(dataset, p, wall_s, command)
+    models = sorted({m for m, _ in results}, key=MODELS.index)
+    if dataset in ("dual-target", "simplified-sequential"):
+        lines += _stage_tables(dataset, p, results, models)
+    if dataset in ("dual-target", "sequential"):
+        lines += _table_6_1(dataset, results)
+    lines += _variant_lines(dataset, results, variants or {})
+    if dataset == "dual-target":
+        lines += _paired_test_table(results)
+    lines += _readout_ablation(results)
+    lines += _cells_table(results)
+    lines += _box_plots(dataset, p, results, models, out_dir)
+    md = out_dir / f"{dataset.replace('-', '_')}_{p.name}.md"
     md.write_text("\n".join(lines))
     return md
 
 
+@dataclass(frozen=True)
+class CellExecution:
+    """How :func:`run_study` runs the cells it finds no cached result for.
+
+    Attributes:
+        train: False = run none: only rewrite the report from the cells already cached.
+        progress: tqdm bars.
+        cell_map: runs the cells: ``cell_map(run_cell, calls, progress=False, device=device)`` yields
+            ``run_cell(*call, progress=False, device=device)`` for every call, in any order (e.g. on a
+            cluster: ``hsim.loop.ray_tasks.ray_map``); None: one after another here. A cell's figures
+            do not depend on where it runs (the preset fixes the torch threads).
+        device: where the cells train and test (auto, cpu, cuda).
+    """
+
+    train: bool = True
+    progress: bool = True
+    cell_map: CellMap | None = None
+    device: str = "cpu"
+
+
 def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None = None,
-              progress: bool = True, cache_dir: Path = CACHE_DIR, command: str | None = None,
-              train: bool = True, variant: str | None = None, cell_map: CellMap | None = None,
-              device: str = "cpu") -> dict:
+              cache_dir: Path = CACHE_DIR, command: str | None = None, variant: str | None = None,
+              execution: CellExecution = CellExecution()) -> dict:
     """Run (or resume) a study and write its markdown report and plots.
 
     Args:
@@ -428,17 +495,12 @@ def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None
         preset: "cpu" or "thesis".
         out_dir: where the markdown and PNGs go (docs/results in the repository).
         models: subset of MODELS (default: all that the dataset uses).
-        progress: tqdm bars.
         cache_dir: per-cell JSON cache.
-        train: False = only rewrite the report from the cells already cached.
+        command: the command named in the report (default: ``python -m hsim study DATASET --preset P``).
         variant: train the cells of one of VARIANTS instead of the preset's; the
             report (the preset's) shows them as an ablation.
-        cell_map: runs the cells: ``cell_map(run_cell, calls, progress=False)`` yields
-            ``run_cell(*call, progress=False)`` for every call, in any order (e.g. on a
-            cluster: ``hsim.loop.ray_tasks.ray_map``); None: one after another here.
-            A cell's figures do not depend on where it runs (the preset fixes the
-            torch threads).
-        device: where the cells train and test (auto, cpu, cuda).
+        execution: whether and how the cells not cached are run (:class:`CellExecution`: train,
+            progress, cell_map, device); e.g. ``CellExecution(train=False)`` only rewrites the report.
 
     Returns:
         {"dataset", "preset", "report" (path str), "cells": [cell dicts], "wall_s"}.
@@ -466,7 +528,8 @@ def run_study(dataset: str, preset: str, out_dir: Path, models: list[str] | None
 
     todo = [(m, s) for m, s in _cells(dataset, models, p_run) if not cell_file(m, s, p_run).exists()]
     t0 = time.perf_counter()
-    if todo and train:
+    if todo and execution.train:
+        progress, cell_map, device = execution.progress, execution.cell_map, execution.device
         train, test = _datasets(dataset)
         bar = None
         if progress:

@@ -14,12 +14,12 @@ the place point on place frames; done frames have no role and teach it
 nothing.
 
 Everything here is torch and numpy on a :class:`KeypointDataset`; the
-simulator never appears.
+simulator never appears. :func:`train_on_task` wires the loop, whose state and
+steps are :mod:`perception.task_training_loop`.
 """
 
 from __future__ import annotations
 
-import copy
 import math
 import time
 from collections.abc import Callable
@@ -31,11 +31,11 @@ import torch.nn.functional as F
 
 from perception.keypoint_data import KeypointDataset
 from perception.metrics import SIGMA_LENIENT_PX, SIGMA_STRICT_PX, keypoint_similarity
-from perception.sea_net import Batch, SeaNet, argmax_uv
+from perception.sea_net import SeaNet, argmax_uv
 from perception.models import model_spec
 from perception.task_train_config import TaskTrainConfig
 from perception.train_state import TrainState
-from perception.device import model_device, resolve_device
+from perception.device import model_device
 from perception.training import _to_tensor
 from perception.views import ViewSpec
 
@@ -355,138 +355,36 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
     SEA Net trains on every frame; the Transporter baseline on the frames
     that have a role (:func:`role_targets`; ``subtask_roles`` is then required).
     """
+    from perception.task_training_loop import (evaluate_sets, loop_state, progress_bar, restore_loop, start_loop,
+                                               stop_now, task_targets, train_step, validate, validation_line)
+
     view = view or ViewSpec()
     vals = val if isinstance(val, dict) else ({} if val is None else {"val": val})
-    num_classes = len(subtask_keypoints) + 1
-    k = train.keypoints_uv.shape[1]
-    headless = not model_spec(config.model).class_head
-    if num_classes > k and not headless:
-        raise ValueError(f"{num_classes} classes need at least as many keypoint channels, got {k}")
-    if headless and subtask_roles is None:
-        raise ValueError("the Transporter baseline needs subtask_roles (the role channel of each keypoint)")
-    if train.images_rgb.shape[-1] != config.in_channels:
-        raise ValueError(f"the images have {train.images_rgb.shape[-1]} channels, the config's view "
-                         f"{config.channels} has {config.in_channels}")
-    uses_gripper = config.gripper_input and not headless
-    if uses_gripper and any(d.gripper_opening is None for d in (train, *vals.values())):
-        raise ValueError("gripper_input: every frame must carry the gripper's opening (robot demonstrations do; "
-                         "synthetic data does not)")
-    if config.num_threads is not None:
-        torch.set_num_threads(config.num_threads)
-    torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
-    device = resolve_device(config.device)
-    model = build_task_model(k, config).to(device)
-    if headless:
-        opt = torch.optim.Adam(model.parameters(), lr=config.lr)
-        frames = np.flatnonzero(role_targets(train.labels, train.keypoints_uv, train.visible, subtask_keypoints,
-                                             subtask_roles, model.config.channels)[1].any(1))
-    else:
-        opt = torch.optim.Adam(model.optimizer_groups(config.lr))
-        frames = np.arange(len(train))
-    if len(frames) == 0:
-        raise ValueError("no training frame has a target")
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, config.steps)
+    targets = task_targets(train, vals, subtask_keypoints, config, subtask_roles)
+    loop = start_loop(train, config, targets)
     periodic = {name: v if config.val_stride == 1 else v.subset(np.arange(0, len(v), config.val_stride))
                 for name, v in vals.items()}
-
-    def evaluate(sets: dict[str, KeypointDataset]) -> dict[str, TaskMetrics]:
-        return {name: _evaluate(model, v, subtask_keypoints, subtask_roles if headless else None, view)
-                for name, v in sets.items()}
-
-    result = TaskTrainResult(model=model)
-    best_score, best_state = -1.0, None
-    order: np.ndarray = np.empty(0, np.int64)
-    total, seen = 0.0, 0
-    first, wall_before = 1, 0.0
     if resume is not None:
-        if not 1 <= resume.step < config.steps or resume.steps != config.steps:
-            raise ValueError(f"the training state is of step {resume.step} of {resume.steps}, this training has "
-                             f"{config.steps} steps")
-        model.load_state_dict(resume.model)
-        opt.load_state_dict(resume.optimizer)
-        sched.load_state_dict(resume.scheduler)
-        torch.set_rng_state(resume.torch_rng)
-        rng.bit_generator.state = resume.numpy_rng
-        order = np.asarray(resume.order, np.int64)
-        total, seen = resume.loss_total, resume.loss_seen
-        best_score, best_state = resume.best_score, resume.best_weights
-        result.history = [dict(h) for h in resume.history]
-        result.best_step = resume.best_step
-        result.best = None if resume.best is None else TaskMetrics(**resume.best)
-        result.best_by_set = {name: TaskMetrics(**m) for name, m in resume.best_by_set.items()}
-        result.resumed_from_step = resume.step
-        first, wall_before = resume.step + 1, resume.wall_s
-    t0 = time.perf_counter()
-    bar = None
-    if config.progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=config.steps, initial=first - 1, desc="train " + model_spec(config.model).title,
-                   unit="step", dynamic_ncols=True)
+        restore_loop(loop, resume, config)
+    result = loop.result
+    loop.started_s = time.perf_counter()
+    bar = progress_bar(config, loop.first_step)
     try:
-        for step in range(first, config.steps + 1):
-            if len(order) < config.batch_size:
-                order = np.concatenate([order, frames[rng.permutation(len(frames))]])
-            idx, order = np.sort(order[:config.batch_size]), order[config.batch_size:]
-            images, kps, vis = train.images_rgb[idx], train.keypoints_uv[idx], train.visible[idx]
-            if config.augment:
-                images, kps, vis = augment_batch(images, kps, vis, rng, view, config.max_shift_px,
-                                                 config.max_rotation_deg)
-            model.train()
-            x = _to_tensor(images, False).to(device)
-            if headless:
-                role_uv, role_vis = role_targets(train.labels[idx], kps, vis, subtask_keypoints, subtask_roles,
-                                                 model.config.channels)
-                loss = model.role_loss(x, torch.from_numpy(role_uv).to(device), torch.from_numpy(role_vis).to(device))
-            else:
-                grip = (torch.from_numpy(train.gripper_opening[idx].astype(np.float32)).to(device) if uses_gripper
-                        else None)
-                batch = Batch(x, torch.from_numpy(kps.astype(np.float32)).to(device),
-                              torch.from_numpy(train.labels[idx]).to(device), torch.from_numpy(vis).to(device), grip)
-                loss, _parts = model.loss(batch)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            sched.step()
-            total += float(loss.detach()) * len(idx)
-            seen += len(idx)
+        for step in range(loop.first_step, config.steps + 1):
+            loss = train_step(loop, train, config, view, targets)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
             if step % config.eval_every and step != config.steps:
                 continue
-            metrics = evaluate(periodic)
-            score = float(np.mean([m.overall_strict for m in metrics.values()])) if metrics else float("nan")
-            entry: dict = {"step": step, "train_loss": total / max(seen, 1), "score": score}
-            for name, m in metrics.items():
-                entry.update({f"{name}_{key}" if len(vals) > 1 else key: v for key, v in m.as_dict().items()})
-            result.history.append(entry)
-            total, seen = 0.0, 0
+            metrics = validate(loop, step, periodic, targets, view)
             if bar is not None:
-                bar.write(f"step {step}: loss {entry['train_loss']:.3f}  " + "  ".join(
-                    f"{name} overall@2px {100 * m.overall_strict:.1f}%"
-                    + ("" if headless else f" class {100 * m.classification:.1f}%") for name, m in metrics.items()))
-            if not metrics:  # nothing held out: the weights after the last step are kept
-                result.best_step = step
-            elif score > best_score:
-                best_score, best_state = score, copy.deepcopy(model.state_dict())
-                result.best_step, result.best = step, metrics[next(iter(vals))]
-                result.best_by_set = metrics
-            stop = (config.patience > 0 and bool(metrics)
-                    and sum(h["step"] > result.best_step for h in result.history) >= config.patience)
+                bar.write(validation_line(result.history[-1], metrics, targets))
+            stop = stop_now(loop, config, metrics)
             if stop:
                 result.stopped_at_step = step
             if on_state is not None and step != config.steps and not stop:
-                on_state(TrainState(
-                    step=step, steps=config.steps, model=copy.deepcopy(model.state_dict()),
-                    optimizer=copy.deepcopy(opt.state_dict()), scheduler=copy.deepcopy(sched.state_dict()),
-                    torch_rng=torch.get_rng_state(), numpy_rng=copy.deepcopy(rng.bit_generator.state),
-                    order=order.copy(), loss_total=total, loss_seen=seen, best_score=best_score,
-                    best_weights=copy.deepcopy(best_state), best_step=result.best_step,
-                    best=None if result.best is None else result.best.as_dict(),
-                    best_by_set={name: m.as_dict() for name, m in result.best_by_set.items()},
-                    history=copy.deepcopy(result.history), wall_s=wall_before + time.perf_counter() - t0))
+                on_state(loop_state(loop, step, config.steps))
             if stop:
                 if bar is not None:
                     bar.write(f"step {step}: {config.patience} validations without a better score since step "
@@ -495,11 +393,11 @@ def train_on_task(train: KeypointDataset, val: KeypointDataset | dict[str, Keypo
     finally:
         if bar is not None:
             bar.close()
-    if best_state is not None:
-        model.load_state_dict(best_state)
+    if loop.best_weights is not None:
+        loop.model.load_state_dict(loop.best_weights)
     if config.val_stride > 1 and vals:  # the kept weights, scored on every held-out frame
-        result.best_by_set = evaluate(vals)
+        result.best_by_set = evaluate_sets(loop.model, vals, targets, view)
         result.best = result.best_by_set[next(iter(vals))]
-    model.eval().cpu()
-    result.wall_s = wall_before + time.perf_counter() - t0
+    loop.model.eval().cpu()
+    result.wall_s = loop.wall_s()
     return result

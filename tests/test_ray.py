@@ -135,10 +135,11 @@ def test_a_study_on_ray_gives_the_cell_figures_of_a_local_one(ray_instance, tmp_
         return [{k: v for k, v in c.items() if not k.endswith("wall_s")} for c in result["cells"]]
 
     local = study.run_study("simplified-sequential", "cpu", tmp_path / "local", models=["sea_net", "yolo"],
-                            progress=False, cache_dir=tmp_path / "cache_local")
+                            cache_dir=tmp_path / "cache_local", execution=study.CellExecution(progress=False))
     with ray_map(RayConfig(), num_cpus=2) as cell_map:
         remote = study.run_study("simplified-sequential", "cpu", tmp_path / "ray", models=["sea_net", "yolo"],
-                                 progress=False, cache_dir=tmp_path / "cache_ray", cell_map=cell_map)
+                                 cache_dir=tmp_path / "cache_ray",
+                                 execution=study.CellExecution(progress=False, cell_map=cell_map))
     assert len(cells(local)) == 10 and json.dumps(cells(remote)) == json.dumps(cells(local))
     md = lambda d: [l for l in (d / "simplified_sequential_cpu.md").read_text().splitlines()  # noqa: E731
                     if l.startswith("| **")]

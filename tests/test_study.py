@@ -57,7 +57,8 @@ def test_run_study_tiny_resumes_from_cache(tmp_path, monkeypatch):
     p = _tiny_preset()
     monkeypatch.setattr(study, "preset", lambda name: p)
     out = tmp_path / "results"
-    r1 = study.run_study("dual-target", "cpu", out, models=["sea_net", "transporter"], progress=False,
+    quiet = study.CellExecution(progress=False)
+    r1 = study.run_study("dual-target", "cpu", out, models=["sea_net", "transporter"], execution=quiet,
                          cache_dir=tmp_path / "cache")
     assert len(r1["cells"]) == 6  # SEA Net at 5 stages + the Transporter at stage 5
     md = (out / "dual_target_cpu.md").read_text()
@@ -67,7 +68,7 @@ def test_run_study_tiny_resumes_from_cache(tmp_path, monkeypatch):
     assert len(cached) == 6 and json.loads(cached[0].read_text())["test_images"] == 4
     assert {json.loads(f.read_text())["steps"] for f in cached} == {3}  # heatmap_steps
     monkeypatch.setattr(study, "run_cell", lambda *a, **k: pytest.fail("cached cell re-run"))
-    r2 = study.run_study("dual-target", "cpu", out, models=["sea_net", "transporter"], progress=False,
+    r2 = study.run_study("dual-target", "cpu", out, models=["sea_net", "transporter"], execution=quiet,
                          cache_dir=tmp_path / "cache")
     assert json.dumps(r2["cells"]) == json.dumps(r1["cells"])
     assert "Ablation" not in md
@@ -80,13 +81,14 @@ def test_variant_cells_are_cached_apart_and_shown_as_an_ablation(tmp_path, monke
     p = _tiny_preset()
     monkeypatch.setattr(study, "preset", lambda name: p)
     out, cache = tmp_path / "results", tmp_path / "cache"
-    v = study.run_study("simplified-sequential", "cpu", out, models=["sea_net"], progress=False, cache_dir=cache,
+    quiet = study.CellExecution(progress=False)
+    v = study.run_study("simplified-sequential", "cpu", out, models=["sea_net"], execution=quiet, cache_dir=cache,
                         variant="one-hot")
     assert v["variant"] == "one-hot" and {c["steps"] for c in v["cells"]} == {2}  # min_steps, not heatmap_steps
     md = (out / "simplified_sequential_cpu.md").read_text()
     assert "### Ablation `one-hot`" in md
     assert "| this preset | not run | not run |" in md  # the preset's own cells are not trained by the variant
-    main = study.run_study("simplified-sequential", "cpu", out, models=["sea_net"], progress=False, cache_dir=cache)
+    main = study.run_study("simplified-sequential", "cpu", out, models=["sea_net"], execution=quiet, cache_dir=cache)
     assert {c["steps"] for c in main["cells"]} == {3}
     assert len(list((cache / "simplified-sequential" / "cpu").glob("*.json"))) == 10
     md = (out / "simplified_sequential_cpu.md").read_text()

@@ -219,7 +219,7 @@ def test_transporter_policy_answers_the_ordered_subtask_on_its_role_channels(tmp
     import torch
 
     from perception.baselines import TransporterConfig, TransporterPickNet
-    from perception.policy import Observation
+    from perception.policy import KeypointGeometry, Observation
     from perception.sea_net import argmax_uv
     from perception.sea_net_policy import PolicyConfig
     from perception.training import _to_tensor
@@ -228,7 +228,8 @@ def test_transporter_policy_answers_the_ordered_subtask_on_its_role_channels(tmp
     task = load(NUT_SCENE).task
     path = _transporter_checkpoint(tmp_path / "t.pt", task_meta(task))
     loaded = load_policy("transporter", path, task).for_episode(None)
-    policy = Policy(loaded.model, loaded.steps, loaded.next_step, 6, (128, 128), PolicyConfig(min_keypoint_mass=0.0))
+    policy = Policy(loaded.model, loaded.steps, loaded.next_step, KeypointGeometry.unknown(6), (128, 128),
+                    PolicyConfig(min_keypoint_mass=0.0))
     rgb = np.random.default_rng(0).integers(0, 255, (128, 128, 3), dtype=np.uint8)
 
     def decide(held, placed):

@@ -63,7 +63,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     req = config_from_args(StudyRequest, args, ray=ray_config_from_args(args))
     try:
-        from perception.study import run_study
+        from perception.study import CellExecution, run_study
     except ImportError as exc:
         raise StudyError(f"the study needs torch and opencv ({exc}); install the package's dependencies") from exc
     command = "python -m hsim study " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else None
@@ -75,10 +75,11 @@ def run(args: argparse.Namespace) -> int:
                 from hsim.loop.ray_tasks import ray_map
 
                 cell_map = stack.enter_context(ray_map(req.ray, num_cpus=available_cpus()))
+            execution = CellExecution(train=not req.report_only, progress=req.progress, cell_map=cell_map,
+                                      device=req.device if req.ray is None or req.ray.gpus_per_worker else "cpu")
             result = run_study(req.dataset, req.preset, req.out,
-                               models=None if req.models is None else list(req.models), progress=req.progress,
-                               command=command, train=not req.report_only, variant=req.variant, cell_map=cell_map,
-                               device=req.device if req.ray is None or req.ray.gpus_per_worker else "cpu")
+                               models=None if req.models is None else list(req.models), command=command,
+                               variant=req.variant, execution=execution)
     except ValueError as exc:
         raise StudyError(str(exc)) from exc
     if args.json:

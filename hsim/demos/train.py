@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hsim import __version__
+from hsim.version import __version__
 from hsim.errors import HsimError, TrainStateError
 from hsim.outputs import check_output_file, write_error
 from hsim.demos.labelling import DEFAULT_WINDOW_S, demo_files, label_demo, label_report
@@ -212,6 +213,181 @@ def _interrupted(kept_step: int, config: Any, state_path: Path) -> TrainInterrup
                             f"steps): nothing to resume")
 
 
+@dataclass
+class _TrainingInputs:
+    """A task's demonstrations, checked and rendered for one training: what it reads and the checkpoint records.
+
+    Attributes:
+        task / view: the scene's task and the perception view the images are in.
+        files: the successful demonstration files used; n_val: how many of them (the last) are held out.
+        demos: the labelled demonstrations (the training ones and the held-out ones, without images).
+        train_set / val_sets: the rendered training frames and the validation sets by name.
+        fingerprint: what the training is made from (checked against a resumed state's).
+        labelling_s: wall seconds from the start to the end of the labelling and re-rendering.
+        subtask_keypoints: the keypoint indices each sub-task uses; subtask_roles: their role channels
+            (the Transporter baseline's; None for SEA Net).
+    """
+
+    task: Any
+    view: Any
+    files: list[Path]
+    n_val: int
+    demos: list[Any]
+    train_set: Any
+    val_sets: dict[str, Any]
+    fingerprint: dict[str, Any]
+    labelling_s: float
+    subtask_keypoints: list[list[int]]
+    subtask_roles: list[list[int]] | None
+
+
+def _check_class_head_fits(task: Any, config: Any) -> None:
+    """Refuse (before any rendering) a class head that the task has too few keypoints for."""
+    classes = len(task.subtasks) + 1
+    if model_spec(config.model).class_head and len(task.keypoints) < classes:
+        raise HsimError(f"{task.source}: SEA Net's class head reads one logit per keypoint channel, and the "
+                        f"task has {len(task.keypoints)} keypoints for {classes} classes (its sub-tasks and "
+                        "done): give it at least as many keypoints")
+
+
+def _successful_demos(request: TrainRequest) -> list[Path]:
+    """The demonstration files to train on: the successful ones, the first ``max_demos`` of them."""
+    files = demo_files(request.demos)
+    ok = [f for f in files if _succeeded(f)]
+    if request.max_demos is not None:
+        ok = ok[:request.max_demos]
+    if not ok:
+        raise HsimError(f"{request.demos}: no successful demonstration to train on (record some with "
+                        f"`hsim collect`)")
+    return ok
+
+
+def _subtask_targets(task: Any, config: Any) -> tuple[list[list[int]], list[list[int]] | None]:
+    """(the keypoint indices each sub-task uses, their role channels or None for a model with a class head)."""
+    subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
+    subtask_roles = None
+    if not model_spec(config.model).class_head:
+        try:
+            subtask_roles = [list(transporter_roles(st)) for st in task.subtasks]
+        except ValueError as exc:
+            raise HsimError(str(exc)) from None
+    return subtask_keypoints, subtask_roles
+
+
+def _training_inputs(request: TrainRequest, config: Any, state: Any, state_path: Path, progress: bool,
+                     t0: float) -> _TrainingInputs:
+    """Load the scene, pick, label and re-render the demonstrations, holding some out (from 20 on).
+
+    A resumed ``state`` is checked against the inputs' fingerprint before the rendering (the settings and
+    files) and after it (the images); ``t0`` is the training's start, for ``labelling_s``.
+    """
+    from hsim.demos.train_state import check_fingerprint, image_fingerprint, input_fingerprint
+
+    scene = load(request.scene)
+    task = scene.task
+    _check_class_head_fits(task, config)
+    view = view_for(task, config)
+    ok = _successful_demos(request)
+    fingerprint = input_fingerprint(request, config, ok)
+    if state is not None:
+        check_fingerprint(state_path, state.fingerprint, fingerprint)
+    n_val = int(round(request.val_fraction * len(ok))) if len(ok) >= MIN_DEMOS_FOR_VALIDATION else 0
+    demos, train_set, val_sets = render_training_sets(request.scene, ok, n_val, request, view, progress)
+    fingerprint["images"] = image_fingerprint(train_set, val_sets)
+    if state is not None:
+        check_fingerprint(state_path, state.fingerprint, fingerprint)
+    labelling_s = time.perf_counter() - t0
+    subtask_keypoints, subtask_roles = _subtask_targets(task, config)
+    return _TrainingInputs(task=task, view=view, files=ok, n_val=n_val, demos=demos, train_set=train_set,
+                           val_sets=val_sets, fingerprint=fingerprint, labelling_s=labelling_s,
+                           subtask_keypoints=subtask_keypoints, subtask_roles=subtask_roles)
+
+
+@dataclass
+class _StateKeeper:
+    """The training's ``on_state``: writes each periodic state beside the checkpoint, with the inputs' fingerprint.
+
+    ``kept_step`` is the step of the last state written (a resumed one's at first; 0: none); a write that
+    fails raises the output error, saying which state stays and how to go on.
+    """
+
+    state_path: Path
+    save: Callable[[Path, Any], None]
+    kept_step: int = 0
+    fingerprint: dict[str, Any] = field(default_factory=dict)
+
+    def __call__(self, s: Any) -> None:
+        s.fingerprint = dict(self.fingerprint)
+        try:
+            self.save(self.state_path, s)
+        except OSError as exc:
+            err = write_error(self.state_path, exc, "training state")
+            kept = f"the state of step {self.kept_step} stays" if self.kept_step else "no earlier state was kept"
+            raise type(err)(f"{err}; {kept}: free space, then run the same command"
+                            f"{' with --resume' if self.kept_step else ''}") from None
+        self.kept_step = s.step
+
+
+def _checkpoint_meta(request: TrainRequest, config: Any, inputs: _TrainingInputs, result: Any) -> dict[str, Any]:
+    """The checkpoint's provenance: the task, the data and its split, the settings, the kept weights' metrics."""
+    train_set, val_sets = inputs.train_set, inputs.val_sets
+    return {
+        **task_meta(inputs.task),
+        "scene": str(request.scene),
+        "hsim_version": __version__,
+        "view": inputs.view.as_dict(),
+        "train_seeds": sorted({int(g) for g in train_set.groups}),
+        "val_seeds": sorted({int(g) for v in val_sets.values() for g in v.groups}),
+        "train_frames": len(train_set),
+        "frame_stride": request.frame_stride,
+        "appearances": request.appearances,
+        "turn_objects": request.turn_objects,
+        "val_frames": {name: len(v) for name, v in val_sets.items()},
+        "train_config": asdict(config),
+        "val_metrics": result.best.as_dict() if result.best else None,
+        "val_metrics_by_set": {name: m.as_dict() for name, m in result.best_by_set.items()},
+        "best_step": result.best_step,
+        "labelling": label_report(inputs.demos),
+    }
+
+
+def _save_checkpoint(out_path: Path, model: Any, meta: dict[str, Any], kept_step: int, state_path: Path) -> None:
+    """Write the checkpoint; a failed write removes its partial file and says the training state stays."""
+    from perception.training import save_checkpoint
+
+    try:
+        save_checkpoint(out_path, model, meta)
+    except OSError as exc:
+        out_path.with_suffix(out_path.suffix + ".tmp").unlink(missing_ok=True)
+        err = write_error(out_path, exc, "checkpoint")
+        raise type(err)(f"{err}; the training state of step {kept_step} stays in {state_path}: free space, then "
+                        f"run the same command with --resume") from None
+
+
+def _train_report(out_path: Path, inputs: _TrainingInputs, meta: dict[str, Any], result: Any,
+                  t0: float) -> dict[str, Any]:
+    """``hsim train``'s report of a written checkpoint (see :func:`train_from_demos`); ``t0``: the start."""
+    return {
+        "checkpoint": str(out_path),
+        "checkpoint_mb": round(out_path.stat().st_size / 1e6, 2),
+        "view": inputs.view.as_dict(),
+        "demonstrations": len(inputs.files),
+        "train_demos": len(meta["train_seeds"]),
+        "val_demos": inputs.n_val,
+        "train_frames": len(inputs.train_set),
+        "labelling": meta["labelling"],
+        "history": result.history,
+        "best_step": result.best_step,
+        "resumed_from_step": result.resumed_from_step,
+        "stopped_at_step": result.stopped_at_step,
+        "val_metrics": meta["val_metrics"],
+        "val_metrics_by_set": meta["val_metrics_by_set"],
+        "labelling_s": round(inputs.labelling_s, 1),
+        "training_s": round(result.wall_s, 1),
+        "total_s": round(time.perf_counter() - t0, 1),
+    }
+
+
 def train_from_demos(request: TrainRequest, config: Any = None, progress: bool = True) -> dict[str, Any]:
     """Label and re-render the demonstrations, hold some out (from 20 on), train, write the checkpoint.
 
@@ -223,117 +399,32 @@ def train_from_demos(request: TrainRequest, config: Any = None, progress: bool =
     Returns a report: label agreement, frame counts, validation metrics per
     evaluation and of the kept model (the scene's own appearance and drawn ones apart), wall times.
     """
-    from hsim.demos.train_state import check_fingerprint, image_fingerprint, input_fingerprint, train_state_path
+    from hsim.demos.train_state import train_state_path
     from perception.task_training import TaskTrainConfig, train_on_task
-    from perception.train_state import TrainState, save_train_state
-    from perception.training import save_checkpoint
+    from perception.train_state import save_train_state
 
     config = config or TaskTrainConfig(progress=progress)
     out_path = request.out_path(config.model)
     check_output_file(out_path, what="checkpoint")  # before any work
     state_path = train_state_path(out_path)
     state = _prepare_state(request, state_path)
-    kept_step = 0 if state is None else state.step
+    keeper = _StateKeeper(state_path, save_train_state, kept_step=0 if state is None else state.step)
     t0 = time.perf_counter()
     try:
-        scene = load(request.scene)
-        task = scene.task
-        classes = len(task.subtasks) + 1
-        if model_spec(config.model).class_head and len(task.keypoints) < classes:  # before any rendering
-            raise HsimError(f"{task.source}: SEA Net's class head reads one logit per keypoint channel, and the "
-                            f"task has {len(task.keypoints)} keypoints for {classes} classes (its sub-tasks and "
-                            "done): give it at least as many keypoints")
-        view = view_for(task, config)
-        files = demo_files(request.demos)
-        ok = [f for f in files if _succeeded(f)]
-        if request.max_demos is not None:
-            ok = ok[:request.max_demos]
-        if not ok:
-            raise HsimError(f"{request.demos}: no successful demonstration to train on (record some with "
-                            f"`hsim collect`)")
-        fingerprint = input_fingerprint(request, config, ok)
-        if state is not None:
-            check_fingerprint(state_path, state.fingerprint, fingerprint)
-        n_val = int(round(request.val_fraction * len(ok))) if len(ok) >= MIN_DEMOS_FOR_VALIDATION else 0
-        demos, train_set, val_sets = render_training_sets(request.scene, ok, n_val, request, view, progress)
-        fingerprint["images"] = image_fingerprint(train_set, val_sets)
-        if state is not None:
-            check_fingerprint(state_path, state.fingerprint, fingerprint)
-        labelling_s = time.perf_counter() - t0
-        subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
-        subtask_roles = None
-        if not model_spec(config.model).class_head:
-            try:
-                subtask_roles = [list(transporter_roles(st)) for st in task.subtasks]
-            except ValueError as exc:
-                raise HsimError(str(exc)) from None
-
-        def keep(s: TrainState) -> None:
-            nonlocal kept_step
-            s.fingerprint = dict(fingerprint)
-            try:
-                save_train_state(state_path, s)
-            except OSError as exc:
-                err = write_error(state_path, exc, "training state")
-                kept = f"the state of step {kept_step} stays" if kept_step else "no earlier state was kept"
-                raise type(err)(f"{err}; {kept}: free space, then run the same command"
-                                f"{' with --resume' if kept_step else ''}") from None
-            kept_step = s.step
-
+        inputs = _training_inputs(request, config, state, state_path, progress, t0)
+        keeper.fingerprint = inputs.fingerprint
         try:
-            result = train_on_task(train_set, val_sets, subtask_keypoints, config, subtask_roles, view=view,
-                                   resume=state, on_state=keep)
+            result = train_on_task(inputs.train_set, inputs.val_sets, inputs.subtask_keypoints, config,
+                                   inputs.subtask_roles, view=inputs.view, resume=state, on_state=keeper)
         except ValueError as exc:
             if state is None:
                 raise
             raise TrainStateError(f"cannot resume from {state_path}: {exc}; delete it to start again") from None
     except KeyboardInterrupt:
-        raise _interrupted(kept_step, config, state_path) from None
-    train_seeds = sorted({int(g) for g in train_set.groups})
-    meta = {
-        **task_meta(task),
-        "scene": str(request.scene),
-        "hsim_version": __version__,
-        "view": view.as_dict(),
-        "train_seeds": train_seeds,
-        "val_seeds": sorted({int(g) for v in val_sets.values() for g in v.groups}),
-        "train_frames": len(train_set),
-        "frame_stride": request.frame_stride,
-        "appearances": request.appearances,
-        "turn_objects": request.turn_objects,
-        "val_frames": {name: len(v) for name, v in val_sets.items()},
-        "train_config": asdict(config),
-        "val_metrics": result.best.as_dict() if result.best else None,
-        "val_metrics_by_set": {name: m.as_dict() for name, m in result.best_by_set.items()},
-        "best_step": result.best_step,
-        "labelling": label_report(demos),
-    }
-    try:
-        save_checkpoint(out_path, result.model, meta)
-    except OSError as exc:
-        out_path.with_suffix(out_path.suffix + ".tmp").unlink(missing_ok=True)
-        err = write_error(out_path, exc, "checkpoint")
-        raise type(err)(f"{err}; the training state of step {kept_step} stays in {state_path}: free space, then "
-                        f"run the same command with --resume") from None
-    report = {
-        "checkpoint": str(out_path),
-        "checkpoint_mb": round(out_path.stat().st_size / 1e6, 2),
-        "view": view.as_dict(),
-        "demonstrations": len(ok),
-        "train_demos": len(train_seeds),
-        "val_demos": n_val,
-        "train_frames": len(train_set),
-        "labelling": meta["labelling"],
-        "history": result.history,
-        "best_step": result.best_step,
-        "resumed_from_step": result.resumed_from_step,
-        "stopped_at_step": result.stopped_at_step,
-        "val_metrics": meta["val_metrics"],
-        "val_metrics_by_set": meta["val_metrics_by_set"],
-        "labelling_s": round(labelling_s, 1),
-        "training_s": round(result.wall_s, 1),
-        "total_s": round(time.perf_counter() - t0, 1),
-    }
+        raise _interrupted(keeper.kept_step, config, state_path) from None
+    meta = _checkpoint_meta(request, config, inputs, result)
+    _save_checkpoint(out_path, result.model, meta, keeper.kept_step, state_path)
+    report = _train_report(out_path, inputs, meta, result, t0)
     report_path = out_path.with_suffix(".report.json")
     report_path.write_text(json.dumps(report, indent=2, default=float))
     state_path.unlink(missing_ok=True)  # the checkpoint is written: nothing left to resume

@@ -236,50 +236,74 @@ def _list_column(rows: np.ndarray, pa: Any) -> Any:
     return pa.FixedSizeListArray.from_arrays(pa.array(rows.reshape(-1), pa.float32()), rows.shape[1])
 
 
-def _write(folder: Path, episodes: list[_Episode], fps: int, scene: Any, repo_id: str) -> dict[str, Any]:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+@dataclass(frozen=True)
+class _Frames:
+    """Every episode's frames one after another: the rows of the data file, the video's frames.
 
-    task = scene.task
-    cam = task.camera
-    video_key = f"observation.images.{cam.name}"
-    arm = list(task.robot.arm_joints)
-    subtasks = [*task.subtask_names, "done"]
-    kp_names = [f"{k}_{a}" for k in task.keypoint_names for a in ("u", "v")]
-    pose = ["x_m", "y_m", "z_m", "qw", "qx", "qy", "qz"]
-    instruction = f"{task.name}: " + ", then ".join(n.replace("_", " ") for n in task.subtask_names)
+    Attributes:
+        lengths: frames per episode; starts: (E,) int64 the row of each episode's first frame.
+        columns: the episodes' ``rgb``, ``depth_m``, ``state``, ``action``, ``keypoints_uv``, ``visible``
+            and ``subtask`` arrays, concatenated along the frames.
+        timestamp_s: (N,) float32 each frame's time since its episode's first frame, on the fps grid.
+        fps: frames per second.
+    """
+
+    lengths: list[int]
+    starts: np.ndarray
+    columns: dict[str, np.ndarray]
+    timestamp_s: np.ndarray
+    fps: int
+
+    @property
+    def total(self) -> int:
+        """Frames of all episodes."""
+        return int(sum(self.lengths))
+
+
+def _concatenate(episodes: list[_Episode], fps: int) -> _Frames:
+    """The episodes' frames one after another, at ``fps``."""
     n = [len(e.t_s) for e in episodes]
     starts = np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.int64)
     cat = {k: np.concatenate([getattr(e, k) for e in episodes]) for k in
            ("rgb", "depth_m", "state", "action", "keypoints_uv", "visible", "subtask")}
-    total = int(sum(n))
-    # -- data
     timestamp = np.concatenate([np.arange(k) / fps for k in n]).astype(np.float32)
-    depth = cat["depth_m"]
+    return _Frames(lengths=n, starts=starts, columns=cat, timestamp_s=timestamp, fps=fps)
+
+
+def _instruction(task: Any) -> str:
+    """The episodes' task (LeRobot's instruction): the task's name and its sub-tasks in order."""
+    return f"{task.name}: " + ", then ".join(n.replace("_", " ") for n in task.subtask_names)
+
+
+def _data_table(frames: _Frames, cam: Any) -> Any:
+    """``data/``'s table: one row per frame (its depth a list of the image's rows)."""
+    import pyarrow as pa
+
+    n, total, cat = frames.lengths, frames.total, frames.columns
     depth_col = pa.ListArray.from_arrays(
         pa.array(np.arange(0, total * cam.height + 1, cam.height, dtype=np.int32)),
-        _list_column(depth.reshape(total * cam.height, cam.width), pa))
-    table = pa.table({
+        _list_column(cat["depth_m"].reshape(total * cam.height, cam.width), pa))
+    return pa.table({
         "observation.state": _list_column(cat["state"], pa),
         "action": _list_column(cat["action"], pa),
         "observation.depth": depth_col,
         "observation.keypoints_uv": _list_column(cat["keypoints_uv"], pa),
         "observation.keypoints_visible": _list_column(cat["visible"], pa),
         "subtask_index": pa.array(cat["subtask"], pa.int64()),
-        "timestamp": pa.array(timestamp, pa.float32()),
+        "timestamp": pa.array(frames.timestamp_s, pa.float32()),
         "frame_index": pa.array(np.concatenate([np.arange(k) for k in n]), pa.int64()),
         "episode_index": pa.array(np.repeat(np.arange(len(n)), n), pa.int64()),
         "index": pa.array(np.arange(total), pa.int64()),
         "task_index": pa.array(np.zeros(total, np.int64), pa.int64()),
     })
-    (folder / "data" / "chunk-000").mkdir(parents=True)
-    pq.write_table(table, folder / "data" / f"{CHUNK}.parquet")
-    # -- video: the episodes one after another
-    _write_video(folder / "videos" / video_key / f"{CHUNK}.mp4", cat["rgb"], fps)
-    # -- meta
-    meta = folder / "meta"
-    (meta / "episodes" / "chunk-000").mkdir(parents=True)
-    episodes_table = pa.table({
+
+
+def _episodes_table(episodes: list[_Episode], frames: _Frames, video_key: str, instruction: str) -> Any:
+    """``meta/episodes/``'s table: per episode its rows, its span of the video, hsim's seed, success and calibration."""
+    import pyarrow as pa
+
+    n, starts, fps = frames.lengths, frames.starts, frames.fps
+    return pa.table({
         "episode_index": pa.array(np.arange(len(n)), pa.int64()),
         "tasks": pa.array([[instruction]] * len(n), pa.list_(pa.string())),
         "length": pa.array(n, pa.int64()),
@@ -298,16 +322,19 @@ def _write(folder: Path, episodes: list[_Episode], fps: int, scene: Any, repo_id
         "hsim/K": _list_column(np.stack([e.K.reshape(-1) for e in episodes]), pa),
         "hsim/T_world_cam": _list_column(np.stack([e.T_world_cam.reshape(-1) for e in episodes]), pa),
     })
-    pq.write_table(episodes_table, meta / "episodes" / f"{CHUNK}.parquet")
-    import pandas as pd  # (LeRobot reads these two with pandas: the name is the frame's index)
 
-    pd.DataFrame({"task_index": [0]}, index=pd.Index([instruction], name="task")).to_parquet(meta / "tasks.parquet")
-    pd.DataFrame({"subtask_index": list(range(len(subtasks)))},
-                 index=pd.Index(subtasks, name="subtask")).to_parquet(meta / "subtasks.parquet")
-    features = {
+
+def _features(task: Any, frames: _Frames, video_key: str) -> dict[str, Any]:
+    """``info.json``'s features: each column's dtype, shape and the names of its values (units in them)."""
+    cam = task.camera
+    arm = list(task.robot.arm_joints)
+    kp_names = [f"{k}_{a}" for k in task.keypoint_names for a in ("u", "v")]
+    pose = ["x_m", "y_m", "z_m", "qw", "qx", "qy", "qz"]
+    cat = frames.columns
+    return {
         video_key: {"dtype": "video", "shape": [cam.height, cam.width, 3], "names": ["height", "width", "channels"],
                     "info": {"video.height": cam.height, "video.width": cam.width, "video.codec": "h264",
-                             "video.pix_fmt": VIDEO_PIX_FMT, "video.is_depth_map": False, "video.fps": fps,
+                             "video.pix_fmt": VIDEO_PIX_FMT, "video.is_depth_map": False, "video.fps": frames.fps,
                              "video.channels": 3, "has_audio": False}},
         "observation.depth": _feature("float32", (cam.height, cam.width), ["height", "width"]),
         "observation.state": _feature("float32", (cat["state"].shape[1],),
@@ -323,39 +350,80 @@ def _write(folder: Path, episodes: list[_Episode], fps: int, scene: Any, repo_id
         "index": _feature("int64", (1,), None),
         "task_index": _feature("int64", (1,), None),
     }
-    info = {
-        "codebase_version": CODEBASE_VERSION, "robot_type": "panda", "total_episodes": len(n), "total_frames": total,
-        "total_tasks": 1, "chunks_size": 1000, "data_files_size_in_mb": 100, "video_files_size_in_mb": 200,
-        "fps": fps, "splits": {"train": f"0:{len(n)}"},
+
+
+def _info(scene: Any, episodes: list[_Episode], frames: _Frames, features: dict[str, Any],
+          repo_id: str) -> dict[str, Any]:
+    """``info.json``: LeRobot's layout (version, fps, sizes, path templates, features) and hsim's block."""
+    task = scene.task
+    n = frames.lengths
+    return {
+        "codebase_version": CODEBASE_VERSION, "robot_type": "panda", "total_episodes": len(n),
+        "total_frames": frames.total, "total_tasks": 1, "chunks_size": 1000, "data_files_size_in_mb": 100,
+        "video_files_size_in_mb": 200, "fps": frames.fps, "splits": {"train": f"0:{len(n)}"},
         "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
         "video_path": "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
         "features": features,
-        "hsim": {"repo_id": repo_id, "task": task.name, "scene": str(scene.path), "camera": cam.name,
-                 "subtasks": subtasks, "keypoints": list(task.keypoint_names),
+        "hsim": {"repo_id": repo_id, "task": task.name, "scene": str(scene.path), "camera": task.camera.name,
+                 "subtasks": [*task.subtask_names, "done"], "keypoints": list(task.keypoint_names),
                  "K": episodes[0].K.tolist(), "T_world_cam": episodes[0].T_world_cam.tolist(),
                  "depth": "re-rendered from each frame's logged state (the stream logs RGB only)",
                  "action": "the next frame's joint positions and grip pose, this frame's gripper command"},
     }
-    # image statistics from every IMAGE_STATS_STRIDE-th frame (as LeRobot samples frames for its own), in [0, 1]
+
+
+def _dataset_stats(frames: _Frames, table: Any, video_key: str) -> dict[str, Any]:
+    """``stats.json``: min, max, mean, std and count of every feature (the images' from every
+    :data:`IMAGE_STATS_STRIDE`-th frame, as LeRobot samples frames for its own; rgb in [0, 1])."""
+    cat, total = frames.columns, frames.total
     rgb = cat["rgb"][::IMAGE_STATS_STRIDE].reshape(-1, 3).astype(np.float32) / 255.0
     stats = {
         video_key: {k: np.asarray(v).reshape(3, 1, 1).tolist() if k != "count" else v
                     for k, v in _stats(rgb, (0,)).items()},
         # one value for every pixel, shaped to broadcast over (H, W)
         "observation.depth": {k: [v] if k == "count" else [[float(v[0])]]
-                              for k, v in _stats(depth[::IMAGE_STATS_STRIDE].reshape(-1, 1), (0,)).items()},
+                              for k, v in _stats(cat["depth_m"][::IMAGE_STATS_STRIDE].reshape(-1, 1), (0,)).items()},
     }
     for key, arr in (("observation.state", cat["state"]), ("action", cat["action"]),
                      ("observation.keypoints_uv", cat["keypoints_uv"]),
                      ("observation.keypoints_visible", cat["visible"]),
                      ("subtask_index", cat["subtask"][:, None].astype(np.float64)),
-                     ("timestamp", timestamp[:, None]), ("frame_index", table["frame_index"].to_numpy()[:, None]),
+                     ("timestamp", frames.timestamp_s[:, None]),
+                     ("frame_index", table["frame_index"].to_numpy()[:, None]),
                      ("episode_index", table["episode_index"].to_numpy()[:, None]),
                      ("index", np.arange(total)[:, None]), ("task_index", np.zeros((total, 1)))):
         stats[key] = _stats(np.asarray(arr), (0,))
+    return stats
+
+
+def _write(folder: Path, episodes: list[_Episode], fps: int, scene: Any, repo_id: str) -> dict[str, Any]:
+    """Write the episodes as a LeRobot v3.0 dataset into ``folder`` (the layout of this module's docstring).
+
+    Returns the dataset's figures: episodes, frames, fps and the video's feature key.
+    """
+    import pyarrow.parquet as pq
+
+    task = scene.task
+    video_key = f"observation.images.{task.camera.name}"
+    subtasks = [*task.subtask_names, "done"]
+    instruction = _instruction(task)
+    frames = _concatenate(episodes, fps)
+    table = _data_table(frames, task.camera)
+    (folder / "data" / "chunk-000").mkdir(parents=True)
+    pq.write_table(table, folder / "data" / f"{CHUNK}.parquet")
+    _write_video(folder / "videos" / video_key / f"{CHUNK}.mp4", frames.columns["rgb"], fps)  # one after another
+    meta = folder / "meta"
+    (meta / "episodes" / "chunk-000").mkdir(parents=True)
+    pq.write_table(_episodes_table(episodes, frames, video_key, instruction), meta / "episodes" / f"{CHUNK}.parquet")
+    import pandas as pd  # (LeRobot reads these two with pandas: the name is the frame's index)
+
+    pd.DataFrame({"task_index": [0]}, index=pd.Index([instruction], name="task")).to_parquet(meta / "tasks.parquet")
+    pd.DataFrame({"subtask_index": list(range(len(subtasks)))},
+                 index=pd.Index(subtasks, name="subtask")).to_parquet(meta / "subtasks.parquet")
+    info = _info(scene, episodes, frames, _features(task, frames, video_key), repo_id)
     (meta / "info.json").write_text(json.dumps(info, indent=2))
-    (meta / "stats.json").write_text(json.dumps(stats, indent=2))
-    return {"episodes": len(n), "frames": total, "fps": fps, "video_key": video_key}
+    (meta / "stats.json").write_text(json.dumps(_dataset_stats(frames, table, video_key), indent=2))
+    return {"episodes": len(episodes), "frames": frames.total, "fps": fps, "video_key": video_key}
 
 
 def export_lerobot(request: LeRobotExportRequest) -> dict[str, Any]:
