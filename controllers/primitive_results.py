@@ -54,6 +54,8 @@ class PickPlan:
         R: (3, 3) the hand's orientation.
         q_pre / q_grasp / q_lift: arm configurations above, at and after the grasp, rad.
         tilt_rad: the hand's tilt about its closing axis (0: straight down).
+        q_start_rad: the arm configuration it was planned from (the IK's seed).
+        ik: the IK solves that made it, in order (pre-grasp, grasp, lift).
     """
 
     center: np.ndarray
@@ -64,6 +66,8 @@ class PickPlan:
     q_grasp: np.ndarray
     q_lift: np.ndarray
     tilt_rad: float = 0.0
+    q_start_rad: np.ndarray | None = None
+    ik: tuple[IKResult, ...] = ()
 
     def grasp_record(self) -> GraspRecord:
         """The record a pick on this plan would make, were the hand exactly at its target."""

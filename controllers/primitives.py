@@ -139,6 +139,9 @@ class PickApproach:
             check along that line assumes.
         pre_grasp_min_z_m: the pre-grasp at least this high, world m (see :meth:`MotionPrimitives.plan_pick`;
             None: the config's approach height only).
+        plan: the waypoints already solved for this pick with these settings and the same keypoints and place
+            hint (:func:`controllers.pick_choice.choose_pick`'s choice); used when the arm still stands where
+            it was planned from, else the pick plans again.
 
     The values are checked when the pick plans (a bad one fails the pick's result, :class:`InvalidTarget`).
     """
@@ -146,6 +149,7 @@ class PickApproach:
     lean_rad: float = 0.0
     straight_descent: bool = False
     pre_grasp_min_z_m: float | None = None
+    plan: PickPlan | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -313,6 +317,7 @@ class MotionPrimitives:
         """
         cfg = self.config
         res = res if res is not None else PrimitiveResult("pick")
+        n_solved = len(res.ik)
         handle = _finite3(handle_world_m, "handle keypoint")
         center = _finite3(center_world_m, "centre keypoint")
         if not math.isfinite(grasp_offset_m):
@@ -363,7 +368,7 @@ class MotionPrimitives:
         q_lift = self._chain(p_lift, R, q_grasp, res)
         tilt = 0.0 if lean_rad == 0.0 else math.atan2(-R[2, 1], -R[2, 2])  # about the grip x axis, from R
         return PickPlan(center=center, u=u, p_grasp=p_grasp, R=R, q_pre=q_pre, q_grasp=q_grasp, q_lift=q_lift,
-                        tilt_rad=tilt)
+                        tilt_rad=tilt, q_start_rad=np.array(q_now, dtype=float), ik=tuple(res.ik[n_solved:]))
 
     def pick(self, io: RobotIO, handle_world_m: np.ndarray, center_world_m: np.ndarray,
              grasp_offset_m: float, hook: StepHook | None = None,
@@ -391,8 +396,12 @@ class MotionPrimitives:
         straight_descent = approach.straight_descent
 
         def body(res: PrimitiveResult) -> None:
-            plan = self.plan_pick(io.arm_q_rad(), handle_world_m, center_world_m, grasp_offset_m,
-                                  place_hint_world_m, res, approach.lean_rad, approach.pre_grasp_min_z_m)
+            q_now, plan = io.arm_q_rad(), approach.plan
+            if plan is not None and np.array_equal(plan.q_start_rad, q_now):
+                res.ik.extend(plan.ik)  # the caller's chosen plan, solved from here already
+            else:
+                plan = self.plan_pick(q_now, handle_world_m, center_world_m, grasp_offset_m,
+                                      place_hint_world_m, res, approach.lean_rad, approach.pre_grasp_min_z_m)
             center, u, q_pre, q_grasp, q_lift = plan.center, plan.u, plan.q_pre, plan.q_grasp, plan.q_lift
 
             self._move(io, q_pre, r.open_ctrl, hook, res)

@@ -50,32 +50,33 @@ class Pick(ActionBase):
         st, obj = ctx.subtask, ctx.obj
         handle, center = ctx.targets[st.keypoints[0]], ctx.targets[st.keypoints[1]]
         hint, goal = place_hint(ctx)
-        lean, pre_z = self._choose(ctx, handle, center, goal)
+        approach = self._choose(ctx, handle, center, goal, hint)
         res = ctx.run_primitive("pick", lambda: ctx.primitives.pick(
-            ctx.io, handle, center, obj.grasp_offset_m, hook=ctx.hook,
-            place_hint_world_m=hint, approach=PickApproach(lean_rad=lean, straight_descent=ctx.clearance is not None,
-                                                           pre_grasp_min_z_m=pre_z)), handle)
+            ctx.io, handle, center, obj.grasp_offset_m, hook=ctx.hook, place_hint_world_m=hint,
+            approach=approach), handle)
         ctx.event("grasp", object=st.object, success=res.success, reason=res.failure, **grasp_fields(res),
-                  lean_deg=round(math.degrees(lean), 1))
+                  lean_deg=round(math.degrees(approach.lean_rad), 1))
         if res.success and res.grasp is not None:
             return ActionOutcome(res, grasp=res.grasp)
         return failed(res, FailureKind.PICK_FAILED, "pick failed", "grasp failed")
 
     @staticmethod
-    def _choose(ctx: ActionContext, handle: np.ndarray, center: np.ndarray,
-                goal: PlaceGoal | None) -> tuple[float, float | None]:
-        """The lean and least pre-grasp height :func:`~controllers.pick_choice.choose_pick` finds from here,
-        with the pegs where this decision sees them; straight down (over the pegs, if any) when it finds
-        none, as the pick always went."""
+    def _choose(ctx: ActionContext, handle: np.ndarray, center: np.ndarray, goal: PlaceGoal | None,
+                hint: np.ndarray | None) -> PickApproach:
+        """How the pick comes down: the lean, least pre-grasp height and solved waypoints
+        :func:`~controllers.pick_choice.choose_pick` finds from here, with the pegs where this decision sees
+        them (the plan is handed on where it was solved for the same place hint); straight down (over the pegs,
+        if any) when it finds none, as the pick always went."""
+        straight = ctx.clearance is not None
         if ctx.clearance is not None:
             ctx.clearance.set_poses(perceived_fixture_poses(ctx))
         try:
             choice = choose_pick(ctx.primitives, ctx.io.arm_q_rad(), handle, center,
-                                 ctx.obj.grasp_offset_m, goal, ctx.clearance,
-                                 PickSearch(straight_descent=ctx.clearance is not None))
+                                 ctx.obj.grasp_offset_m, goal, ctx.clearance, PickSearch(straight_descent=straight))
         except ControllerError:
-            return 0.0, pre_grasp_min_z_m(ctx.primitives, ctx.clearance)
-        return choice.lean_rad, choice.pre_grasp_min_z_m
+            return PickApproach(0.0, straight, pre_grasp_min_z_m(ctx.primitives, ctx.clearance))
+        same_hint = (goal.peg_top_world_m if goal is not None else None) is hint
+        return PickApproach(choice.lean_rad, straight, choice.pre_grasp_min_z_m, choice.plan if same_hint else None)
 
 
 def grasp_fields(res: PrimitiveResult) -> dict[str, float]:
