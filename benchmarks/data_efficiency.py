@@ -41,8 +41,8 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "results")
     args = ap.parse_args()
 
-    from hsim.evaluation import format_rate, summary_rate
-    from hsim.plots import curves
+    from hsim.tools.evaluation import format_rate, summary_rate
+    from hsim.tools.plots import curves
 
     hsim = [sys.executable, "-m", "hsim"]
     common = ["--episodes", str(args.episodes), "--seed", str(args.seed), "--workers", "2", "--no-log"]

@@ -1,6 +1,6 @@
 """The fault study: task success under each fault of ``hsim run --faults``, the oracle and SEA Net, paired seeds.
 
-Every fault (:data:`hsim.faults.FAULTS`, each at its fixed level) is run on the
+Every fault (:data:`hsim.world.faults.FAULTS`, each at its fixed level) is run on the
 same seeds as the fault-free run, with the oracle and with the shipped SEA Net
 checkpoint, so that each fault's loss is read seed by seed (``lost``: solved
 without the fault, not with it; ``gained``: the reverse). Writes
@@ -37,8 +37,8 @@ def run_cell(perception: str, fault: str, args: argparse.Namespace, runs_dir: Pa
 
 
 def main() -> int:
-    from hsim.evaluation import format_rate, paired, summary_rate
-    from hsim.faults import FAULTS
+    from hsim.tools.evaluation import format_rate, paired, summary_rate
+    from hsim.world.faults import FAULTS
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=300, help="paired seeds per cell (default 300)")
@@ -79,7 +79,7 @@ def main() -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "faults.json").write_text(json.dumps(result, indent=2))
     (args.out / "faults.md").write_text(format_table(result))
-    from hsim.plots import rate_bars
+    from hsim.tools.plots import rate_bars
 
     rate_bars(args.out / "faults.png", [r["fault"] for r in rows],
               {p: [r.get(p) for r in rows] for p in args.perceptions},
@@ -89,7 +89,7 @@ def main() -> int:
 
 
 def format_table(result: dict[str, Any]) -> str:
-    from hsim.evaluation import format_rate
+    from hsim.tools.evaluation import format_rate
 
     ps = result["perceptions"]
     lines = [f"Success under each fault of `hsim run --faults` on {result['scene']}, seeds "

@@ -47,7 +47,7 @@ def run(sim_s: float, image_rate_hz: float, decision_period_s: float, image_form
     from hsim.log.messages import DecisionMessage, EventKind, EventMessage
     from hsim.log.images import ImageEncoding, draw_overlay
     from hsim.log.writer import EpisodeLogger, LogRates
-    from hsim.render import CameraRenderer
+    from hsim.world.render import CameraRenderer
     from hsim.scene import load
 
     scene = load(SCENE)

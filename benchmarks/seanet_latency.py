@@ -36,7 +36,7 @@ def _infer_parts(policy, obs) -> tuple[float, float]:
     heightmap built from the depth) and the network's forward pass."""
     import torch
 
-    from perception.sea_net_policy import ViewedInput
+    from perception.policies.sea_net_policy import ViewedInput
 
     t0 = time.perf_counter()
     inp = ViewedInput(policy.view, obs, policy.image_hw)
@@ -59,11 +59,11 @@ def main() -> int:
 
     from controllers.primitives import R_world_grip_topdown
     from hsim.errors import HsimError
-    from hsim.render import CameraRenderer
+    from hsim.world.render import CameraRenderer
     from hsim.loop import Resources, RunConfig
-    from hsim.targets import back_project_keypoints
+    from hsim.world.targets import back_project_keypoints
     from hsim.policies import load_policy
-    from perception.policy import Observation
+    from perception.policies.policy import Observation
 
     config = RunConfig(scene=args.scene, perception="oracle", log=False)
     res = Resources(config)

@@ -41,10 +41,10 @@ def main(argv: list[str] | None = None) -> int:
 
     from hsim.demos.train import view_for
     from hsim.scene import load
-    from perception.sea_net import Batch
-    from perception.task_train_config import TaskTrainConfig
-    from perception.task_training import augment_batch, build_task_model
-    from perception.training import _to_tensor
+    from perception.networks.sea_net import Batch
+    from perception.learning.task_train_config import TaskTrainConfig
+    from perception.learning.task_training import augment_batch, build_task_model
+    from perception.learning.training import _to_tensor
 
     torch.set_num_threads(args.threads)
     task = load(args.scene).task

@@ -6,7 +6,7 @@
 
 Both recipes run ``hsim train``'s own code (:func:`hsim.demos.train.train_from_demos`) on the same
 demonstrations, one after the other in this process, with the same thread count: labelling and
-re-rendering, then training, each timed. "default" is :class:`~perception.task_train_config.TaskTrainConfig`'s
+re-rendering, then training, each timed. "default" is :class:`~perception.learning.task_train_config.TaskTrainConfig`'s
 default, the recipe of every shipped checkpoint (1600 steps, every held-out frame validated every 200
 steps); "short" is ``SHORT`` below (half the steps, validations on every 4th held-out frame every 100
 steps, stopped after 3 without a better score), or ``--short`` settings of your own. Each checkpoint then
@@ -36,7 +36,7 @@ SHORT = {"steps": 800, "eval_every": 100, "patience": 3, "val_stride": 4}
 def recipe(name: str, scene: Path, demos: Path, out: Path, threads: int, args: argparse.Namespace) -> dict[str, Any]:
     from hsim.demos.train import TrainRequest, train_from_demos
     from hsim.loop import RunConfig, run_episodes
-    from perception.task_train_config import TaskTrainConfig
+    from perception.learning.task_train_config import TaskTrainConfig
 
     config = TaskTrainConfig(num_threads=threads, progress=not args.json)
     if name == "short":
@@ -61,7 +61,7 @@ def recipe(name: str, scene: Path, demos: Path, out: Path, threads: int, args: a
         row.update(successes=summary["successes"], episodes=summary["episodes"],
                    failures_by_kind=summary["failures_by_kind"])
     if args.episodes and args.variant:
-        from hsim.robustness import RobustnessRequest, run_robustness
+        from hsim.tools.robustness import RobustnessRequest, run_robustness
 
         rob = run_robustness(RobustnessRequest(scene=scene, checkpoint=checkpoint, episodes=args.episodes,
                                                seed=args.seed, names=(args.variant,), out_dir=out / f"rob_{name}",

@@ -2,7 +2,7 @@
 
 For each wide-reset scene and perception, one run of N episodes on evaluation seeds
 (from 10000; the demonstrations used seeds 0-49), through :func:`hsim.loop.run_episodes`
-like ``hsim run``. A sample the arm cannot do is rejected and not run (:mod:`hsim.reach`);
+like ``hsim run``. A sample the arm cannot do is rejected and not run (:mod:`hsim.actions.reach`);
 the figures are success over the accepted samples and over all samples, each with its 95%
 Wilson interval, the rejection rate (no pick, straight down or leaning, that its place can follow)
 and the share of placement draws redrawn for an overlap. Writes ``OUT/wide_resets.json`` and
@@ -65,7 +65,7 @@ def run_cell(level: str, perception: str, args: argparse.Namespace) -> dict[str,
 
 def demonstrations(level: str, checkpoint: str | None) -> int:
     """How many demonstrations trained a checkpoint (the scene's default when None), from its own record."""
-    from perception.training import load_checkpoint
+    from perception.learning.training import load_checkpoint
 
     path = Path(checkpoint) if checkpoint else SCENES[level].with_suffix(".seanet.pt")
     meta = load_checkpoint(path if path.is_absolute() else REPO / path)[1]
@@ -90,7 +90,7 @@ def rejection_reason(why: str) -> str:
 
 def cell_from_summary(level: str, perception: str, s: dict[str, Any]) -> dict[str, Any]:
     """A cell's figures from its run's summary.json."""
-    from hsim.evaluation import rate
+    from hsim.tools.evaluation import rate
 
     eps = s["episodes_list"]
     accepted = [e for e in eps if e.get("accepted", True)]
@@ -116,7 +116,7 @@ def cell_from_summary(level: str, perception: str, s: dict[str, Any]) -> dict[st
 
 
 def markdown(cells: list[dict[str, Any]], args: argparse.Namespace) -> str:
-    from hsim.evaluation import format_rate
+    from hsim.tools.evaluation import format_rate
 
     lines = [
         "# Nut assembly at MimicGen's wide resets (D1, D2)",
@@ -126,7 +126,7 @@ def markdown(cells: list[dict[str, Any]], args: argparse.Namespace) -> str:
         "Two nuts and two pegs (robosuite's NutAssembly), MimicGen's `Square_D1` / `Square_D2` ranges, "
         "pegs moved and (D2) turned. A sample is rejected and not run when an object has no pick (straight "
         "down, or leaning about the closing axis) with IK solutions and the open hand clear of the pegs from "
-        "which its place solves too (`hsim/reach.py`); the reason given is what stopped the hand straight "
+        "which its place solves too (`hsim/actions/reach.py`); the reason given is what stopped the hand straight "
         "down, no lean doing better. Success is given over the accepted samples and over all of them, "
         "with 95% Wilson intervals.",
         "",

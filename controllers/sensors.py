@@ -14,7 +14,7 @@ on the world while an episode runs. It reads what a real arm could know:
 
 It writes the arm's torques and the gripper's command and steps the physics.
 It never exposes object poses or MuJoCo's contact list: those are ground truth
-(:mod:`hsim.truth`), for the oracle, labelling, diagnosis and the success rule.
+(:mod:`hsim.world.truth`), for the oracle, labelling, diagnosis and the success rule.
 
 Usage::
 
@@ -82,7 +82,7 @@ class RobotIO:
 
     def __getattr__(self, name: str) -> object:
         raise TruthUnavailable(f"the robot has no sensor {name!r}: object poses and contacts are ground truth "
-                               "(hsim.truth), not something the controllers may read")
+                               "(hsim.world.truth), not something the controllers may read")
 
     # -- the clock ----------------------------------------------------------------------
     @property

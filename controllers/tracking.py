@@ -141,7 +141,7 @@ class Tracker:
         self.actuation: Callable[[np.ndarray], np.ndarray] | None = None
         """The motors between command and joint (None: the commanded torques are applied): called with each
         control step's commanded torques (n_arm,), returns the torques applied in it (clipped to the range
-        after). A fault model (:class:`hsim.faults.Actuation`) sets it for an episode."""
+        after). A fault model (:class:`hsim.world.faults.Actuation`) sets it for an episode."""
 
     # -- one control step --------------------------------------------------------------
     def _step(self, io: RobotIO, q_des: np.ndarray, qd_des: np.ndarray, qdd_des: np.ndarray,

@@ -51,7 +51,7 @@ class FailureKind(str, Enum):
     """An unexpected error ended the episode (a bug; the detail names the error)."""
     UNREACHABLE_SAMPLE = "unreachable_sample"
     """The reset placed a nut or a peg where the arm has no IK solution for a grasp or a place it needs
-    (:mod:`hsim.reach`): the sample is rejected, as MimicGen's wide resets reject it, and the loop does not run.
+    (:mod:`hsim.actions.reach`): the sample is rejected, as MimicGen's wide resets reject it, and the loop does not run.
     Counted in ``summary.json`` (``rejected``); the rate over accepted samples leaves it out."""
 
 

@@ -253,7 +253,7 @@ def _name_tables() -> tuple[set[str], dict[str, set[Path]]]:
     (where a name may be compared: each row's own module)."""
     from hsim.actions import ACTIONS
     from hsim.policies.registry import POLICIES
-    from perception.models import MODELS
+    from perception.networks.models import MODELS
 
     names = set(ACTIONS) | set(MODELS) | set(POLICIES)
     tables = {REPO / "hsim" / "actions" / "__init__.py", REPO / "hsim" / "policies" / "registry.py",
@@ -295,3 +295,128 @@ def test_the_comparison_check_sees_every_form() -> None:
     tree = ast.parse("a == 'pick'\n'place' != b\nc in ('x', 'oracle')\nmatch d:\n    case 'sea_net': pass\n")
     assert sorted(v for _, v in _compared_literals(tree)) == ["oracle", "pick", "place", "sea_net", "x"]
     assert _compared_literals(ast.parse("ACTIONS['pick']\nf(model='seanet')\n")) == []
+
+
+# -- the layers: every import goes down ------------------------------------------------------
+
+#: The packages from the bottom up. A module may import its own package (entry) and any entry of a lower layer,
+#: never a higher one nor a sibling of its own layer. A module belongs to its longest entry ("hsim" is the root
+#: module alone: every subpackage has an entry of its own).
+LAYERS: tuple[tuple[str, ...], ...] = (
+    ("hsim.errors", "hsim.version"),  # what every layer may raise and record
+    ("hsim.failures", "hsim.schema", "hsim.outputs", "hsim.signals"),  # outcomes, JSON schemas, output paths, stops
+    ("controllers",),  # arm kinematics and motion; no cameras, torch or MCAP
+    ("perception",),  # its lazy front door
+    ("perception.geometry",),
+    ("perception.data",),
+    ("perception.networks",),
+    ("perception.learning",),
+    ("perception.policies",),
+    ("perception.studies",),
+    ("hsim.success",),  # the success rules
+    ("hsim.world",),  # the task and its world as data, ground truth
+    ("hsim.actions",),  # the primitives, the sub-task order, the reach test
+    ("hsim.scene",),  # a compiled scene, validated, and its camera
+    ("hsim.log", "hsim.policies"),
+    ("hsim.loop",),
+    ("hsim.envs", "hsim.demos"),
+    ("hsim.export", "hsim.tools"),
+    ("hsim.cli",),  # the command line: one module per verb
+    ("hsim", "hsim.__main__"),  # the package's front door (Gymnasium ids) and ``python -m hsim``
+)
+
+
+def _module_name(path: Path, root: Path = REPO) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _import_graph(root: Path = REPO) -> dict[str, set[str]]:
+    """module -> the project modules it imports (every import statement, in a function or not, type-only too)."""
+    paths = {_module_name(p, root): p for d in CODE_DIRS for p in sorted((root / d).rglob("*.py"))}
+    graph: dict[str, set[str]] = {}
+    for name, path in paths.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        targets: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                found = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    up = package.split(".")[:len(package.split(".")) - node.level + 1]
+                    base = ".".join(up + ([base] if base else []))
+                found = [f"{base}.{a.name}" for a in node.names] + [base]
+            else:
+                continue
+            for target in found:
+                while target and target not in paths:
+                    target = target.rpartition(".")[0]
+                if target and target != name:
+                    targets.add(target)
+        graph[name] = targets
+    return graph
+
+
+def _layer_of(module: str) -> tuple[int, str]:
+    """(layer index, entry) of the longest entry that holds ``module``."""
+    best = max(((i, e) for i, layer in enumerate(LAYERS) for e in layer if module == e or module.startswith(e + ".")),
+               key=lambda ie: len(ie[1]), default=None)
+    assert best is not None, f"{module} is in no layer of LAYERS"
+    return best
+
+
+def _upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    wrong = []
+    for module, targets in graph.items():
+        (i, entry) = _layer_of(module)
+        for target in targets:
+            (j, other) = _layer_of(target)
+            if other != entry and j >= i:
+                wrong.append(f"{module} ({entry}, layer {i}) imports {target} ({other}, layer {j})")
+    return sorted(wrong)
+
+
+def test_every_import_goes_down_the_layer_table() -> None:
+    graph = _import_graph()
+    assert len(graph) > 100
+    wrong = _upward_imports(graph)
+    assert not wrong, "\n".join(wrong)
+
+
+def test_the_import_graph_has_no_cycles() -> None:
+    graph = _import_graph()
+    state: dict[str, int] = {}  # 1: on the path, 2: done
+
+    def visit(module: str, path: list[str]) -> list[str] | None:
+        state[module] = 1
+        for target in sorted(graph.get(module, ())):
+            if state.get(target) == 1:
+                return path + [module, target]
+            if target not in state:
+                cycle = visit(target, path + [module])
+                if cycle:
+                    return cycle
+        state[module] = 2
+        return None
+
+    for module in sorted(graph):
+        if module not in state:
+            cycle = visit(module, [])
+            assert cycle is None, " -> ".join(cycle[cycle.index(cycle[-1]):])
+
+
+def test_the_layer_checks_see_an_import_that_goes_up(tmp_path) -> None:
+    """The checks above read a function's import, a relative one and a type-only one, and name the module."""
+    files = {"hsim/__init__.py": "", "hsim/loop/__init__.py": "", "hsim/cli/__init__.py": "", "hsim/cli/args.py": "",
+             "hsim/world/__init__.py": "", "hsim/world/task.py": "from ..loop import x\n",
+             "hsim/loop/x.py": "def f():\n    from hsim.cli.args import g\n",
+             "controllers/__init__.py": "", "perception/__init__.py": "",
+             "controllers/a.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import hsim.world.task\n"}
+    for name, text in files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text)
+    graph = _import_graph(tmp_path)
+    assert graph["hsim.loop.x"] == {"hsim.cli.args"} and graph["hsim.world.task"] == {"hsim.loop", "hsim.loop.x"}
+    assert [w.split(" (")[0] for w in _upward_imports(graph)] == ["controllers.a", "hsim.loop.x", "hsim.world.task",
+                                                                  "hsim.world.task"]

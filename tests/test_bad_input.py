@@ -328,9 +328,9 @@ def test_bit_flips_of_every_format_are_read_or_refused_in_one_line(corpus, tmp_p
     (a flip the format cannot notice) or refused as an HsimError of one line, never another exception."""
     import mujoco
 
-    from hsim.camera import perception_camera
+    from hsim.scene.camera import perception_camera
     from hsim.errors import HsimError
-    from hsim.inspect_log import inspect_path
+    from hsim.tools.inspect_log import inspect_path
     from hsim.policies.checkpoints import load_for_task
     from hsim.scene import load
 

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import pytest
 
-from perception.calibration import (
+from perception.geometry.calibration import (
     CalibrationMathError,
     Checkerboard,
     board_pose,
@@ -34,7 +34,7 @@ from perception.calibration import (
     scale_intrinsics,
     transform_from_rvec_tvec,
 )
-from perception.camera import CameraModel, intrinsics_from_fovy, invert_transform, rotation_angle_deg
+from perception.geometry.camera import CameraModel, intrinsics_from_fovy, invert_transform, rotation_angle_deg
 
 REPO = Path(__file__).resolve().parents[1]
 SCENE = REPO / "scenes" / "nut_assembly.xml"
@@ -230,7 +230,7 @@ def test_hand_eye_eye_to_hand_exact(method: str) -> None:
 
 def test_hand_eye_needs_the_inverted_gripper_poses() -> None:
     """Feeding T_base_gripper straight (the eye-in-hand recipe) does not give T_base_cam."""
-    import perception.calibration as calib
+    import perception.geometry.calibration as calib
 
     rng = np.random.default_rng(5)
     T_base_cam, _, T_base_gripper, T_cam_board = eye_to_hand_rig(rng, 12)
@@ -269,7 +269,7 @@ def test_refine_eye_to_hand_fits_the_pixels() -> None:
 
 
 def test_config_rejects_bad_values() -> None:
-    from hsim.calibrate import CalibrationConfig
+    from hsim.tools.calibrate import CalibrationConfig
     from hsim.errors import InvalidConfig
 
     with pytest.raises(InvalidConfig, match="num_poses.*got 2"):
@@ -282,7 +282,7 @@ def test_config_rejects_bad_values() -> None:
 
 
 def test_calibrate_scene_errors(tmp_path: Path) -> None:
-    from hsim.calibrate import CalibrationConfig, calibrate_scene
+    from hsim.tools.calibrate import CalibrationConfig, calibrate_scene
     from hsim.errors import CalibrationError
 
     with pytest.raises(CalibrationError, match="does not exist"):

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from perception.camera import (
+from perception.geometry.camera import (
     CameraModel,
     CameraModelError,
     T_world_cam_from_mujoco,

@@ -37,7 +37,7 @@ def test_labels_from_the_log_alone(plain_demo_dir) -> None:
     # keypoints of the nuts resting on the table at the start project where a fresh reset projects them
     data = mujoco.MjData(scene.model)
     scene.reset(data, 3)
-    from hsim.truth import keypoints_world
+    from hsim.world.truth import keypoints_world
 
     uv, _ = scene.camera_model(data).project(keypoints_world(scene.model, data, scene.task))
     first = demo.visible[0]
@@ -45,7 +45,7 @@ def test_labels_from_the_log_alone(plain_demo_dir) -> None:
     ds = to_dataset([demo], scene.task)
     assert ds.images_rgb.shape == (n, 128, 128, 3) and ds.visible.mean() > 0.8
     # every frame carries the fingers' opening; a place's frames (the nut in the hand) are closed ones
-    from perception.segmentation import gripper_closed
+    from perception.data.segmentation import gripper_closed
 
     assert ds.gripper_opening.shape == (n,) and np.all((ds.gripper_opening >= 0) & (ds.gripper_opening <= 1.05))
     assert ds.gripper_opening.max() > 0.9 and np.mean(gripper_closed(ds.gripper_opening) == (ds.labels % 2 == 1)) >= 0.95
@@ -57,8 +57,8 @@ def test_collect_refuses_evaluation_seeds(tmp_path) -> None:
 
 
 def _tiny_checkpoint(path, meta):
-    from perception.task_training import TaskTrainConfig, build_task_model
-    from perception.training import save_checkpoint
+    from perception.learning.task_training import TaskTrainConfig, build_task_model
+    from perception.learning.training import save_checkpoint
 
     model = build_task_model(6, TaskTrainConfig(view="camera", channels=("rgb",), width=0.125))
     return save_checkpoint(path, model, meta)
@@ -92,7 +92,7 @@ def test_cli_wrong_checkpoint_is_one_line(tmp_path) -> None:
 
 def test_sea_net_policy_decides_in_pixels(tmp_path) -> None:
     """A (untrained) checkpoint behind the interface: shapes, class probabilities, NaN for weak keypoints."""
-    from perception.policy import Observation
+    from perception.policies.policy import Observation
 
     task = load(NUT_SCENE).task
     path = _tiny_checkpoint(tmp_path / "tiny.pt", task_meta(task))

@@ -1,4 +1,4 @@
-"""Faults in the loop (hsim.faults): the models at their levels, the loop's reactions, and nothing when off."""
+"""Faults in the loop (hsim.world.faults): the models at their levels, the loop's reactions, and nothing when off."""
 
 from __future__ import annotations
 
@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from hsim.errors import InvalidConfig
-from hsim.faults import (FAULTS, STREAM_TAG, Actuation, EpisodeFaults, FaultSpec, depth_hole_mask, fault_spec, finger_geom_ids,
+from hsim.world.faults import (FAULTS, STREAM_TAG, Actuation, EpisodeFaults, FaultSpec, depth_hole_mask, fault_spec, finger_geom_ids,
                          noisy_rgb)
 from hsim.log.reader import read_episode
 from hsim.loop import RunConfig, run_episodes
 from hsim.scene import load
-from perception.camera import sample_depth
+from perception.geometry.camera import sample_depth
 from tests.conftest import NUT_SCENE
 
 

@@ -9,9 +9,9 @@ import pytest
 
 from hsim.loop import RunConfig
 from hsim.loop.episode import Episode, Resources
-from hsim.placement import sample_placement
+from hsim.world.placement import sample_placement
 from hsim.scene import load
-from perception.fixture_fit import TopFit, TopShape, assign_tops, fit_top, merge_candidates
+from perception.geometry.fixture_fit import TopFit, TopShape, assign_tops, fit_top, merge_candidates
 
 from .conftest import NUT_SCENE, REPO
 

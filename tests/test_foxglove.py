@@ -31,7 +31,7 @@ def episode(tmp_path_factory) -> Path:
 
 
 def test_every_topic_the_layout_references_is_in_a_real_log(episode) -> None:
-    from hsim.foxglove_layout import layout_for_log, layout_topics
+    from hsim.tools.foxglove_layout import layout_for_log, layout_topics
     from hsim.log.reader import read_episode
 
     layout = layout_for_log(episode)
@@ -46,7 +46,7 @@ def test_every_topic_the_layout_references_is_in_a_real_log(episode) -> None:
 
 def test_layout_topics_sees_a_topic_the_log_lacks() -> None:
     """The check can fail: a layout naming another camera references topics no log of this task has."""
-    from hsim.foxglove_layout import episode_layout, layout_topics
+    from hsim.tools.foxglove_layout import episode_layout, layout_topics
 
     topics = layout_topics(episode_layout("no_such_camera", ["j1"]))
     assert "/camera/no_such_camera/image" in topics and "/joint_states" in topics
@@ -58,7 +58,7 @@ def test_every_scene_update_decodes_with_foxglove_schema_in_the_frames_of_tf(epi
     from mcap_protobuf.decoder import DecoderFactory
 
     from hsim.log.reader import read_episode
-    from hsim.task import load_task, task_path_for
+    from hsim.world.task import load_task, task_path_for
 
     log = read_episode(episode, decode_images=False)
     frames = {"world"} | {name for rec in log.transforms for name in rec.poses}

@@ -1,4 +1,4 @@
-"""Properties of the top-down heightmap (perception.heightmap), on analytic scenes and the nut assembly scene."""
+"""Properties of the top-down heightmap (perception.geometry.heightmap), on analytic scenes and the nut assembly scene."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from perception.camera import back_project, intrinsics_from_fovy
-from perception.heightmap import (
+from perception.geometry.camera import back_project, intrinsics_from_fovy
+from perception.geometry.heightmap import (
     Heightmap,
     HeightmapError,
     HeightmapSpec,
@@ -145,7 +145,7 @@ def test_bad_spec_rejected_with_the_value(kwargs, needle):
 
 
 def _nut_assembly_spec() -> HeightmapSpec:
-    from hsim.task import load_task
+    from hsim.world.task import load_task
 
     from tests.conftest import REPO
 
@@ -182,7 +182,7 @@ def test_bad_inputs_rejected():
 
 
 def test_keeps_the_highest_point_per_cell_and_its_colour():
-    """Against a per-cell brute force over perception.camera.back_project, with invalid depths mixed in."""
+    """Against a per-cell brute force over perception.geometry.camera.back_project, with invalid depths mixed in."""
     rng = np.random.default_rng(1)
     for _ in range(5):
         K, T = oblique_camera(rng, size_px=48)
@@ -383,7 +383,7 @@ def own_nut_scene():
 def test_moved_recalibrated_camera_gives_the_same_heightmap(own_nut_scene):
     import mujoco
 
-    from hsim.render import CameraRenderer
+    from hsim.world.render import CameraRenderer
 
     scene = own_nut_scene
     model, task = scene.model, scene.task

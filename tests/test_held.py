@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from hsim.loop.held import AT_GRASP_M, held_verdict, object_keypoint_names
-from hsim.targets import Targets3D
+from hsim.world.targets import Targets3D
 
 TABLE_Z = 0.83
 A = np.array([0.0, 0.2, TABLE_Z])   # where the meant object stood

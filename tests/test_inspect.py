@@ -9,7 +9,7 @@ import pytest
 
 from hsim.cli import main
 from hsim.errors import TruncatedMcap
-from hsim.inspect_log import count_video_frames, format_inspection, inspect_path, write_frames, write_video
+from hsim.tools.inspect_log import count_video_frames, format_inspection, inspect_path, write_frames, write_video
 from tests.test_mcap_log import rendered, write_synthetic_episode  # noqa: F401  (fixture)
 
 
@@ -122,11 +122,11 @@ def test_success_recomputed_from_tf(tmp_path, ee_offset_m, nut_dz_m, expected):
     """robosuite's rule on the last /tf poses: nuts on their pegs, low, gripper clear."""
     import numpy as np
 
-    from hsim.inspect_log import success_from_log
+    from hsim.tools.inspect_log import success_from_log
     from hsim.failures import Outcome
     from hsim.log.reader import read_episode
     from hsim.log.writer import EpisodeLogger
-    from hsim.task import load_task, task_path_for
+    from hsim.world.task import load_task, task_path_for
 
     scene = Path(__file__).resolve().parents[1] / "scenes" / "nut_assembly.xml"
     task = load_task(task_path_for(scene))

@@ -17,7 +17,7 @@ from hsim.log.process import LogWriterError, LogWriterProcess, apply_kinematic_s
 from hsim.log.reader import read_episode
 from hsim.log.writer import EpisodeLogger
 from hsim.loop import RunConfig
-from hsim.render import CameraRenderer
+from hsim.world.render import CameraRenderer
 
 SCENE = "scenes/nut_assembly.xml"
 

@@ -46,7 +46,7 @@ def rendered(nut_scene):
     """One real 128x128 RGB-D frame of the nut scene and its camera model."""
     import mujoco
 
-    from hsim.render import CameraRenderer
+    from hsim.world.render import CameraRenderer
 
     data = mujoco.MjData(nut_scene.model)
     nut_scene.reset(data, 0)

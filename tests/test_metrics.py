@@ -7,7 +7,7 @@ import math
 import cv2
 import numpy as np
 
-from perception.metrics import (classification_accuracy, keypoint_similarity, oks, oks_accuracy, pick_metrics,
+from perception.data.metrics import (classification_accuracy, keypoint_similarity, oks, oks_accuracy, pick_metrics,
                                 save_box_plot, threshold_distance_px)
 
 

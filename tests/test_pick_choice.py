@@ -21,7 +21,7 @@ from controllers.trajectory import TrajectoryConfig, plan
 from hsim.actions.place import target_yaw_and_period
 from hsim.loop import RunConfig, run_episodes
 from hsim.scene import load
-from hsim.truth import keypoint_pos_world
+from hsim.world.truth import keypoint_pos_world
 
 from .conftest import REPO
 

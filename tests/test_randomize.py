@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from hsim import randomize as rz
-from hsim.render import CameraRenderer
+from hsim.world.render import CameraRenderer
 from hsim.scene import Scene, load_spec
-from hsim.task import load_task, task_path_for
+from hsim.world.task import load_task, task_path_for
 
 from .conftest import NUT_SCENE
 

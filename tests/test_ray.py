@@ -123,7 +123,8 @@ def test_a_ray_run_gives_the_serial_outcomes_and_delivers_every_file(ray_instanc
 def test_a_study_on_ray_gives_the_cell_figures_of_a_local_one(ray_instance, tmp_path, monkeypatch) -> None:
     from hsim.loop.ray_cluster import RayConfig
     from hsim.loop.ray_tasks import ray_map
-    from perception import study, synthetic
+    from perception.studies import study
+    from perception.data import synthetic
 
     small = (synthetic.simplified_sequential(10, 0, size=64), synthetic.simplified_sequential(2, 1, size=64))
     monkeypatch.setattr(study, "_datasets", lambda name: small)

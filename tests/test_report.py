@@ -85,9 +85,9 @@ def test_the_report_holds_every_failed_episode_and_every_image_decodes(run_dir, 
 def test_the_oracles_chosen_pixels_are_the_ground_truth(run_dir) -> None:
     """The truth drawn is the logged /tf poses through the logged calibration: for the oracle it is its own pixels."""
     from hsim.log.reader import read_episode
-    from hsim.report import keypoint_offsets_body, keypoints_from_poses
+    from hsim.tools.report import keypoint_offsets_body, keypoints_from_poses
     from hsim.scene import load
-    from perception.camera import project
+    from perception.geometry.camera import project
 
     scene = load(NUT_SCENE)
     offsets = keypoint_offsets_body(scene.model, scene.task)
@@ -108,7 +108,7 @@ def test_the_oracles_chosen_pixels_are_the_ground_truth(run_dir) -> None:
 
 def test_a_run_without_per_decision_figures_still_reports(run_dir, tmp_path) -> None:
     """An older summary.json (no decision_latency_ms_each) reports each episode's mean instead."""
-    from hsim.report import ReportRequest, build_report
+    from hsim.tools.report import ReportRequest, build_report
 
     old = tmp_path / "old"
     shutil.copytree(run_dir, old)

@@ -11,10 +11,10 @@ import pytest
 
 from hsim.demos.labelling import label_demo
 from hsim.demos.rerender import FrameRenderer, appearance_seed, demo_views, turn_seed
-from hsim.randomize import load_task_randomization
+from hsim.world.randomize import load_task_randomization
 from hsim.scene import load
-from hsim.task import task_path_for
-from perception.views import ViewSpec
+from hsim.world.task import task_path_for
+from perception.geometry.views import ViewSpec
 
 from .conftest import NUT_SCENE, REPO
 
@@ -52,7 +52,7 @@ def test_a_colourless_renderer_gives_the_depth_and_segmentation_of_the_loops(pla
     segmentation must be the same to the pixel, or training images would differ from what the robot sees."""
     import mujoco
 
-    from hsim.render import CameraRenderer
+    from hsim.world.render import CameraRenderer
 
     scene = load(NUT_SCENE)
     cam = scene.task.camera
@@ -177,7 +177,7 @@ def test_a_moved_camera_variant_gets_a_moved_scene_file(tmp_path) -> None:
     """The camera is moved once per variant into a copy of the scene, within the variant's range."""
     import mujoco
 
-    from hsim.robustness import moved_camera_scene
+    from hsim.tools.robustness import moved_camera_scene
 
     spec = {"name": "hsim_perception", "translation_m": [0.03, 0.03], "rotation_deg": [3.0, 3.0]}
     moved, moved_m, turned_deg = moved_camera_scene(NUT_SCENE, spec, "moved_camera", tmp_path)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from hsim.scene import load
-from hsim.truth import keypoints_world
-from perception.rigid_keypoints import (ApartPair, RigidPair, best_joint_read, distance_rules, linked_groups,
+from hsim.world.truth import keypoints_world
+from perception.geometry.rigid_keypoints import (ApartPair, RigidPair, best_joint_read, distance_rules, linked_groups,
                                         peak_candidates)
 
 from .conftest import NUT_SCENE, REPO

@@ -19,10 +19,10 @@ import pytest
 from hsim.actions.pick_upright import FINGER_CLEAR_M, clear_closing_turn_rad, fingertip_clearance_m
 from hsim.errors import InvalidTask
 from hsim.loop import RunConfig, run_episodes
-from hsim.placement import sample_placement
+from hsim.world.placement import sample_placement
 from hsim.scene import load
 from hsim.success.base import WorldPoints
-from hsim.truth import keypoint_pos_world, object_states, task_success
+from hsim.world.truth import keypoint_pos_world, object_states, task_success
 
 from .conftest import REPO, scene_with_task_edit
 
@@ -134,7 +134,7 @@ def test_bad_success_rules_are_refused_in_one_line(tmp_path, name, edit, words) 
 def test_oracle_episodes_succeed_and_the_log_alone_agrees(tmp_path, name) -> None:
     """Success recomputed from the log alone; for a contact rule, the last logged state rebuilt in the scene
     gives the contacts."""
-    from hsim.inspect_log import contacts_from_log, inspect_episode
+    from hsim.tools.inspect_log import contacts_from_log, inspect_episode
     from hsim.log.reader import read_episode
 
     scene = TASKS[name].scene

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from hsim.failures import FailureKind
-from hsim.inspect_log import success_from_log
+from hsim.tools.inspect_log import success_from_log
 from hsim.log.reader import read_episode
 from hsim.loop import Episode, Resources, RunConfig, run_episode, run_episodes
-from perception.policy import Decision
+from perception.policies.policy import Decision
 
 from .conftest import NUT_SCENE, REPO
 

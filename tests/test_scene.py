@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from hsim.errors import CameraNotFound, InvalidTask, MalformedScene, SceneNotFound
-from hsim.truth import keypoint_body_ids, keypoint_visibility, keypoints_world
-from hsim.render import CameraRenderer
+from hsim.world.truth import keypoint_body_ids, keypoint_visibility, keypoints_world
+from hsim.world.render import CameraRenderer
 from hsim.scene import load
 from hsim.success import WorldPoints
-from perception.camera import sample_depth
+from perception.geometry.camera import sample_depth
 
 from .conftest import NUT_SCENE
 
@@ -196,7 +196,7 @@ def test_target_offset_moves_a_place_and_is_refused_elsewhere(tmp_path) -> None:
 
 
 def test_contacts_are_body_pairs_and_a_grasp_needs_every_pad(nut_scene) -> None:
-    from hsim.truth import contact_pairs
+    from hsim.world.truth import contact_pairs
 
     model = nut_scene.model
     data = mujoco.MjData(model)
@@ -258,7 +258,7 @@ def test_a_renderer_left_open_at_exit_prints_nothing(tmp_path) -> None:
     """A renderer never closed (one an exception's traceback holds, say) is closed before EGL's exit hook
     terminates the display: the process ends without an ignored EGLError traceback on stderr."""
     script = tmp_path / "left_open.py"
-    script.write_text("from hsim.render import CameraRenderer\nfrom hsim.scene import load\n"
+    script.write_text("from hsim.world.render import CameraRenderer\nfrom hsim.scene import load\n"
                       f"scene = load({str(NUT_SCENE)!r})\n"
                       "renderer = CameraRenderer(scene.model, scene.task.camera.name, 64, 64)\n"
                       "renderer.rgb(mujoco.MjData(scene.model))\n")

@@ -8,11 +8,11 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from perception.backbone import BackboneConfig, ResNet43Hourglass
-from perception.baselines import (RegressionConfig, RegressionNet, TransporterConfig, TransporterPickNet,
+from perception.networks.backbone import BackboneConfig, ResNet43Hourglass
+from perception.networks.baselines import (RegressionConfig, RegressionNet, TransporterConfig, TransporterPickNet,
                                   YoloConfig, YoloDetector)
-from perception.losses import multi_output_pick_loss, pixel_targets, sea_net_loss
-from perception.sea_net import Batch, SeaNet, SeaNetConfig, argmax_uv
+from perception.networks.losses import multi_output_pick_loss, pixel_targets, sea_net_loss
+from perception.networks.sea_net import Batch, SeaNet, SeaNetConfig, argmax_uv
 
 torch.set_num_threads(1)
 W = 0.125  # tiny width for speed
@@ -237,7 +237,7 @@ def test_head_norm_trains_on_a_batch_of_one():
 
 
 def test_keypoint_attended_features_pool_under_each_softmax():
-    from perception.sea_net import keypoint_attended_features
+    from perception.networks.sea_net import keypoint_attended_features
     logits = torch.full((1, 2, 8, 8), -1e4)
     logits[0, 0, 5, 2] = 0.0  # channel 0 is certain: pixel (u=2, v=5), cell (0, 1) of the 4x4-pixel cells
     logits[0, 1] = 0.0        # channel 1 is uniform over the image

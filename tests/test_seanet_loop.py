@@ -109,8 +109,8 @@ def test_a_height_only_checkpoint_decides_without_the_rgb_image_exactly_as_with_
     import numpy as np
 
     from hsim.policies import load_policy
-    from hsim.render import CameraRenderer
-    from perception.policy import Observation
+    from hsim.world.render import CameraRenderer
+    from perception.policies.policy import Observation
 
     scene = load(NUT_SCENE)
     policy = load_policy("seanet", None, scene.task, num_threads=1).for_episode(None)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from perception.segmentation import agreement, change_points, filter_gripper_state, segment_labels
+from perception.data.segmentation import agreement, change_points, filter_gripper_state, segment_labels
 
 
 def clean_trace(lengths: list[int]) -> tuple[np.ndarray, np.ndarray]:

@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from perception import study
+from perception.studies import study
 
 
 def _tiny_preset() -> study.StudyPreset:
@@ -41,14 +41,14 @@ def test_steps_and_cache_keys_per_model():
 
 
 def test_stage_subsets_by_demonstration():
-    from perception.synthetic import simplified_sequential
+    from perception.data.synthetic import simplified_sequential
     train = simplified_sequential(10, 0, size=32)
     sub = study._stage_subset(train, 0.3)
     assert len(sub) == 30 and len(set(sub.groups.tolist())) == 3
 
 
 def test_run_study_tiny_resumes_from_cache(tmp_path, monkeypatch):
-    from perception import synthetic
+    from perception.data import synthetic
     small = {"dual-target": (synthetic.dual_target(10, 0, size=64), synthetic.dual_target(4, 1, size=64))}
     monkeypatch.setattr(study, "_datasets", lambda name: small[name])
     monkeypatch.setattr(study, "_paired_test", lambda model, p: {"pairs": 0, "same_target_rate": 0.0,
@@ -75,7 +75,7 @@ def test_run_study_tiny_resumes_from_cache(tmp_path, monkeypatch):
 
 
 def test_variant_cells_are_cached_apart_and_shown_as_an_ablation(tmp_path, monkeypatch):
-    from perception import synthetic
+    from perception.data import synthetic
     small = (synthetic.simplified_sequential(10, 0, size=64), synthetic.simplified_sequential(2, 1, size=64))
     monkeypatch.setattr(study, "_datasets", lambda name: small)
     p = _tiny_preset()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from perception.synthetic import MARKER_RGB, dual_target, sequential, simplified_sequential
+from perception.data.synthetic import MARKER_RGB, dual_target, sequential, simplified_sequential
 
 
 def test_same_seed_same_bytes_other_seed_differs():

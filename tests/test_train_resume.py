@@ -19,9 +19,9 @@ import pytest
 import torch
 
 from hsim.errors import TrainStateError
-from perception.keypoint_data import KeypointDataset
-from perception.task_training import TaskTrainConfig, train_on_task
-from perception.train_state import TrainState, load_train_state, save_train_state
+from perception.data.keypoint_data import KeypointDataset
+from perception.learning.task_training import TaskTrainConfig, train_on_task
+from perception.learning.train_state import TrainState, load_train_state, save_train_state
 
 from .conftest import NUT_SCENE, REPO
 
@@ -175,10 +175,10 @@ def fake_demos(tmp_path, monkeypatch):
 
 
 def test_hsim_train_stopped_then_resumed_writes_the_same_checkpoint(tmp_path, fake_demos, monkeypatch) -> None:
-    import perception.train_state as state_mod
+    import perception.learning.train_state as state_mod
     from hsim.demos.train import TrainInterrupted, TrainRequest, train_from_demos
     from hsim.demos.train_state import train_state_path
-    from perception.training import load_checkpoint
+    from perception.learning.training import load_checkpoint
 
     config = replace(CONFIG, view="camera")
     ref = train_from_demos(TrainRequest(NUT_SCENE, demos=fake_demos, out=tmp_path / "ref.pt"), config, False)
@@ -220,7 +220,7 @@ def test_hsim_train_stopped_then_resumed_writes_the_same_checkpoint(tmp_path, fa
 
 
 def test_hsim_train_interrupted_before_the_first_state_says_nothing_is_kept(tmp_path, fake_demos, monkeypatch) -> None:
-    import perception.task_training as tt
+    import perception.learning.task_training as tt
     from hsim.demos.train import TrainInterrupted, TrainRequest, train_from_demos
 
     def interrupted(*a, **kw):
@@ -256,7 +256,7 @@ def test_hsim_train_stopped_by_sigterm_says_so_and_keeps_its_state(tmp_path, fak
     import os
     import signal
 
-    import perception.train_state as state_mod
+    import perception.learning.train_state as state_mod
     from hsim.cli import main
 
     real_save = state_mod.save_train_state

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from perception.keypoint_data import KeypointDataset, KeypointSample
-from perception.sea_net import PickPrediction, SeaNet, SeaNetConfig
-from perception.synthetic import dual_target
-from perception.training import (TrainConfig, evaluate, load_checkpoint, map_uv, predict_dataset, save_checkpoint,
+from perception.data.keypoint_data import KeypointDataset, KeypointSample
+from perception.networks.sea_net import PickPrediction, SeaNet, SeaNetConfig
+from perception.data.synthetic import dual_target
+from perception.learning.training import (TrainConfig, evaluate, load_checkpoint, map_uv, predict_dataset, save_checkpoint,
                                  train_model)
 
 

@@ -14,11 +14,11 @@ from hsim.failures import FailureKind
 from hsim.loop import Resources, RunConfig, run_episode
 from hsim.policies import load_policy
 from hsim.policies.checkpoints import task_meta
-from hsim.order import next_subtask, record_states
+from hsim.actions.order import next_subtask, record_states
 from hsim.scene import load
-from perception.keypoint_data import KeypointDataset
-from perception.task_training import TaskTrainConfig, build_task_model, role_metrics, role_targets, train_on_task
-from perception.transporter_policy import SubtaskStep
+from perception.data.keypoint_data import KeypointDataset
+from perception.learning.task_training import TaskTrainConfig, build_task_model, role_metrics, role_targets, train_on_task
+from perception.policies.transporter_policy import SubtaskStep
 
 from .conftest import NUT_SCENE, REPO
 
@@ -116,7 +116,7 @@ def test_train_config_refuses_an_unknown_model() -> None:
 
 
 def _transporter_checkpoint(path, meta):
-    from perception.training import save_checkpoint
+    from perception.learning.training import save_checkpoint
 
     config = TaskTrainConfig(model="transporter", view="camera", channels=("rgb",), width=0.125)
     return save_checkpoint(path, build_task_model(6, config), meta)
@@ -218,12 +218,12 @@ def test_untrained_transporter_runs_the_loop_and_its_failure_is_classified(tmp_p
 def test_transporter_policy_answers_the_ordered_subtask_on_its_role_channels(tmp_path) -> None:
     import torch
 
-    from perception.baselines import TransporterConfig, TransporterPickNet
-    from perception.policy import KeypointGeometry, Observation
-    from perception.sea_net import argmax_uv
-    from perception.sea_net_policy import PolicyConfig
-    from perception.training import _to_tensor
-    from perception.transporter_policy import TransporterPolicy as Policy
+    from perception.networks.baselines import TransporterConfig, TransporterPickNet
+    from perception.policies.policy import KeypointGeometry, Observation
+    from perception.networks.sea_net import argmax_uv
+    from perception.policies.sea_net_policy import PolicyConfig
+    from perception.learning.training import _to_tensor
+    from perception.policies.transporter_policy import TransporterPolicy as Policy
 
     task = load(NUT_SCENE).task
     path = _transporter_checkpoint(tmp_path / "t.pt", task_meta(task))
@@ -257,7 +257,7 @@ def test_transporter_policy_answers_the_ordered_subtask_on_its_role_channels(tmp
 
 def test_order_decision_replaces_the_class_and_keeps_the_pixels() -> None:
     from hsim.loop.decisions import order_decision
-    from perception.policy import Decision
+    from perception.policies.policy import Decision
 
     task = load(NUT_SCENE).task
     uv = np.arange(12, dtype=float).reshape(6, 2)

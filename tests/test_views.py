@@ -6,18 +6,18 @@ import mujoco
 import numpy as np
 import pytest
 
-from perception.heightmap import HeightmapSpec
-from perception.task_training import augment_batch
-from perception.views import ViewError, ViewSpec, in_view, render_view, view_to_camera_uv, world_to_view_uv
+from perception.geometry.heightmap import HeightmapSpec
+from perception.learning.task_training import augment_batch
+from perception.geometry.views import ViewError, ViewSpec, in_view, render_view, view_to_camera_uv, world_to_view_uv
 
 from .conftest import NUT_SCENE
 
 
 @pytest.fixture(scope="module")
 def frame():
-    from hsim.render import CameraRenderer
+    from hsim.world.render import CameraRenderer
     from hsim.scene import load
-    from hsim.truth import keypoints_world
+    from hsim.world.truth import keypoints_world
 
     scene = load(NUT_SCENE)
     data = mujoco.MjData(scene.model)

@@ -15,9 +15,9 @@ import pytest
 from hsim.actions.place import symmetric_yaw_rad
 from hsim.loop import RunConfig, run_episodes
 from hsim.loop.runner import summarize
-from hsim.placement import sample_placement
+from hsim.world.placement import sample_placement
 from hsim.scene import load
-from hsim.truth import task_success
+from hsim.world.truth import task_success
 
 from .conftest import REPO
 
@@ -160,7 +160,7 @@ def test_wide_reset_figures_count_each_reason() -> None:
 def test_episode_on_a_wide_reset_succeeds_and_logs_the_pegs(tmp_path, path, perception) -> None:
     """The oracle and SEA Net (each wide reset's shipped checkpoint) solve a seeded wide reset, and the log
     judges it from the pegs where the reset put them."""
-    from hsim.inspect_log import inspect_episode
+    from hsim.tools.inspect_log import inspect_episode
 
     config = RunConfig(scene=path, perception=perception, episodes=1, seed=10001, workers=1,
                        out_dir=tmp_path / "r", log_process=False)
@@ -181,12 +181,12 @@ def test_place_turns_start_at_the_peg_yaw_and_cover_the_symmetry() -> None:
 
 def test_a_place_with_a_yaw_keypoint_takes_one_or_two_keypoints() -> None:
     from hsim.errors import InvalidTask
-    from hsim.task import task_from_dict
+    from hsim.world.task import task_from_dict
 
     raw = json.loads(D2.with_suffix(".task.json").read_text())
     task_from_dict(raw)
     raw["subtasks"][1]["keypoints"] = ["peg1_top", "peg1_corner", "peg2_top"]
-    from hsim.validation import check_task
+    from hsim.scene.validation import check_task
 
     with pytest.raises(InvalidTask, match="takes 1 to 2 keypoints"):
         check_task(task_from_dict(raw))
@@ -217,7 +217,7 @@ def test_rerendered_frames_put_the_pegs_where_the_demonstration_had_them(wide) -
 ])
 def test_bad_fixture_data_is_refused_in_one_line(edit, words) -> None:
     from hsim.errors import InvalidTask
-    from hsim.task import task_from_dict
+    from hsim.world.task import task_from_dict
 
     raw = json.loads(D2.with_suffix(".task.json").read_text())
     edit(raw)

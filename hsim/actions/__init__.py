@@ -14,13 +14,13 @@ from hsim.actions.pick_upright import PickUpright
 from hsim.actions.place import Place
 
 if TYPE_CHECKING:
-    from hsim.task import SubtaskSpec, Task
+    from hsim.world.task import SubtaskSpec, Task
 
 ACTIONS: dict[str, Action] = {a.name: a for a in (Pick(), PickUpright(), Place())}
 
 
 def action(name: str) -> Action:
-    """The action a sub-task's ``primitive`` names (KeyError for an unknown one; :mod:`hsim.validation`
+    """The action a sub-task's ``primitive`` names (KeyError for an unknown one; :mod:`hsim.scene.validation`
     refuses those when the scene loads)."""
     return ACTIONS[name]
 

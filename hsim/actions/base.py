@@ -4,7 +4,7 @@ An :class:`Action` turns a sub-task's back-projected keypoints into calls of
 :class:`controllers.MotionPrimitives` and reports an :class:`ActionOutcome`.
 Each action declares, as data, what it needs (its object's
 :class:`ObjectState`, an empty hand or not) and what it leaves
-behind; :mod:`hsim.order` reads only that to know which sub-task is
+behind; :mod:`hsim.actions.order` reads only that to know which sub-task is
 ready. The loop never branches on a primitive's name.
 """
 
@@ -18,14 +18,14 @@ from typing import TYPE_CHECKING, ClassVar, Protocol
 import numpy as np
 
 from hsim.failures import Failure, FailureKind
-from hsim.task import ObjectState
+from hsim.world.task import ObjectState
 
 if TYPE_CHECKING:
     from controllers import GraspRecord, MotionPrimitives, PrimitiveResult, RobotIO, StepHook
     from controllers.clearance import HandClearance
     from controllers.pick_choice import PlaceGoal
-    from hsim.targets import Targets3D
-    from hsim.task import ObjectSpec, SubtaskSpec, Task
+    from hsim.world.targets import Targets3D
+    from hsim.world.task import ObjectSpec, SubtaskSpec, Task
 
 
 class ActionKind(str, Enum):
@@ -55,6 +55,7 @@ class ActionContext:
             the object will go).
         run_primitive: runs one primitive call with the loop's logging and figures.
         event: logs an ``/hsim/event``.
+        action_of: the action table's lookup, primitive name -> :class:`Action` (what another sub-task does).
         clearance: the task's fixtures (pegs) as obstacles a hand keeps clear of (None: the task has none).
     """
 
@@ -69,6 +70,7 @@ class ActionContext:
     back_project: Callable[[tuple[str, ...]], Targets3D]
     run_primitive: Callable[[str, Callable[[], PrimitiveResult], np.ndarray | None], PrimitiveResult]
     event: Callable[..., None]
+    action_of: Callable[[str], Action]
     clearance: HandClearance | None = None
 
 
@@ -110,11 +112,11 @@ class Action(Protocol):
     Attributes (declared data; nothing outside ``hsim/actions`` compares a primitive's name):
         name: what a sub-task's ``primitive`` says.
         kind: a pick or a place (:class:`ActionKind`).
-        requires, needs_empty_hand, leaves, park_after: its precondition and effect (:mod:`hsim.order`).
+        requires, needs_empty_hand, leaves, park_after: its precondition and effect (:mod:`hsim.actions.order`).
         keypoints, optional_keypoints: how many keypoints a sub-task gives it, and how many more it may.
         takes_target_offset: whether a sub-task's ``target_offset_m`` applies.
         transporter_roles: the Transporter baseline's role channel of each keypoint, in keypoint order
-            (see ``perception.baselines.TRANSPORTER_NUM_ROLES``); empty where the baseline has none.
+            (see ``perception.networks.baselines.TRANSPORTER_NUM_ROLES``); empty where the baseline has none.
     """
 
     name: ClassVar[str]
@@ -137,7 +139,7 @@ class Action(Protocol):
     def plan_reach(self, primitives: MotionPrimitives, q_rad: np.ndarray, points_world_m: list[np.ndarray],
                    obj: ObjectSpec, goal: PlaceGoal | None, clearance: HandClearance | None) -> None:
         """Raise ControllerError unless a pick of ``obj`` at these keypoints (world m, in the sub-task's order)
-        from joints ``q_rad`` leads to ``goal``: the rejection test of wide resets (:mod:`hsim.reach`) asks
+        from joints ``q_rad`` leads to ``goal``: the rejection test of wide resets (:mod:`hsim.actions.reach`) asks
         every pick. A place plans nothing."""
 
 

@@ -24,11 +24,11 @@ from controllers.primitives import PickApproach
 from hsim.actions.base import ActionBase, ActionContext, ActionKind, ActionOutcome, ObjectState, failed
 from hsim.actions.place import target_yaw_and_period
 from hsim.failures import FailureKind
-from hsim.placement import yaw_quat_wxyz
+from hsim.world.placement import yaw_quat_wxyz
 
 if TYPE_CHECKING:
     from controllers.clearance import HandClearance
-    from hsim.task import ObjectSpec, SubtaskSpec
+    from hsim.world.task import ObjectSpec
 
 
 class Pick(ActionBase):
@@ -100,7 +100,7 @@ def place_hint(ctx: ActionContext) -> tuple[np.ndarray | None, PlaceGoal | None]
             if not t.all_valid:
                 return None, None
             target = st.target_world_m(t.pos_world_m[0])
-            if action_of(st).kind is not ActionKind.PLACE:
+            if ctx.action_of(st.primitive).kind is not ActionKind.PLACE:
                 return target, None
             yaw, period = target_yaw_and_period(ctx.task, st.keypoints, {n: t[n] for n in st.keypoints})
             return target, PlaceGoal(target, yaw, period)
@@ -122,7 +122,7 @@ def perceived_fixture_poses(ctx: ActionContext) -> dict[str, tuple[np.ndarray, n
             continue
         yaw = 0.0
         place = next((s for s in task.subtasks
-                      if action_of(s).kind is ActionKind.PLACE and s.keypoints[0] == kp.name), None)
+                      if ctx.action_of(s.primitive).kind is ActionKind.PLACE and s.keypoints[0] == kp.name), None)
         if place is not None and len(place.keypoints) > 1:
             pts = ctx.back_project(place.keypoints)
             if pts.all_valid:
@@ -133,9 +133,3 @@ def perceived_fixture_poses(ctx: ActionContext) -> dict[str, tuple[np.ndarray, n
         out[f.body] = (origin, yaw_quat_wxyz(yaw))
     return out
 
-
-def action_of(subtask: SubtaskSpec) -> ActionBase:
-    """The action a sub-task's primitive names (the table is imported here, late: it lists this module)."""
-    from hsim.actions import action
-
-    return action(subtask.primitive)

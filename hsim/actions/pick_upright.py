@@ -27,7 +27,7 @@ from hsim.failures import FailureKind
 
 if TYPE_CHECKING:
     from controllers.clearance import HandClearance
-    from hsim.task import ObjectSpec
+    from hsim.world.task import ObjectSpec
 
 #: How far the stand-in handle point lies from the axis (the pick needs a direction; it grasps back on the axis).
 AXIS_ARM_M = 0.025

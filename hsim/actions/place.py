@@ -21,7 +21,7 @@ import numpy as np
 
 from hsim.actions.base import ActionBase, ActionContext, ActionKind, ActionOutcome, ObjectState, failed
 from hsim.failures import FailureKind
-from hsim.task import KeypointSpec, Task
+from hsim.world.task import KeypointSpec, Task
 
 
 def symmetric_yaw_rad(center_world_m: np.ndarray, point_world_m: np.ndarray, body_angle_rad: float,

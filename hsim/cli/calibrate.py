@@ -1,5 +1,5 @@
-"""``hsim calibrate``: calibrate the perception camera (flags from :class:`hsim.calibrate.CalibrateRequest`
-and :class:`hsim.calibrate.CalibrationConfig`)."""
+"""``hsim calibrate``: calibrate the perception camera (flags from :class:`hsim.tools.calibrate.CalibrateRequest`
+and :class:`hsim.tools.calibrate.CalibrationConfig`)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import argparse
 import json
 import sys
 
-from hsim.calibrate import CalibrateRequest, CalibrationConfig
+from hsim.tools.calibrate import CalibrateRequest, CalibrationConfig
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
 
 HELP = "calibrate the perception camera from rendered checkerboard images (OpenCV)"
@@ -28,7 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hsim.calibrate import calibrate_scene, format_report
+    from hsim.tools.calibrate import calibrate_scene, format_report
 
     req = config_from_args(CalibrateRequest, args)
     config = config_from_args(CalibrationConfig, args)

@@ -1,5 +1,5 @@
 """``hsim inspect PATH``: summarise an episode log or a run folder (flags from
-:class:`hsim.inspect_log.InspectRequest`)."""
+:class:`hsim.tools.inspect_log.InspectRequest`)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
-from hsim.inspect_log import InspectRequest
+from hsim.tools.inspect_log import InspectRequest
 
 HELP = "summarise an episode MCAP file or a run folder; export video / frames"
 
@@ -29,7 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hsim.errors import InvalidConfig
-    from hsim.inspect_log import check_exports, format_inspection, inspect_path, write_frames, write_video
+    from hsim.tools.inspect_log import check_exports, format_inspection, inspect_path, write_frames, write_video
 
     req = config_from_args(InspectRequest, args)
     check_exports(req)
@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
             frames.pop("files")
             info["frames"] = frames
     if req.foxglove_layout is not None:
-        from hsim.foxglove_layout import layout_for_log, write_layout
+        from hsim.tools.foxglove_layout import layout_for_log, write_layout
 
         source = req.path if info["kind"] == "episode" else _first_episode(info)
         info["foxglove_layout"] = {"path": str(write_layout(layout_for_log(source), req.foxglove_layout)),

@@ -1,4 +1,4 @@
-"""``hsim report RUN_DIR``: one self-contained HTML page of a run (flags from :class:`hsim.report.ReportRequest`)."""
+"""``hsim report RUN_DIR``: one self-contained HTML page of a run (flags from :class:`hsim.tools.report.ReportRequest`)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 import sys
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
-from hsim.report import ReportRequest
+from hsim.tools.report import ReportRequest
 
 HELP = "write one self-contained HTML report of a run folder"
 
@@ -26,7 +26,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hsim.report import build_report
+    from hsim.tools.report import build_report
 
     info = build_report(config_from_args(ReportRequest, args))
     if args.json:

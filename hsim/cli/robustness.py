@@ -1,5 +1,5 @@
 """``hsim robustness``: a checkpoint over named scene changes, the oracle beside it (flags from
-:class:`hsim.robustness.RobustnessRequest`)."""
+:class:`hsim.tools.robustness.RobustnessRequest`)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
 from hsim.cli.args import add_ray_arguments, ray_config_from_args
-from hsim.robustness import RobustnessRequest
+from hsim.tools.robustness import RobustnessRequest
 
 HELP = "run a checkpoint, not retrained, over named scene changes (light, surfaces, camera, clutter, layout)"
 
@@ -30,7 +30,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hsim.robustness import format_table, run_robustness
+    from hsim.tools.robustness import format_table, run_robustness
 
     req = config_from_args(RobustnessRequest, args, ray=ray_config_from_args(args))
     result = run_robustness(req, progress=not args.json, on_line=None if args.json else (lambda s: print(s, flush=True)))

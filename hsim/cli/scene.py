@@ -1,4 +1,4 @@
-"""``hsim scene``: describe a scene (flags from :class:`hsim.scene_info.SceneRequest`)."""
+"""``hsim scene``: describe a scene (flags from :class:`hsim.tools.scene_info.SceneRequest`)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 import sys
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
-from hsim.scene_info import SceneRequest
+from hsim.tools.scene_info import SceneRequest
 
 HELP = "describe a scene: bodies, cameras, the task's sub-tasks and keypoints"
 
@@ -25,7 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hsim.scene_info import describe_scene, format_scene, render_keypoints
+    from hsim.tools.scene_info import describe_scene, format_scene, render_keypoints
 
     req = config_from_args(SceneRequest, args)
     rendered = None if req.render is None else render_keypoints(req.scene, req.render, seed=req.seed,

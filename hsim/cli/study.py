@@ -11,7 +11,7 @@ from pathlib import Path
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
 from hsim.errors import StudyError
-from perception.models import MODELS as PERCEPTION_MODELS
+from perception.networks.models import MODELS as PERCEPTION_MODELS
 from hsim.cli.args import add_ray_arguments, ray_config_from_args
 from hsim.loop.ray_cluster import RayConfig
 
@@ -22,7 +22,7 @@ MODELS = tuple(PERCEPTION_MODELS)
 
 @dataclass(frozen=True)
 class StudyRequest:
-    """One study to run (see perception.study.run_study).
+    """One study to run (see perception.studies.study.run_study).
 
     Attributes:
         dataset: the thesis's synthetic dataset.
@@ -63,7 +63,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     req = config_from_args(StudyRequest, args, ray=ray_config_from_args(args))
     try:
-        from perception.study import CellExecution, run_study
+        from perception.studies.study import CellExecution, run_study
     except ImportError as exc:
         raise StudyError(f"the study needs torch and opencv ({exc}); install the package's dependencies") from exc
     command = "python -m hsim study " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else None

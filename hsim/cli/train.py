@@ -1,5 +1,5 @@
 """``hsim train``: SEA Net (or the Transporter baseline) from demonstrations (flags from
-:class:`hsim.demos.train.TrainRequest` and :class:`perception.task_training.TaskTrainConfig`)."""
+:class:`hsim.demos.train.TrainRequest` and :class:`perception.learning.task_training.TaskTrainConfig`)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 
 from hsim.cli.args import add_config_arguments, add_json_flag, config_from_args
 from hsim.demos.train import TrainRequest
-from perception.task_train_config import TaskTrainConfig
+from perception.learning.task_train_config import TaskTrainConfig
 
 HELP = "train SEA Net (or the Transporter baseline) on self-labelled demonstrations"
 

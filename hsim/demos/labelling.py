@@ -8,9 +8,9 @@ same timestamp):
   rendered segmentation gave;
 - class: the frame's segment after cutting the demonstration at the changes
   of the (window-filtered) gripper state, the thesis's Algorithms 1 and 2
-  (:mod:`perception.segmentation`): 0 = first sub-task, ..., S = done. The
+  (:mod:`perception.data.segmentation`): 0 = first sub-task, ..., S = done. The
   state is the fingers' measured opening (closed below
-  :data:`perception.segmentation.CLOSED_OPENING_FRACTION` of fully open), not the command: a frame is a
+  :data:`perception.data.segmentation.CLOSED_OPENING_FRACTION` of fully open), not the command: a frame is a
   grasp's when the camera can see the fingers closing, so the frames on either
   side of a cut look different (cut at the command, the last frame of a pick
   and the first of its place both show open fingers round the handle).
@@ -31,10 +31,10 @@ from hsim.demos.rerender import KinematicState, kinematic_states, state_at
 from hsim.errors import HsimError
 from hsim.log.messages import EventKind
 from hsim.log.reader import EpisodeLog, read_episode
-from hsim.task import Task
-from perception.camera import CameraModel
-from perception.keypoint_data import KeypointDataset
-from perception.segmentation import agreement, gripper_closed, segment_labels
+from hsim.world.task import Task
+from perception.geometry.camera import CameraModel
+from perception.data.keypoint_data import KeypointDataset
+from perception.data.segmentation import agreement, gripper_closed, segment_labels
 
 DEFAULT_WINDOW_S = 1.5  # gripper actuations shorter than this are noise (a missed grasp lasts ~0.8 s)
 

@@ -3,12 +3,12 @@
 A demonstration's log holds its whole kinematic state at every camera frame
 (``/joint_states``: the arm and finger joints; ``/tf``: the free bodies' world
 poses), so each frame can be rendered again under any appearance that
-:mod:`hsim.randomize` draws (light, surfaces, a moved camera, clutter): variety
+:mod:`hsim.world.randomize` draws (light, surfaces, a moved camera, clutter): variety
 that costs no demonstrations. With the scene's own appearance the re-rendered
 frame is the logged one (``tests/test_rerender.py`` checks it within 2/255).
 
 :func:`demo_views` turns one labelled demonstration into training samples in a
-perception view (:mod:`perception.views`): for every frame, the original
+perception view (:mod:`perception.geometry.views`): for every frame, the original
 appearance and ``appearances - 1`` drawn ones, each with its keypoints
 projected through the camera it was rendered with and its visibility from the
 rendered segmentation. With ``turn_objects`` the drawn samples also turn every
@@ -27,13 +27,13 @@ import numpy as np
 
 from controllers.gripper import opening_fraction
 from hsim.log.reader import EpisodeLog
-from hsim.render import CameraRenderer
+from hsim.world.render import CameraRenderer
 from hsim.scene import Scene
-from hsim.task import Task
-from hsim.truth import keypoint_body_ids, keypoint_visibility, keypoints_world
-from perception.camera import CameraModel
-from perception.keypoint_data import KeypointDataset
-from perception.views import ViewSpec, in_view, render_view, world_to_view_uv
+from hsim.world.task import Task
+from hsim.world.truth import keypoint_body_ids, keypoint_visibility, keypoints_world
+from perception.geometry.camera import CameraModel
+from perception.data.keypoint_data import KeypointDataset
+from perception.geometry.views import ViewSpec, in_view, render_view, world_to_view_uv
 
 
 @dataclass(frozen=True)
@@ -177,7 +177,7 @@ class FrameRenderer:
 
     def _pose(self, state: KinematicState, appearance_seed: int | None = None, turn_seed: int | None = None) -> None:
         """Put ``state`` (turned by ``turn_seed``) into the renderer's data under the appearance asked for."""
-        from hsim import randomize
+        from hsim.world import randomize
 
         scene, data = self.scene, self.data
         set_state(scene, data, state)

@@ -18,7 +18,7 @@ from hsim.demos.labelling import DEFAULT_WINDOW_S, demo_files, label_demo, label
 from hsim.scene import load
 from hsim.policies.checkpoints import task_meta
 from hsim.actions import transporter_roles
-from perception.models import model_spec
+from perception.networks.models import model_spec
 
 VAL_FRACTION = 0.2
 
@@ -82,7 +82,7 @@ MIN_DEMOS_FOR_VALIDATION = 20
 
 def view_for(task: Any, config: Any) -> Any:
     """The perception view a training config asks for, with the task's heightmap grid."""
-    from perception.views import ViewError, ViewSpec
+    from perception.geometry.views import ViewError, ViewSpec
 
     try:
         return ViewSpec(kind=config.view, channels=tuple(config.channels), heightmap=task.camera.heightmap)
@@ -100,8 +100,8 @@ def _render_init(scene_path: str, want_rgb: bool) -> None:
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from hsim.demos.rerender import FrameRenderer
-    from hsim.randomize import load_task_randomization
-    from hsim.task import task_path_for
+    from hsim.world.randomize import load_task_randomization
+    from hsim.world.task import task_path_for
 
     randomization = load_task_randomization(task_path_for(Path(scene_path)))
     scene = load(Path(scene_path), randomization=randomization)
@@ -132,7 +132,7 @@ def render_training_sets(scene_path: Path, files: list[Path], n_val: int, reques
     import multiprocessing as mp
     import os
 
-    from perception.keypoint_data import KeypointDataset
+    from perception.data.keypoint_data import KeypointDataset
 
     train_files, val_files = files[:len(files) - n_val], files[len(files) - n_val:]
     jobs = [(str(f), request.window_s, view, "train", request.frame_stride, request.appearances, True,
@@ -200,7 +200,7 @@ def _interrupted(kept_step: int, config: Any, state_path: Path) -> TrainInterrup
     """The Ctrl-C message; the step is read back from the state file (a stop can fall between its save and the
     bookkeeping), else the last one saved."""
     if state_path.exists():
-        from perception.train_state import load_train_state
+        from perception.learning.train_state import load_train_state
 
         try:
             kept_step = load_train_state(state_path).step
@@ -353,7 +353,7 @@ def _checkpoint_meta(request: TrainRequest, config: Any, inputs: _TrainingInputs
 
 def _save_checkpoint(out_path: Path, model: Any, meta: dict[str, Any], kept_step: int, state_path: Path) -> None:
     """Write the checkpoint; a failed write removes its partial file and says the training state stays."""
-    from perception.training import save_checkpoint
+    from perception.learning.training import save_checkpoint
 
     try:
         save_checkpoint(out_path, model, meta)
@@ -400,8 +400,8 @@ def train_from_demos(request: TrainRequest, config: Any = None, progress: bool =
     evaluation and of the kept model (the scene's own appearance and drawn ones apart), wall times.
     """
     from hsim.demos.train_state import train_state_path
-    from perception.task_training import TaskTrainConfig, train_on_task
-    from perception.train_state import save_train_state
+    from perception.learning.task_training import TaskTrainConfig, train_on_task
+    from perception.learning.train_state import save_train_state
 
     config = config or TaskTrainConfig(progress=progress)
     out_path = request.out_path(config.model)

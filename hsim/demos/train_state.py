@@ -2,7 +2,7 @@
 
 ``hsim train --out runs/seanet.pt`` keeps ``runs/seanet.train-state.pt``
 (:func:`train_state_path`) while it trains: the loop's state
-(:class:`perception.train_state.TrainState`) after every periodic validation
+(:class:`perception.learning.train_state.TrainState`) after every periodic validation
 (every ``--eval-every`` steps), written atomically, and removed once the
 checkpoint is written. ``hsim train ... --resume`` continues from it to the
 same end; on CPU with the same number of torch threads the checkpoint is
@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from hsim.errors import TrainStateError
-from hsim.task import task_path_for
+from hsim.world.task import task_path_for
 
 STATE_SUFFIX = ".train-state.pt"
 
@@ -104,8 +104,8 @@ def check_fingerprint(path: Path, recorded: dict[str, str], current: dict[str, s
 
 
 def read_train_state(path: Path) -> Any:
-    """The :class:`~perception.train_state.TrainState` in ``path``; TrainStateError when it is unreadable."""
-    from perception.train_state import load_train_state
+    """The :class:`~perception.learning.train_state.TrainState` in ``path``; TrainStateError when it is unreadable."""
+    from perception.learning.train_state import load_train_state
 
     try:
         return load_train_state(path)

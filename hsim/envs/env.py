@@ -47,7 +47,7 @@ from hsim.errors import HsimError, InvalidConfig
 from hsim.failures import Failure, FailureKind, Outcome
 from hsim.loop.config import RunConfig
 from hsim.loop.episode import Episode, EpisodeCutShort, Resources, open_episode_log, settled, timed_out
-from perception.policy import DONE, Decision, Observation
+from perception.policies.policy import DONE, Decision, Observation
 
 #: the largest magnitude a calibration entry may take in the observation space (pixels, metres)
 _CALIBRATION_BOUND = 1e6
@@ -216,7 +216,7 @@ class HsimEnv(gym.Env):
 
     # -- decisions ------------------------------------------------------------------------
     def decision(self, action: dict[str, Any]) -> Decision:
-        """The loop's :class:`~perception.policy.Decision` of an action (see the module's docstring).
+        """The loop's :class:`~perception.policies.policy.Decision` of an action (see the module's docstring).
 
         Raises:
             InvalidConfig: the action is not of the action space's shape (a wrong index or array shape).

@@ -101,7 +101,7 @@ class EventMessage:
     ``held_check`` is the look after a pick (:mod:`hsim.loop.held`): ``object`` the one the robot meant to
     pick, ``held`` the one the camera places in its hand, ``success`` whether they agree.
 
-    A fault of ``hsim run --faults`` (:mod:`hsim.faults`) reports itself too: ``frame_dropped`` (a camera frame
+    A fault of ``hsim run --faults`` (:mod:`hsim.world.faults`) reports itself too: ``frame_dropped`` (a camera frame
     that did not arrive) and ``push`` (its ``object`` and ``reason``, the impulse).
     """
 

@@ -8,7 +8,7 @@ machine with a spare core neither has to happen in the physics process.
 
 :class:`LogWriterProcess` is a child process (``spawn``) that owns the
 :class:`hsim.log.writer.EpisodeLogger` of the current episode and its own
-:class:`hsim.render.CameraRenderer`. :class:`ProcessEpisodeLogger` is the
+:class:`hsim.world.render.CameraRenderer`. :class:`ProcessEpisodeLogger` is the
 physics side: the same methods as ``EpisodeLogger``; each call is pickled at
 once (so later changes to the caller's arrays cannot leak in) and sent in
 batches through a pipe. A stream frame is sent as the kinematic state the
@@ -113,7 +113,7 @@ def _serve(conn: Any, scene_path: str, camera: str, width_px: int, height_px: in
     ignore_stop_signals(STOP_SIGNALS)  # (it started with SIGINT ignored: start_quietly)
     # (importing hsim set MUJOCO_GL and LP_NUM_THREADS=1: llvmpipe on one thread,
     # so the child never takes the physics process's core for its rasteriser)
-    from hsim.render import CameraRenderer
+    from hsim.world.render import CameraRenderer
     from hsim.scene import load
 
     scene = load(scene_path)

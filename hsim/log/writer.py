@@ -185,7 +185,7 @@ class EpisodeLogger:
         out_dir: folder of the run (created if missing).
         seed: the episode's seed; names the file.
         scene / perception / checkpoint / appearance: written into ``/hsim/episode`` (appearance: the
-            episode's drawn scene randomisation, :meth:`hsim.randomize.AppearanceSample.as_dict`).
+            episode's drawn scene randomisation, :meth:`hsim.world.randomize.AppearanceSample.as_dict`).
         rates: :class:`LogRates` (default 4 Hz images, 50 Hz state, 1 s flushes).
         encoding: how camera frames are compressed (:class:`~hsim.log.images.ImageEncoding`: PNG by default).
 
@@ -326,7 +326,7 @@ class EpisodeLogger:
 
     def log_camera_frame(self, t_s: float, camera: str, data: mujoco.MjData, renderer: Any) -> None:
         """Log a stream frame of ``camera`` rendered now from ``data`` by ``renderer``
-        (a :class:`hsim.render.CameraRenderer`); see :meth:`log_image`."""
+        (a :class:`hsim.world.render.CameraRenderer`); see :meth:`log_image`."""
         self.log_image(t_s, camera, renderer.rgb(data))
 
     def log_overlay(self, t_s: float, camera: str, rgb: np.ndarray) -> None:

@@ -2,7 +2,7 @@
 
 The flow of one decision, module by module: the episode renders and asks the
 policy (:mod:`hsim.policies`); :mod:`hsim.loop.decisions` gates the sub-task
-with the robot's own record; :mod:`hsim.targets` back-projects the
+with the robot's own record; :mod:`hsim.world.targets` back-projects the
 pixels; the sub-task's action (:mod:`hsim.actions`) drives the controllers;
 :mod:`hsim.loop.diagnosis` says afterwards what went wrong, if anything;
 :mod:`hsim.loop.stopped` records a run that a full disk stopped.

@@ -9,12 +9,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from hsim.errors import InvalidConfig
-from hsim.faults import FAULTS, FaultSpec, fault_spec
+from hsim.world.faults import FAULTS, FaultSpec, fault_spec
 from hsim.loop.ray_cluster import RayConfig
 from hsim.policies.registry import POLICIES, policy_entry
 
 if TYPE_CHECKING:
-    from hsim.randomize import RandomizationSpec
+    from hsim.world.randomize import RandomizationSpec
     from hsim.scene import Scene
 
 
@@ -78,7 +78,7 @@ class RunConfig:
             summary.json) and run only the missing or interrupted seeds; refused when the scene,
             perception, checkpoint, seeds or another setting differ from the recorded ones.
         overwrite: replace the episodes and summary.json another run left in --out.
-        faults: turn on these faults in the loop, each at its fixed level (see hsim.faults): camera (image
+        faults: turn on these faults in the loop, each at its fixed level (see hsim.world.faults): camera (image
             noise sigma 5/255, 10% of frames dropped), depth (2% holes), actuation (5% torque noise, one
             control step of delay), push (one 0.5 N s push on a nut), nudge (the same at 0.03 N s),
             friction (finger friction halved).
@@ -168,8 +168,8 @@ class RunConfig:
 
     def randomization(self) -> RandomizationSpec | None:
         """The scene changes drawn at every reset: the variant's, the task's (``randomize``) or none."""
-        from hsim.randomize import load_task_randomization, load_variants, variant
-        from hsim.task import task_path_for
+        from hsim.world.randomize import load_task_randomization, load_variants, variant
+        from hsim.world.task import task_path_for
 
         if self.variant is not None:
             path = self.variants or self.scene.with_suffix(".variants.json")

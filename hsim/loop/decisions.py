@@ -8,8 +8,8 @@
 - :func:`order_decision` (``RunConfig.follow_task_order``): the sub-task from
   the task's order, the policy's keypoint pixels kept.
 
-Both read :mod:`hsim.order` on the robot's own record
-(:func:`~hsim.order.record_states`), never the simulator.
+Both read :mod:`hsim.actions.order` on the robot's own record
+(:func:`~hsim.actions.order.record_states`), never the simulator.
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from hsim.order import next_subtask, possible_classes, record_states
-from hsim.task import Task
-from perception.policy import DONE, Decision
+from hsim.actions.order import next_subtask, possible_classes, record_states
+from hsim.world.task import Task
+from perception.policies.policy import DONE, Decision
 
 
 def gate_decision(decision: Decision, task: Task, held_object: str | None,

@@ -16,11 +16,11 @@ import mujoco
 import numpy as np
 
 from hsim.failures import Failure, FailureKind
-from hsim.order import next_subtask
-from hsim.task import Task
-from hsim.truth import keypoints_world, object_states, world_points
-from perception.camera import CameraModel
-from perception.policy import DONE, Decision
+from hsim.actions.order import next_subtask
+from hsim.world.task import Task
+from hsim.world.truth import keypoints_world, object_states, world_points
+from perception.geometry.camera import CameraModel
+from perception.policies.policy import DONE, Decision
 
 KEYPOINT_OFF_PX = 3.0
 

@@ -12,8 +12,8 @@ import numpy as np
 from controllers.primitives import PrimitiveResult
 from hsim.log.scene3d import Axes, Drawing, Label, Polyline, Shape
 from hsim.log.writer import WORLD_FRAME, quat_wxyz_from_matrix
-from hsim.targets import Targets3D
-from hsim.task import Task
+from hsim.world.targets import Targets3D
+from hsim.world.task import Task
 
 TABLE_RGBA = (0.55, 0.45, 0.35, 0.65)
 TARGET_BODY_RGBA = (0.62, 0.62, 0.66, 0.9)

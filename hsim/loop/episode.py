@@ -38,26 +38,26 @@ from controllers.clearance import HandClearance
 from controllers.gripper import opening_fraction
 from controllers.primitives import GraspRecord, MotionPrimitives, PrimitiveResult
 from hsim.actions import Action, ActionContext, ActionOutcome, action
-from hsim.camera import perception_camera
-from hsim.faults import CAMERA_PERIOD_S, MAX_DROPPED_IN_A_ROW, EpisodeFaults, finger_geom_ids
+from hsim.scene.camera import perception_camera
+from hsim.world.faults import CAMERA_PERIOD_S, MAX_DROPPED_IN_A_ROW, EpisodeFaults, finger_geom_ids
 from hsim.failures import Failure, FailureKind, Outcome
 from hsim.log.messages import EventKind
 from hsim.loop.config import RunConfig
 from hsim.loop.decisions import gate_decision, order_decision
 from hsim.loop.diagnosis import DecisionCheck, check_decision, diagnose, unmet_at_end
 from hsim.loop.held import held_verdict, object_keypoint_names
-from hsim.reach import unreachable_reason
-from hsim.task import SubtaskSpec, Task
+from hsim.actions.reach import unreachable_reason
+from hsim.world.task import SubtaskSpec, Task
 from hsim.loop.recorder import EpisodeRecorder, refresh_kinematics
 from hsim.loop.stats import EpisodeStats
-from hsim.targets import Targets3D, back_project_keypoints
+from hsim.world.targets import Targets3D, back_project_keypoints
 from hsim.policies.registry import LoadedPolicy, load_policy
-from hsim.render import CameraRenderer
-from hsim.task import ObjectState
-from hsim.order import record_states
+from hsim.world.render import CameraRenderer
+from hsim.world.task import ObjectState
+from hsim.actions.order import record_states
 from hsim.scene import Scene
-from hsim.truth import task_success
-from perception.policy import Decision, Observation, PerceptionPolicy
+from hsim.world.truth import task_success
+from perception.policies.policy import Decision, Observation, PerceptionPolicy
 
 
 class EpisodeCutShort(Exception):
@@ -401,7 +401,7 @@ class Episode:
             io=self.io, primitives=self.primitives, hook=self._hook, task=task, subtask=sub,
             obj=task.object(sub.object), targets=targets, grasp=self.loop_state.grasps.get(sub.object),
             back_project=lambda names: back_project_keypoints(decision, task, self.camera, obs.depth_m, names),
-            run_primitive=self.run_primitive, event=self.event, clearance=self.resources.clearance)
+            run_primitive=self.run_primitive, event=self.event, clearance=self.resources.clearance, action_of=action)
 
     def _book(self, sub: SubtaskSpec, act: Action, out: ActionOutcome, before: dict[str, Targets3D]) -> StepOutcome:
         """The robot's record after an action (what it holds, what it placed, its retries), and the park after
@@ -497,7 +497,7 @@ def timed_out(ep: Episode, exc: EpisodeCutShort) -> Failure | None:
 
 
 def apply_faults(stack: ExitStack, ep: Episode, resources: Resources) -> None:
-    """The episode's faults' changes to the shared model and controllers (:mod:`hsim.faults`), undone when
+    """The episode's faults' changes to the shared model and controllers (:mod:`hsim.world.faults`), undone when
     ``stack`` closes; nothing without faults."""
     if ep.faults is None:
         return

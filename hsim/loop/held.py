@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hsim.task import Task
-from hsim.targets import Targets3D
+from hsim.world.task import Task
+from hsim.world.targets import Targets3D
 
 #: An object seen this close (horizontally) to where the fingers closed was the one grasped, m.
 AT_GRASP_M = 0.025

@@ -1,6 +1,6 @@
 """Independent jobs (a study's cells) as Ray tasks: :func:`ray_map`, a map that yields results as they finish.
 
-``hsim study --ray`` hands :func:`perception.study.run_study` this map in place
+``hsim study --ray`` hands :func:`perception.studies.study.run_study` this map in place
 of its serial one: each cell (train one model on one stage, test it) is a
 task of one CPU (and ``--ray-gpus-per-worker`` GPUs); arguments that many
 cells share (the training and test sets) go into Ray's object store once.

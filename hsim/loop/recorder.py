@@ -19,12 +19,12 @@ from controllers import BoundRobot, PrimitiveResult
 from hsim.log.messages import DecisionMessage, EventKind, EventMessage, LabelMessage
 from hsim.log.writer import quat_wxyz_from_matrix
 from hsim.loop.drawings import primitive_drawings, static_drawings, targets_drawing
-from hsim.render import CameraRenderer
+from hsim.world.render import CameraRenderer
 from hsim.scene import Scene
-from hsim.targets import Targets3D
-from hsim.truth import keypoint_body_ids, keypoint_visibility, keypoints_world
-from perception.camera import CameraModel
-from perception.policy import Decision, Observation
+from hsim.world.targets import Targets3D
+from hsim.world.truth import keypoint_body_ids, keypoint_visibility, keypoints_world
+from perception.geometry.camera import CameraModel
+from perception.policies.policy import Decision, Observation
 
 
 def refresh_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:

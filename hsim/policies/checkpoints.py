@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from hsim.errors import CheckpointError
-from hsim.task import Task
+from hsim.world.task import Task
 
 CHECKPOINT_SUFFIX = ".seanet.pt"
 
@@ -75,7 +75,7 @@ def load_for_task(path: Path, task: Task, kind: str, perception_of_kind: Mapping
     """
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist (train one with `hsim train`, or pass --checkpoint)")
-    from perception.training import load_checkpoint
+    from perception.learning.training import load_checkpoint
 
     try:
         model, meta = load_checkpoint(path)

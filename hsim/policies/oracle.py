@@ -2,7 +2,7 @@
 
 It projects the simulator's keypoints through the *calibrated* camera model,
 keeps only those the rendered segmentation shows, and picks the sub-task
-with the task's order rule (:mod:`hsim.order`) on the simulator's
+with the task's order rule (:mod:`hsim.actions.order`) on the simulator's
 object states. Its decisions are pixels, which the loop back-projects with
 the rendered depth exactly as it does SEA Net's, so the oracle separates
 perception errors from control errors without bypassing the camera.
@@ -15,15 +15,15 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from hsim.order import next_subtask
+from hsim.actions.order import next_subtask
 from hsim.scene import Scene
-from hsim.truth import keypoint_body_ids, keypoint_visibility, keypoints_world, object_states
-from perception.camera import CameraModel
-from perception.policy import DONE, Decision, Observation
+from hsim.world.truth import keypoint_body_ids, keypoint_visibility, keypoints_world, object_states
+from perception.geometry.camera import CameraModel
+from perception.policies.policy import DONE, Decision, Observation
 
 
 class OraclePolicy:
-    """Ground-truth perception behind the :class:`~perception.policy.PerceptionPolicy` interface.
+    """Ground-truth perception behind the :class:`~perception.policies.policy.PerceptionPolicy` interface.
 
     Bound to one episode's state (``data``); it reads the segmentation image to
     know which keypoints the camera sees.

@@ -14,8 +14,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from hsim.task import Task
-from perception.policy import Decision, Observation, PerceptionPolicy
+from hsim.world.task import Task
+from perception.policies.policy import Decision, Observation, PerceptionPolicy
 
 
 class WrongObjectProbe:

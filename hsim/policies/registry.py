@@ -26,9 +26,9 @@ import mujoco
 from hsim.errors import CheckpointError, InvalidConfig
 from hsim.policies.checkpoints import default_checkpoint, load_for_task
 from hsim.scene import Scene
-from hsim.task import Task
-from perception.camera import CameraModel
-from perception.policy import KeypointGeometry, PerceptionPolicy
+from hsim.world.task import Task
+from perception.geometry.camera import CameraModel
+from perception.policies.policy import KeypointGeometry, PerceptionPolicy
 
 
 class EpisodeView(Protocol):
@@ -71,7 +71,7 @@ class PolicyEntry:
 
 def _view(model: Any, meta: dict[str, Any], path: Path) -> Any:
     """The view a checkpoint's network was trained on (none recorded: the camera's RGB, as before views)."""
-    from perception.views import ViewError, ViewSpec
+    from perception.geometry.views import ViewError, ViewSpec
 
     try:
         view = ViewSpec.from_dict(meta.get("view"))
@@ -84,7 +84,7 @@ def _view(model: Any, meta: dict[str, Any], path: Path) -> Any:
 
 
 def _seanet(model: Any, meta: dict[str, Any], path: Path, task: Task, settings: Any) -> PerceptionPolicy:
-    from perception.sea_net_policy import SeaNetPolicy
+    from perception.policies.sea_net_policy import SeaNetPolicy
 
     subtask_keypoints = [[task.keypoint_index(k) for k in st.keypoints] for st in task.subtasks]
     view = _view(model, meta, path)
@@ -95,9 +95,9 @@ def _seanet(model: Any, meta: dict[str, Any], path: Path, task: Task, settings: 
 
 
 def _transporter(model: Any, meta: dict[str, Any], path: Path, task: Task, settings: Any) -> PerceptionPolicy:
-    from hsim.order import next_subtask, record_states
+    from hsim.actions.order import next_subtask, record_states
     from hsim.actions import transporter_roles
-    from perception.transporter_policy import SubtaskStep, TransporterPolicy
+    from perception.policies.transporter_policy import SubtaskStep, TransporterPolicy
 
     def next_step(held: str | None, placed: tuple[str, ...]) -> int | None:
         return next_subtask(task, record_states(task, held, placed))
@@ -197,7 +197,7 @@ def load_policy(name: str, checkpoint: Path | None, task: Task, num_threads: int
         num_threads: torch threads for inference (default: :data:`INFERENCE_THREADS`, whatever the number
             of workers, so that a decision's numerics never depend on them).
         rigid_pairs: read a rigid body's two keypoints as a pair (see
-            :class:`perception.sea_net_policy.PolicyConfig`); False: each channel's own peak.
+            :class:`perception.policies.sea_net_policy.PolicyConfig`); False: each channel's own peak.
         device: where a learned policy's network runs (auto, cpu, cuda).
     Raises:
         InvalidConfig: unknown name. CheckpointError: missing, unreadable, of another kind or for
@@ -206,7 +206,7 @@ def load_policy(name: str, checkpoint: Path | None, task: Task, num_threads: int
     entry = policy_entry(name)
     path = checkpoint_for(name, checkpoint, task)
     if entry.build_learned is not None and path is not None:
-        from perception.device import resolve_device
+        from perception.learning.device import resolve_device
 
         try:
             resolve_device(device)
@@ -215,7 +215,7 @@ def load_policy(name: str, checkpoint: Path | None, task: Task, num_threads: int
     if entry.build_learned is None or path is None:
         return LoadedPolicy(entry, None)
     model, meta = load_for_task(path, task, entry.model_kind, PERCEPTION_OF_KIND)
-    from perception.sea_net_policy import PolicyConfig
+    from perception.policies.sea_net_policy import PolicyConfig
 
     settings = PolicyConfig(num_threads=num_threads or INFERENCE_THREADS, device=device)
     if not rigid_pairs:

@@ -1,0 +1,2 @@
+"""Perception policies: observations to decisions (SEA Net's, the Transporter baseline's).
+"""

@@ -1,0 +1,2 @@
+"""The thesis's synthetic studies, reproduced.
+"""
