@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from hsim import randomize as rz
+from hsim.world import randomize as rz
 from hsim.world.render import CameraRenderer
 from hsim.scene import Scene, load_spec
 from hsim.world.task import load_task, task_path_for
