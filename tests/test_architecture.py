@@ -420,3 +420,43 @@ def test_the_layer_checks_see_an_import_that_goes_up(tmp_path) -> None:
     assert graph["hsim.loop.x"] == {"hsim.cli.args"} and graph["hsim.world.task"] == {"hsim.loop", "hsim.loop.x"}
     assert [w.split(" (")[0] for w in _upward_imports(graph)] == ["controllers.a", "hsim.loop.x", "hsim.world.task",
                                                                   "hsim.world.task"]
+
+
+# -- modules a newcomer can read -----------------------------------------------------------
+
+MAX_MODULE_LINES, MAX_FUNCTION_LINES, MAX_PARAMETERS = 600, 80, 8
+
+
+def _too_big(path: Path, root: Path = REPO) -> list[str]:
+    """What in one module is over the limits: its lines, a function's lines (decorators aside, docstring in), a
+    function's parameters (``self`` / ``cls`` aside, keyword-only ones counted)."""
+    text = path.read_text()
+    where = path.relative_to(root)
+    out = [f"{where}: {text.count(chr(10))} lines"] if text.count("\n") > MAX_MODULE_LINES else []
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            lines = node.end_lineno - node.lineno + 1
+            a = node.args
+            params = [p.arg for p in (*a.posonlyargs, *a.args, *a.kwonlyargs)]
+            n = len(params) - (1 if params and params[0] in ("self", "cls") else 0)
+            if lines > MAX_FUNCTION_LINES:
+                out.append(f"{where}:{node.lineno} {node.name}: {lines} lines")
+            if n > MAX_PARAMETERS:
+                out.append(f"{where}:{node.lineno} {node.name}: {n} parameters")
+    return out
+
+
+def test_no_module_function_or_signature_is_over_its_limit() -> None:
+    found = [line for p in _modules() for line in _too_big(p)]
+    assert not found, "\n".join(found)
+
+
+def test_the_size_check_sees_each_limit(tmp_path) -> None:
+    long_body = "".join(f"    x{i} = {i}\n" for i in range(MAX_FUNCTION_LINES))
+    params = ", ".join(f"a{i}" for i in range(MAX_PARAMETERS)) + ", *, k"
+    (tmp_path / "m.py").write_text(f"def long():\n{long_body}\n\nclass C:\n    def wide(self, {params}):\n        pass\n"
+                                   + "\n" * MAX_MODULE_LINES)
+    found = _too_big(tmp_path / "m.py", tmp_path)
+    assert [f.split(": ", 1)[1] for f in found] == [f"{MAX_MODULE_LINES + MAX_FUNCTION_LINES + 6} lines",
+                                                   f"{MAX_FUNCTION_LINES + 1} lines",
+                                                   f"{MAX_PARAMETERS + 1} parameters"]
