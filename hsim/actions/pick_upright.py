@@ -7,7 +7,7 @@ object, on either side and wrist branch as :meth:`controllers.MotionPrimitives.p
 place that follows. Where another object stands close by along that direction (a second cube), the
 closing direction turns by 45-degree steps to the one whose open fingers keep the farthest from the
 other objects' keypoints as this decision sees them (:func:`clear_closing_turn_rad`). A cube grasped so
-is held across two faces or two edges; both hold (Stack's oracle: 100/100). The grasp record is the
+is held across two faces or two edges; both hold (docs/tasks/stack.md). The grasp record is the
 same as a handle pick's, so ``place`` carries it on unchanged.
 """
 
