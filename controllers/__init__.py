@@ -17,6 +17,15 @@ from controllers.errors import (
 )
 from controllers.gripper import GraspCheckConfig, GraspState, check_grasp
 from controllers.ik import IKConfig, IKResult, IKSolver, Workspace
+from controllers.impedance import (
+    CartesianImpedance,
+    ImpedanceConfig,
+    ImpedanceOutcome,
+    ImpedanceResult,
+    LimitAction,
+    WristSensorMissing,
+    hand_over_to_tracker,
+)
 from controllers.primitives import GraspRecord, MotionPrimitives, PrimitiveConfig, PrimitiveResult
 from controllers.robot import BoundRobot, RobotConfig, bind
 from controllers.sensors import RobotIO, StepHook, TruthUnavailable
@@ -38,4 +47,6 @@ __all__ = [
     "PANDA_QD_MAX_RAD_S", "RobotConfig", "RobotIO", "TruthUnavailable", "SimulationDiverged", "StepHook", "TargetUnreachable", "Tracker",
     "TrackingAborted", "TrackingConfig", "TrackingResult", "TrajectoryConfig", "bind", "check_grasp",
     "plan", "plan_chain",
+    "CartesianImpedance", "ImpedanceConfig", "ImpedanceOutcome", "ImpedanceResult", "LimitAction", "WristSensorMissing",
+    "hand_over_to_tracker",
 ]
