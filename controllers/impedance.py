@@ -38,7 +38,7 @@ import numpy as np
 import controllers.impedance_law as law
 from controllers.errors import ControllerError, InvalidConfig, InvalidTarget, TrackingAborted
 from controllers.robot import BoundRobot
-from controllers.sensors import RobotIO, StepHook, _wrist_sensor
+from controllers.sensors import RobotIO, StepHook, wrist_sensor_id
 from controllers.tracking import Tracker, TrackingResult
 from controllers.trajectory import TrajectoryConfig, plan
 
@@ -233,7 +233,7 @@ class _Kinematics:
         self.robot, self.model = robot, model
         self.data = mujoco.MjData(model)
         self.jac = np.zeros((6, model.nv))
-        f = _wrist_sensor(model, robot, mujoco.mjtSensor.mjSENS_FORCE)  # the sensor RobotIO reads
+        f = wrist_sensor_id(model, robot, mujoco.mjtSensor.mjSENS_FORCE)  # the sensor RobotIO reads
         self.site = -1 if f < 0 else int(model.sensor_objid[f])
         self.hand = -1 if f < 0 else int(model.site_bodyid[self.site])
         self.hand_mass_kg = 0.0 if f < 0 else float(model.body_subtreemass[self.hand])

@@ -43,7 +43,7 @@ class TruthUnavailable(ControllerError):
     """Something on the robot's side asked for ground truth (an object's pose, the contact list)."""
 
 
-def _wrist_sensor(model: mujoco.MjModel, robot: BoundRobot, kind: mujoco.mjtSensor) -> int:
+def wrist_sensor_id(model: mujoco.MjModel, robot: BoundRobot, kind: mujoco.mjtSensor) -> int:
     """The id of the first sensor of ``kind`` on a site carried by the arm's last link (-1: none)."""
     last_link = int(model.jnt_bodyid[robot.arm_joint_ids[-1]])
     for s in range(model.nsensor):
@@ -74,8 +74,8 @@ class RobotIO:
         # The simulator's own handles (stepping, its integrity), closed over rather than kept as attributes.
         self._step_physics = lambda n: mujoco.mj_step(model, data, nstep=n)
         self._diverged = lambda: not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel)))
-        f = _wrist_sensor(model, robot, mujoco.mjtSensor.mjSENS_FORCE)
-        t = _wrist_sensor(model, robot, mujoco.mjtSensor.mjSENS_TORQUE)
+        f = wrist_sensor_id(model, robot, mujoco.mjtSensor.mjSENS_FORCE)
+        t = wrist_sensor_id(model, robot, mujoco.mjtSensor.mjSENS_TORQUE)
         self._force_adr = -1 if f < 0 else int(model.sensor_adr[f])
         self._torque_adr = -1 if t < 0 else int(model.sensor_adr[t])
         self._arm_block = np.ix_(robot.arm_dof_adr, robot.arm_dof_adr)  # the arm's rows and columns of M
