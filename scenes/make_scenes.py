@@ -3,7 +3,7 @@
 Run from the repository root:  python scenes/make_scenes.py
 
 robosuite builds its task models in Python; this script asks robosuite for the
-compiled MJCF of its NutAssembly (and PickPlaceCan, Stack) task with a Panda arm and
+compiled MJCF of its NutAssembly (and PickPlaceCan, PickPlaceBread, Stack) task with a Panda arm and
 writes it with every asset path made relative to robosuite's
 ``models/assets`` folder, so the files carry no absolute paths.
 ``hsim.scene.load`` points MuJoCo's ``meshdir``/``texturedir`` at the installed
@@ -55,6 +55,9 @@ CAN_CAMERA = (
 )
 CAN_TARGET = '<body name="hsim_perception_target" pos="0.1 -0.03 0.82"/>'
 
+# PickPlaceBread: the bread starts in bin1 as the can does and goes to bin2's quadrant nearer the table's centre
+# line (x 0.10..0.295, y 0.035..0.28): the can's camera sees both bins, so the bread's scene uses it unchanged.
+
 # Stack: both cubes start within x, y in [-0.08, 0.08] of the table's centre, on its top at 0.80; a camera in
 # front of the table like nut assembly's, a little closer, so that a 4 cm cube spans ~14 pixels (README,
 # "More tasks").
@@ -68,13 +71,15 @@ STACK_TARGET = '<body name="hsim_perception_target" pos="0 0 0.8"/>'
 SCENES = (
     ("NutAssembly", "nut_assembly.xml", (PERCEPTION_TARGET, PERCEPTION_CAMERA)),
     ("PickPlaceCan", "pick_place_can.xml", (CAN_TARGET, CAN_CAMERA)),
+    ("PickPlaceBread", "pick_place_bread.xml", (CAN_TARGET, CAN_CAMERA)),
     ("Stack", "stack.xml", (STACK_TARGET, STACK_CAMERA)),
     ("NutAssembly", "nut_assembly_d1.xml", (WIDE_TARGET, WIDE_CAMERA)),
     ("NutAssembly", "nut_assembly_d2.xml", (WIDE_TARGET, WIDE_CAMERA)),
 )
 
 #: Per robosuite env, the visual-only marker bodies parked at (10, 10, 10) (see _robosuite_xml).
-MARKER_BODIES = {"PickPlaceCan": ("VisualMilk_main", "VisualBread_main", "VisualCereal_main", "VisualCan_main")}
+_PICK_PLACE_MARKERS = ("VisualMilk_main", "VisualBread_main", "VisualCereal_main", "VisualCan_main")
+MARKER_BODIES = {"PickPlaceCan": _PICK_PLACE_MARKERS, "PickPlaceBread": _PICK_PLACE_MARKERS}
 
 
 def _robosuite_xml(env_name: str) -> str:

@@ -1,5 +1,5 @@
-"""robosuite's single-arm tasks beyond nut assembly through the loop (PickPlaceCan, Stack): one table of what
-each task's scene and rule must be, the same checks for each, and the rules' own truth tables.
+"""robosuite's single-arm tasks beyond nut assembly through the loop (PickPlaceCan, PickPlaceBread, Stack): one
+table of what each task's scene and rule must be, the same checks for each, and each rule's own truth table.
 
 A new task of this kind is a row of ``TASKS`` (its scene, robosuite's placement ranges, edits its rule must
 refuse) and, where its rule is new, a truth table of hand-placed states below.
@@ -20,13 +20,14 @@ from hsim.actions.pick_upright import FINGER_CLEAR_M, clear_closing_turn_rad, fi
 from hsim.errors import InvalidTask
 from hsim.loop import RunConfig, run_episodes
 from hsim.world.placement import sample_placement
-from hsim.scene import load
+from hsim.scene import load, load_spec
 from hsim.success.base import WorldPoints
 from hsim.world.truth import keypoint_pos_world, object_states, task_success
 
 from .conftest import REPO, scene_with_task_edit
 
 CAN = REPO / "scenes" / "pick_place_can.xml"
+BREAD = REPO / "scenes" / "pick_place_bread.xml"
 STACK = REPO / "scenes" / "stack.xml"
 PADS = ("gripper0_right_finger_joint1_tip", "gripper0_right_finger_joint2_tip")
 ON_B = ("cubeA_main", "cubeB_main")
@@ -59,6 +60,11 @@ TASKS = {
                    (lambda t: t["success"].update(bins=[]), "at least one object"),
                    (lambda t: t["success"]["bins"][0].pop("bin_body"), "bin_body")),
         parked=("Milk_main", "Bread_main", "Cereal_main", "VisualCan_main", "VisualMilk_main", "VisualBread_main",
+                "VisualCereal_main")),
+    "pick_place_bread": RobosuiteTask(
+        BREAD, ("pick", "place"), {"Bread": ((-0.015, 0.215), (-0.415, -0.085))},
+        bad_rules=((lambda t: t["success"]["bins"][0].update(y_range_m=[0.2, 0.1]), "low < high"),),
+        parked=("Milk_main", "Cereal_main", "Can_main", "VisualCan_main", "VisualMilk_main", "VisualBread_main",
                 "VisualCereal_main")),
     "stack": RobosuiteTask(
         STACK, ("pick_upright", "place"), {"cubeA": ((-0.08, 0.08), (-0.08, 0.08)),
@@ -259,3 +265,154 @@ def test_the_fingers_turn_away_from_a_neighbour_only_when_it_is_close() -> None:
     c, s = math.cos(turn), math.sin(turn)
     turned = np.array([c * closing[0] - s * closing[1], s * closing[0] + c * closing[1], 0.0])
     assert fingertip_clearance_m(axis, turned, near) > FINGER_CLEAR_M
+
+
+# -- PickPlaceBread's quadrant and its grasp across the flat faces -----------------------------
+
+@pytest.fixture(scope="module")
+def bread_scene(scenes):
+    return scenes["pick_place_bread"]
+
+
+@pytest.fixture(scope="module")
+def robosuite_bread():
+    """robosuite 1.5.1's own PickPlaceBread (single_object_mode=2, object_type="bread"): the referee."""
+    robosuite = pytest.importorskip("robosuite")
+    env = robosuite.make("PickPlaceBread", robots="Panda", has_renderer=False, has_offscreen_renderer=False,
+                         use_camera_obs=False)
+    yield env
+    env.close()
+
+
+def test_the_placement_is_robosuites_sampler_for_the_bread(bread_scene, robosuite_bread) -> None:
+    """robosuite's sampler: bin1's floor less 5 cm each side, less the bread's horizontal radius
+    (ensure_object_boundary_in_range), about bin1's position, any yaw."""
+    env = robosuite_bread
+    sampler = env.placement_initializer.samplers["CollisionObjectSampler"]
+    bread = env.objects[env.object_id]
+    assert bread.name == "Bread" and env.object_id == env.object_to_id["bread"]
+    p = bread_scene.task.object("Bread").placement
+    r = bread.horizontal_radius
+    np.testing.assert_allclose(p.x_range_m, [sampler.x_range[0] + r, sampler.x_range[1] - r], atol=1e-9)
+    np.testing.assert_allclose(p.y_range_m, [sampler.y_range[0] + r, sampler.y_range[1] - r], atol=1e-9)
+    assert p.horizontal_radius_m == pytest.approx(r)
+    np.testing.assert_allclose(p.reference_pos_m[:2], sampler.reference_pos[:2])
+    assert sampler.rotation is None and tuple(p.yaw_range_rad) == pytest.approx((0.0, 2 * math.pi))  # any yaw
+
+
+def test_the_bread_rests_where_the_task_says(bread_scene) -> None:
+    """Settled in bin1, the bread's origin is at ``rest_z_m``, the plane of its two grasp keypoints; free, not
+    held, and the task not done."""
+    model = bread_scene.model
+    data = mujoco.MjData(model)
+    bread_scene.reset(data, 10001)
+    for _ in range(300):
+        mujoco.mj_step(model, data)
+    p = bread_scene.task.object("Bread").placement
+    assert data.body("Bread_main").xpos[2] == pytest.approx(p.rest_z_m, abs=1e-3)
+    for k in bread_scene.task.keypoints:
+        if k.body == "Bread_main":
+            assert k.plane_z_m == pytest.approx(p.rest_z_m)
+    assert object_states(model, data, bread_scene.task)["Bread"].value == "free"
+    assert not task_success(model, data, bread_scene.task)
+
+
+def _world(bread_xyz, grip_xyz, bin2=(0.1, 0.28, 0.8)):
+    return WorldPoints(objects={"Bread": np.array(bread_xyz, dtype=float)}, bodies={"bin2": np.array(bin2)},
+                       grip_world_m=np.array(grip_xyz, dtype=float))
+
+
+@pytest.mark.parametrize(("bread", "inside"), [
+    ((0.16, 0.16, 0.843), True),
+    ((0.099, 0.16, 0.843), False), ((0.296, 0.16, 0.843), False),   # robosuite's x bounds: 0.10 < x < 0.295
+    ((0.16, 0.034, 0.843), False), ((0.16, 0.281, 0.843), False),   # 0.035 < y < 0.28
+    ((0.16, 0.16, 0.799), False), ((0.16, 0.16, 0.901), False),     # 0.80 < z < 0.90
+    ((0.15, 0.34, 0.86), False),                                    # the can's quadrant is not the bread's
+])
+def test_the_rule_from_data_is_robosuites_quadrant_for_the_bread(bread_scene, bread, inside) -> None:
+    rule = bread_scene.task.success
+    far = (0.16, 0.16, 1.2)
+    assert rule.placed(_world(bread, far), 0.82) == {"Bread": inside}
+    assert rule.judge(_world(bread, far), 0.82) == {"Bread": inside}
+    assert rule.judge(_world(bread, (bread[0], bread[1], bread[2] + 0.03)), 0.82) == {"Bread": False}  # too close
+    assert rule.min_gripper_clearance_m == pytest.approx(math.atanh(0.4) / 10.0)  # robosuite's ~4.24 cm
+
+
+def test_the_rule_agrees_with_robosuites_own_check_everywhere_around_bin2(bread_scene, robosuite_bread) -> None:
+    """robosuite's ``PickPlace.not_in_bin`` for the bread's id, on 4000 seeded points over bin2 and around it
+    and on points 1 mm either side of each face of the quadrant: the task file's region says the same."""
+    env = robosuite_bread
+    rule = bread_scene.task.success
+    model = bread_scene.model
+    data = mujoco.MjData(model)
+    bread_scene.reset(data, 0)
+    mujoco.mj_forward(model, data)
+    bin2 = data.body("bin2").xpos.copy()
+    np.testing.assert_allclose(bin2, env.bin2_pos)
+    rng = np.random.default_rng(0)
+    pts = list(rng.uniform(bin2 + [-0.3, -0.35, -0.05], bin2 + [0.3, 0.35, 0.15], size=(4000, 3)))
+    lo, hi = bin2 + [0.0, -0.245, 0.0], bin2 + [0.195, 0.0, 0.1]
+    mid = 0.5 * (lo + hi)
+    for axis in range(3):
+        for edge in (lo[axis], hi[axis]):
+            for d in (-1e-3, 1e-3):
+                p = mid.copy()
+                p[axis] = edge + d
+                pts.append(p)
+    inside = 0
+    for p in pts:
+        theirs = not env.not_in_bin(p, env.object_id)
+        ours = rule.placed(_world(p, (0.0, 0.0, 2.0), bin2), 0.82)["Bread"]
+        assert ours == theirs, p
+        inside += theirs
+    assert inside > 100  # the sample reaches into the quadrant
+
+
+def _bread_mesh_body_frame(model: mujoco.MjModel) -> np.ndarray:
+    """(N, 3) the bread's collision mesh vertices in Bread_main's frame, m."""
+    g = next(i for i in range(model.ngeom)
+             if model.geom_bodyid[i] == model.body("Bread_main").id and model.geom_contype[i])
+    mesh = model.geom_dataid[g]
+    v = model.mesh_vert[model.mesh_vertadr[mesh]:model.mesh_vertadr[mesh] + model.mesh_vertnum[mesh]]
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, model.geom_quat[g])
+    return v @ R.reshape(3, 3).T + model.geom_pos[g]
+
+
+def test_the_fingers_close_across_the_breads_flat_faces() -> None:
+    """The pick closes the fingers square to Bread_end - Bread_center: Bread_end lies on the body's x axis, so
+    they close along its y axis, across the two flat faces the mesh has there (y = +-2 cm at every height, the
+    loaf's 4 cm width, well inside the open hand); along x the loaf's ends are rounded (wider at mid-height
+    than at the top), where an earlier top-down grasp at the arm's azimuth slipped out (94/100)."""
+    task = load(BREAD).task
+    end = next(k for k in task.keypoints if k.name == "Bread_end")
+    center = next(k for k in task.keypoints if k.name == "Bread_center")
+    pick = task.subtasks[0]
+    assert pick.keypoints == ("Bread_end", "Bread_center")
+    assert end.offset_m[1] == 0.0 and end.offset_m[0] > 0.02  # on the x axis, beyond the pick's 2 cm minimum
+    assert task.object("Bread").grasp_offset_m == pytest.approx(-(end.offset_m[0] - center.offset_m[0]))  # at centre
+    v = _bread_mesh_body_frame(load_spec(BREAD).compile())
+    for z in np.linspace(v[:, 2].min(), v[:, 2].max(), 6):
+        layer = v[np.abs(v[:, 2] - z) < 0.004]
+        if len(layer):
+            assert layer[:, 1].min() == pytest.approx(-0.02, abs=5e-4) and layer[:, 1].max() == pytest.approx(0.02,
+                                                                                                        abs=5e-4)
+    top = v[v[:, 2] > v[:, 2].max() - 0.003]
+    assert np.ptp(top[:, 0]) < np.ptp(v[:, 0]) - 0.004  # the ends are rounded: narrower at the top
+
+
+def test_the_drop_is_over_the_breads_quadrant_seen_at_the_dividers(bread_scene) -> None:
+    """The place keypoint is the crossing of bin2's dividers; the release point it gives lies over the bread's
+    quadrant, clear of the dividers and the bin's wall by more than the bread's half-diagonal (3.1 cm)."""
+    model = bread_scene.model
+    data = mujoco.MjData(model)
+    bread_scene.reset(data, 0)
+    place = bread_scene.task.subtasks[-1]
+    kp = next(k for k in bread_scene.task.keypoints if k.name == place.keypoints[0])
+    cross = keypoint_pos_world(model, data, kp)
+    np.testing.assert_allclose(cross, [0.1, 0.28, 0.9], atol=1e-9)  # bin2's origin, the dividers' top
+    p = place.target_world_m(cross)
+    half_diagonal = math.hypot(0.024, 0.02)
+    assert 0.10 + half_diagonal + 0.01 < p[0] < 0.295 - half_diagonal
+    assert 0.035 + half_diagonal + 0.01 < p[1] < 0.28 - half_diagonal - 0.01
+    assert p[2] > 0.9 + 0.04  # the bread's bottom above the dividers when the hand comes over

@@ -13,12 +13,13 @@ from .conftest import NUT_SCENE, REPO
 
 
 SCENES = [NUT_SCENE, REPO / "scenes" / "nut_assembly_d1.xml", REPO / "scenes" / "nut_assembly_d2.xml",
-          REPO / "scenes" / "pick_place_can.xml", REPO / "scenes" / "stack.xml"]
+          REPO / "scenes" / "pick_place_can.xml", REPO / "scenes" / "pick_place_bread.xml",
+          REPO / "scenes" / "stack.xml"]
 
 #: Per shipped checkpoint: seeds (S, S+1) whose outcome is known, each solved (success rates belong to
 #: benchmarks: `python -m hsim run scenes/TASK.xml --episodes 100 --seed 10000`).
 SOLVED_SEEDS = {"nut_assembly": 10000, "nut_assembly_d1": 10000, "nut_assembly_d2": 10000,
-                "pick_place_can": 10000, "stack": 10000}
+                "pick_place_can": 10000, "pick_place_bread": 10000, "stack": 10000}
 
 
 @pytest.mark.parametrize("scene", SCENES, ids=lambda p: p.stem)
