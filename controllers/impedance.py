@@ -39,7 +39,7 @@ import controllers.impedance_law as law
 from controllers.errors import ControllerError, InvalidConfig, InvalidTarget, TrackingAborted
 from controllers.robot import BoundRobot
 from controllers.sensors import RobotIO, StepHook, wrist_sensor_id
-from controllers.tracking import Tracker, TrackingResult
+from controllers.tracking import Tracker, TrackingResult, clip_to_actuators, control_substeps, torque_limit
 from controllers.trajectory import TrajectoryConfig, plan
 
 
@@ -270,15 +270,10 @@ class CartesianImpedance:
         self.robot = robot
         self.config = config or ImpedanceConfig()
         model = robot.model
-        ratio = 1.0 / (self.config.rate_hz * model.opt.timestep)
-        self.substeps = int(round(ratio))
-        if self.substeps < 1 or abs(ratio - self.substeps) > 1e-6:
-            raise InvalidConfig(f"ImpedanceConfig.rate_hz {self.config.rate_hz} must divide the physics rate "
-                                f"{1.0 / model.opt.timestep:.1f} Hz")
-        self.dt_s = self.substeps * model.opt.timestep
+        self.substeps, self.dt_s = control_substeps(self.config.rate_hz, model.opt.timestep, "ImpedanceConfig")
         self._kin = _Kinematics(robot)
+        self._lim = torque_limit(robot)
         self._M = np.zeros((model.nv, model.nv))
-        self._lim = np.maximum(np.abs(robot.arm_ctrl_min), np.abs(robot.arm_ctrl_max))
 
     # -- sensing ------------------------------------------------------------------------
     def external_wrench(self, io: RobotIO) -> tuple[np.ndarray, np.ndarray]:
@@ -318,13 +313,7 @@ class CartesianImpedance:
 
     def _apply(self, io: RobotIO, tau: np.ndarray, gripper_ctrl: np.ndarray, res: ImpedanceResult,
                hook: StepHook | None) -> None:
-        r = self.robot
-        ratio = float(np.max(np.abs(tau) / self._lim))
-        res.max_torque_ratio = max(res.max_torque_ratio, ratio)
-        if ratio > 1.0:
-            res.clipped_steps += 1
-            tau = np.clip(tau, r.arm_ctrl_min, r.arm_ctrl_max)
-        io.command(tau, gripper_ctrl)
+        io.command(clip_to_actuators(tau, self.robot, self._lim, res), gripper_ctrl)
         go_on = io.step(self.substeps, hook)
         res.control_steps += 1
         res.sim_s += self.dt_s

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 from dataclasses import dataclass
 
 import numpy as np
@@ -109,6 +110,33 @@ class TrackingResult:
         self.settled = other.settled
 
 
+def control_substeps(rate_hz: float, timestep_s: float, config_name: str) -> tuple[int, float]:
+    """(physics steps per control step, the control period in s) of a controller running at ``rate_hz``;
+    InvalidConfig naming ``config_name``'s ``rate_hz`` unless it divides the physics rate."""
+    ratio = 1.0 / (rate_hz * timestep_s)
+    substeps = int(round(ratio))
+    if substeps < 1 or abs(ratio - substeps) > 1e-6:
+        raise InvalidConfig(f"{config_name}.rate_hz {rate_hz} must divide the physics rate {1.0 / timestep_s:.1f} Hz")
+    return substeps, substeps * timestep_s
+
+
+def torque_limit(robot: BoundRobot) -> np.ndarray:
+    """(n_arm,) the largest |torque| each arm actuator applies, N m."""
+    return np.maximum(np.abs(robot.arm_ctrl_min), np.abs(robot.arm_ctrl_max))
+
+
+def clip_to_actuators(tau: np.ndarray, robot: BoundRobot, limit: np.ndarray, res: Any) -> np.ndarray:
+    """``tau`` (n_arm,) N m clipped to the arm actuators' ctrlrange (``limit``: :func:`torque_limit`); ``res`` (a
+    tracking or impedance result) books the largest |tau| / limit asked for and counts a step that needed
+    clipping."""
+    ratio = float(np.max(np.abs(tau) / limit))
+    res.max_torque_ratio = max(res.max_torque_ratio, ratio)
+    if ratio <= 1.0:
+        return tau
+    res.clipped_steps += 1
+    return np.clip(tau, robot.arm_ctrl_min, robot.arm_ctrl_max)
+
+
 def computed_torque(M_arm: np.ndarray, bias_arm: np.ndarray, q: np.ndarray, qd: np.ndarray,
                     q_des: np.ndarray, qd_des: np.ndarray, qdd_des: np.ndarray, gains: TrackingConfig) -> np.ndarray:
     """tau = M (qdd_des + kp e + kd ed) + bias, all (n,) / (n, n), SI units (rad, N m).
@@ -128,16 +156,9 @@ class Tracker:
         self.robot = robot
         self.config = config or TrackingConfig()
         model = robot.model
-        ratio = 1.0 / (self.config.rate_hz * model.opt.timestep)
-        self.substeps = int(round(ratio))
-        if self.substeps < 1 or abs(ratio - self.substeps) > 1e-6:
-            raise InvalidConfig(
-                f"TrackingConfig.rate_hz {self.config.rate_hz} must divide the physics rate "
-                f"{1.0 / model.opt.timestep:.1f} Hz"
-            )
-        self.dt_s = self.substeps * model.opt.timestep
+        self.substeps, self.dt_s = control_substeps(self.config.rate_hz, model.opt.timestep, "TrackingConfig")
         self._M = np.zeros((model.nv, model.nv))
-        self._lim = np.maximum(np.abs(robot.arm_ctrl_min), np.abs(robot.arm_ctrl_max))
+        self._lim = torque_limit(robot)
         self.actuation: Callable[[np.ndarray], np.ndarray] | None = None
         """The motors between command and joint (None: the commanded torques are applied): called with each
         control step's commanded torques (n_arm,), returns the torques applied in it (clipped to the range
@@ -150,11 +171,7 @@ class Tracker:
         q, qd = io.arm_q_rad(), io.arm_qd_rad_s()
         M_arm, bias = io.arm_dynamics(self._M)
         tau = computed_torque(M_arm, bias, q, qd, q_des, qd_des, qdd_des, self.config)
-        ratio = float(np.max(np.abs(tau) / self._lim))
-        res.max_torque_ratio = max(res.max_torque_ratio, ratio)
-        if ratio > 1.0:
-            res.clipped_steps += 1
-            tau = np.clip(tau, r.arm_ctrl_min, r.arm_ctrl_max)
+        tau = clip_to_actuators(tau, r, self._lim, res)
         if self.actuation is not None:
             tau = np.clip(self.actuation(tau), r.arm_ctrl_min, r.arm_ctrl_max)
         io.command(tau, gripper_ctrl)
