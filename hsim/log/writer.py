@@ -13,6 +13,12 @@ reads such a file as truncated); an exception escaping a ``with EpisodeLogger(..
 full disk above all) is raised once, by the logging call that met it, as :class:`~hsim.errors.DiskFull` or
 :class:`~hsim.errors.OutputError`; nothing more is written and ``close`` closes quietly. Each logger owns a
 private ``foxglove.Context``: two loggers never see each other's channels.
+
+Stops: every call into foxglove-sdk's writer (a message, a flush, the close) holds SIGINT and SIGTERM back
+for its moment (:func:`hsim.signals.stops_held`). The writer is Rust that writes through
+:class:`~hsim.log.logfile.LogFile`'s Python ``write``; a stop raised there came back as the writer's own
+``error logging message: McapError(...)`` on stderr, beside the run's one line, and the message was lost. A
+held stop is raised right after the call, between two messages.
 """
 
 from __future__ import annotations
@@ -77,6 +83,7 @@ from hsim.log.messages import (
 from hsim.log.scene3d import TOPIC_SCENE, Drawing, scene_update
 from hsim.outputs import write_error
 from hsim.schema import json_schema, to_jsonable
+from hsim.signals import stops_held
 
 WORLD_FRAME = "world"
 TOPIC_TF = "/tf"
@@ -272,7 +279,8 @@ class EpisodeLogger:
     def _emit(self, channel: Any, message: Any, t_ns: int) -> None:
         """Log ``message`` on ``channel``; a write that failed under it raises as DiskFull / OutputError."""
         try:
-            channel.log(message, log_time=t_ns)
+            with stops_held():  # (module docstring: a stop is never raised inside the writer's own code)
+                channel.log(message, log_time=t_ns)
         except Exception:
             self._check_written()
             raise
@@ -289,7 +297,8 @@ class EpisodeLogger:
         """Finish the current chunk and flush it to disk."""
         self._check_open()
         try:
-            self._writer.flush()
+            with stops_held():
+                self._writer.flush()
         except Exception:
             self._check_written()
             raise
@@ -563,7 +572,8 @@ class EpisodeLogger:
         """Close foxglove-sdk's writer (finishing the file) and the file under it."""
         self._closed = True
         try:
-            self._writer.close()
+            with stops_held():
+                self._writer.close()
         except Exception:
             if self._file.error is None:
                 self._file.close()
