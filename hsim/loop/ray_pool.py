@@ -118,13 +118,10 @@ class EpisodeActor:
         Here, not in ``__init__``: the renderer's GL context belongs to the thread that makes it, and the
         episodes run in this method's thread (the actor's default concurrency group), not the main one.
         """
-        import torch
-
         from hsim.loop.episode import Resources
         from hsim.policies.registry import load_policy
 
-        t0 = time.perf_counter()
-        torch.set_num_threads(ACTOR_THREADS)
+        t0 = time.perf_counter()  # (no torch import here: a learned policy sets its own threads, an oracle needs none)
         config = self._config
         self._config = dataclasses.replace(config, out_dir=self._tmp, ray=None, log_process=False, resume=False,
                                            overwrite=False)
