@@ -22,6 +22,7 @@ import numpy as np
 from hsim.errors import CameraNotFound, MalformedScene, SceneNotFound
 from hsim.world.placement import Placement, sample_placement, yaw_quat_wxyz
 from hsim.world.task import Task, load_task, task_path_for
+from hsim.scene.model_cache import compile_cached, spec_key
 from hsim.scene.validation import validate_task
 from perception.geometry.camera import CameraModel, T_world_cam_from_mujoco, intrinsics_from_fovy
 
@@ -54,13 +55,14 @@ def load_spec(path: Path) -> mujoco.MjSpec:
 def _compile(path: Path, randomization: RandomizationSpec | None = None) -> tuple[mujoco.MjModel, Any]:
     """The compiled model, and the randomisation's handles when one is given (its spare elements added)."""
     spec = load_spec(path)
-    handles = None
+    handles, prepared = None, b""
     if randomization is not None:
-        from hsim.world.randomize import prepare_spec
+        from hsim.world.randomize import prepare, prepare_spec
 
         handles = prepare_spec(spec, randomization)
+        prepared = repr(randomization).encode() + Path(prepare.__file__).read_bytes()
     try:
-        return spec.compile(), handles
+        return compile_cached(spec, spec_key(spec, path, prepared)), handles
     except ValueError as exc:
         raise MalformedScene(f"{path}: cannot compile: {_first_line(str(exc))}") from None
 
