@@ -169,8 +169,10 @@ def test_sigkill_of_a_worker_after_its_first_episode_loses_no_seed(tmp_path) -> 
     busy: list[tuple[int, int]] = []
 
     def an_actor_in_its_second_episode() -> bool:
+        if _listed(out) < 2:  # (the cheap check first: a scan of /proc costs ~10 ms)
+            return False
         busy[:] = [(a, s) for a in _actors_of(proc.pid) if (s := _open_episode(a)) is not None]
-        return _listed(out) >= 2 and bool(busy)
+        return bool(busy)
 
     _wait_for(proc, an_actor_in_its_second_episode)
     procs = _descendants(proc.pid)

@@ -243,8 +243,10 @@ def test_a_worker_killed_mid_episode_has_its_episode_run_again(tmp_path) -> None
     busy: list[tuple[int, int]] = []  # (worker, the seed whose file it writes)
 
     def a_worker_in_an_episode() -> bool:
+        if _listed(out) < 1:  # (the cheap check first: a scan of /proc costs ~10 ms)
+            return False
         busy[:] = [(w, s) for w in _workers_of(proc.pid) if (s := _open_episode(w)) is not None]
-        return _listed(out) >= 1 and bool(busy)
+        return bool(busy)
 
     _wait_for(proc, a_worker_in_an_episode)
     victim, seed = busy[0]
