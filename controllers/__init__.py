@@ -24,6 +24,7 @@ from controllers.impedance import (
     ImpedanceResult,
     LimitAction,
     WristSensorMissing,
+    WristWrench,
     hand_over_to_tracker,
 )
 from controllers.primitives import GraspRecord, MotionPrimitives, PrimitiveConfig, PrimitiveResult
@@ -48,5 +49,5 @@ __all__ = [
     "TrackingAborted", "TrackingConfig", "TrackingResult", "TrajectoryConfig", "bind", "check_grasp",
     "plan", "plan_chain",
     "CartesianImpedance", "ImpedanceConfig", "ImpedanceOutcome", "ImpedanceResult", "LimitAction", "WristSensorMissing",
-    "hand_over_to_tracker",
+    "WristWrench", "hand_over_to_tracker",
 ]

@@ -260,6 +260,30 @@ class _Kinematics:
         return f, t, R.copy()
 
 
+def _external_wrench(io: RobotIO, kin: _Kinematics) -> tuple[np.ndarray, np.ndarray]:
+    kin.update(io.arm_q_rad(), io.finger_q_m())
+    f_rest, t_rest, R_world_site = kin.rest_reading()
+    f, t = law.external_wrench_site(io.wrist_force_N(), io.wrist_torque_Nm(), f_rest, t_rest)
+    return R_world_site @ f, t
+
+
+class WristWrench:
+    """The wrench the world puts on the hand: the wrist sensor's reading less the hand's own weight.
+
+    The weight is the hand's (everything below the sensor, fingers included) from the robot's model, at the pose
+    its encoders give; nothing else is read. Zeros for a robot without a wrist sensor. Not thread-safe (it owns
+    one kinematics ``MjData``).
+    """
+
+    def __init__(self, robot: BoundRobot) -> None:
+        self._kin = _Kinematics(robot)
+
+    def __call__(self, io: RobotIO) -> tuple[np.ndarray, np.ndarray]:
+        """(force_world_N (3,), torque_site_Nm (3,)): force in the world frame; torque about the sensor's
+        site, in its frame."""
+        return _external_wrench(io, self._kin)
+
+
 class CartesianImpedance:
     """Drives a bound robot's torque-controlled arm to grip-site poses under Cartesian impedance.
 
@@ -280,10 +304,7 @@ class CartesianImpedance:
         """(force_world_N (3,), torque_site_Nm (3,)): the wrench the world puts on the hand, from the wrist
         sensor less the hand's weight (its frame from the encoders). Force in the world frame; torque about
         the sensor's site, in its frame."""
-        self._kin.update(io.arm_q_rad(), io.finger_q_m())
-        f_rest, t_rest, R_world_site = self._kin.rest_reading()
-        f, t = law.external_wrench_site(io.wrist_force_N(), io.wrist_torque_Nm(), f_rest, t_rest)
-        return R_world_site @ f, t
+        return _external_wrench(io, self._kin)
 
     def grip_pose(self, io: RobotIO) -> tuple[np.ndarray, np.ndarray]:
         """(pos_world_m, R_world_grip) of the grip site by the robot's own kinematics at its encoders."""

@@ -13,6 +13,7 @@ topic                  message                  when
 ``/hsim/decision``     :class:`DecisionMessage`  every perception decision
 ``/hsim/event``        :class:`EventMessage`     primitive start/end, grasp, look again, expert phase
 ``/hsim/label``        :class:`LabelMessage`     every demonstration frame (``hsim collect``)
+``/hsim/wrist``        :class:`WristMessage`     with every ``/joint_states`` (robots with a wrist sensor)
 ``/hsim/episode``      :class:`EpisodeMessage`   the outcome; always the file's last message
 =====================  =======================  =====================================================
 """
@@ -29,6 +30,7 @@ TOPIC_DECISION = "/hsim/decision"
 TOPIC_EVENT = "/hsim/event"
 TOPIC_EPISODE = "/hsim/episode"
 TOPIC_LABEL = "/hsim/label"
+TOPIC_WRIST = "/hsim/wrist"
 EPISODE_SCHEMA_VERSION = 2
 
 #: a point or pixel whose coordinates may be unknown (null stands for NaN)
@@ -124,6 +126,27 @@ class EventMessage:
 
 
 @dataclass(frozen=True)
+class WristMessage:
+    """The wrist force-torque sensor: what it reads, and the wrench the world puts on the hand.
+
+    Attributes:
+        site: the sensor's site (robosuite's ``gripper0_right_ft_frame``).
+        force_N / torque_Nm: the sensor's reading, in its site's frame (the hand's own weight included).
+        external_force_world_N: the reading less the hand's weight (from the model, at the encoders' pose), in
+            the world frame: what contact pushes on the hand with (``controllers.impedance.WristWrench``).
+        external_torque_site_Nm: the same for the torque, about the sensor's site, in its frame.
+    """
+
+    SCHEMA_NAME: ClassVar[str] = "hsim.Wrist"
+
+    site: str
+    force_N: list[float]
+    torque_Nm: list[float]
+    external_force_world_N: list[float]
+    external_torque_site_Nm: list[float]
+
+
+@dataclass(frozen=True)
 class LabelMessage:
     """Ground truth logged with a demonstration frame (same timestamp as its image), from which training labels are made.
 
@@ -191,5 +214,6 @@ MESSAGE_OF_TOPIC: dict[str, type] = {
     TOPIC_DECISION: DecisionMessage,
     TOPIC_EVENT: EventMessage,
     TOPIC_LABEL: LabelMessage,
+    TOPIC_WRIST: WristMessage,
     TOPIC_EPISODE: EpisodeMessage,
 }

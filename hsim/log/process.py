@@ -56,7 +56,7 @@ import numpy as np
 
 from hsim.errors import DiskFull, HsimError, OutputError
 from hsim.failures import Failure, FailureKind, Outcome, interrupted_outcome
-from hsim.log.messages import DecisionMessage, EpisodeMessage, EventMessage, LabelMessage
+from hsim.log.messages import DecisionMessage, EpisodeMessage, EventMessage, LabelMessage, WristMessage
 from hsim.log.images import encode_rgb
 from hsim.log.writer import EpisodeLogger, LogRates, episode_path, is_due, next_on_grid
 from hsim.outputs import is_disk_full
@@ -379,6 +379,9 @@ class ProcessEpisodeLogger:
 
     def log_event(self, t_s: float, event: EventMessage) -> None:
         self._call("log_event", t_s, event)
+
+    def log_wrist(self, t_s: float, wrist: WristMessage) -> None:
+        self._call("log_wrist", t_s, wrist)
 
     def flush(self) -> None:
         self._call("flush")

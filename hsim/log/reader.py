@@ -59,6 +59,7 @@ from hsim.log.records import (  # noqa: F401 - the records are read from here to
     Record,
     TopicStats,
     TransformsRecord,
+    WristRecord,
     decode_image,
 )
 from hsim.log.writer import WORLD_FRAME

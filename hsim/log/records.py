@@ -19,11 +19,13 @@ from hsim.log.messages import (
     TOPIC_EPISODE,
     TOPIC_EVENT,
     TOPIC_LABEL,
+    TOPIC_WRIST,
     DecisionMessage,
     EpisodeMessage,
     EventKind,
     EventMessage,
     LabelMessage,
+    WristMessage,
 )
 
 
@@ -156,6 +158,14 @@ class EventRecord:
 
 
 @dataclass(frozen=True)
+class WristRecord:
+    """One ``/hsim/wrist`` at ``t_s``."""
+
+    t_s: float
+    message: WristMessage
+
+
+@dataclass(frozen=True)
 class EpisodeRecord:
     """The ``/hsim/episode`` outcome message at ``t_s``."""
 
@@ -164,11 +174,11 @@ class EpisodeRecord:
 
 
 Record = Union[ImageRecord, DepthRecord, CalibrationRecord, TransformsRecord, JointStatesRecord,
-               DecisionRecord, EventRecord, EpisodeRecord, LabelRecord]
+               DecisionRecord, EventRecord, EpisodeRecord, LabelRecord, WristRecord]
 
 
 _RECORD_OF_TOPIC: dict[str, type] = {TOPIC_DECISION: DecisionRecord, TOPIC_EVENT: EventRecord,
-                                     TOPIC_EPISODE: EpisodeRecord, TOPIC_LABEL: LabelRecord}
+                                     TOPIC_EPISODE: EpisodeRecord, TOPIC_LABEL: LabelRecord, TOPIC_WRIST: WristRecord}
 
 
 @dataclass
@@ -203,6 +213,7 @@ class EpisodeLog:
     decisions: list[DecisionRecord] = field(default_factory=list)
     events: list[EventRecord] = field(default_factory=list)
     labels: list[LabelRecord] = field(default_factory=list)
+    wrist: list[WristRecord] = field(default_factory=list)
     outcome: EpisodeMessage | None = None
     truncated: bool = False
     message_count: int = 0
@@ -249,10 +260,12 @@ class EpisodeLog:
             self.events.append(rec)
         elif isinstance(rec, LabelRecord):
             self.labels.append(rec)
+        elif isinstance(rec, WristRecord):
+            self.wrist.append(rec)
         elif isinstance(rec, EpisodeRecord):
             self.outcome = rec.message
 
 
 __all__ = ["CalibrationRecord", "DecisionRecord", "DepthRecord", "EpisodeLog", "EpisodeRecord", "EventRecord",
            "ImageRecord", "JointStatesRecord", "LabelRecord", "Pose", "Record", "TopicStats", "TransformsRecord",
-           "decode_image"]
+           "WristRecord", "decode_image"]

@@ -75,9 +75,11 @@ from hsim.log.messages import (
     TOPIC_EPISODE,
     TOPIC_EVENT,
     TOPIC_LABEL,
+    TOPIC_WRIST,
     DecisionMessage,
     EpisodeMessage,
     EventMessage,
+    WristMessage,
     LabelMessage,
 )
 from hsim.log.scene3d import TOPIC_SCENE, Drawing, scene_update
@@ -511,6 +513,10 @@ class EpisodeLogger:
     def log_label(self, t_s: float, label: LabelMessage) -> None:
         """Log a demonstration frame's ground truth on ``/hsim/label``."""
         self._log_json(TOPIC_LABEL, t_s, label)
+
+    def log_wrist(self, t_s: float, wrist: WristMessage) -> None:
+        """Log the wrist force-torque sensor on ``/hsim/wrist`` (with each state sample)."""
+        self._log_json(TOPIC_WRIST, t_s, wrist)
 
     def log_event(self, t_s: float, event: EventMessage) -> None:
         """Log a discrete event on ``/hsim/event``."""

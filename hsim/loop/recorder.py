@@ -15,8 +15,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from controllers import BoundRobot, PrimitiveResult
-from hsim.log.messages import DecisionMessage, EventKind, EventMessage, LabelMessage
+from controllers import BoundRobot, PrimitiveResult, RobotIO, WristWrench
+from controllers.sensors import wrist_sensor_id
+from hsim.log.messages import DecisionMessage, EventKind, EventMessage, LabelMessage, WristMessage
 from hsim.log.writer import quat_wxyz_from_matrix
 from hsim.loop.drawings import primitive_drawings, static_drawings, targets_drawing
 from hsim.world.render import CameraRenderer
@@ -66,6 +67,11 @@ class EpisodeRecorder:
         self._joint_names = [*task.robot.arm_joints, *task.robot.gripper_joints]
         self._joint_qadr = np.array([scene.joint_qpos_adr(j) for j in self._joint_names])
         self._joint_vadr = np.array([scene.joint_dof_adr(j) for j in self._joint_names])
+        self._io = RobotIO(robot, data)  # the wrist sensor, read as the controllers read it
+        sensor = wrist_sensor_id(self.model, robot, mujoco.mjtSensor.mjSENS_FORCE)
+        self._wrist_site = None if sensor < 0 or not self._io.has_wrist_sensor else mujoco.mj_id2name(
+            self.model, mujoco.mjtObj.mjOBJ_SITE, int(self.model.sensor_objid[sensor]))
+        self._wrench = WristWrench(robot) if self._wrist_site is not None else None
 
     @property
     def active(self) -> bool:
@@ -91,12 +97,18 @@ class EpisodeRecorder:
         return poses
 
     def log_state(self) -> None:
-        """``/tf`` and ``/joint_states`` of the current state."""
+        """``/tf``, ``/joint_states`` and (a robot with a wrist sensor) ``/hsim/wrist`` of the current state."""
         d, t = self.data, float(self.data.time)
         self.logger.log_transforms(t, self._poses())
         efforts = np.concatenate([d.actuator_force[self.robot.arm_actuator_ids],
                                   np.zeros(len(self.task.robot.gripper_joints))])
         self.logger.log_joint_states(t, self._joint_names, d.qpos[self._joint_qadr], d.qvel[self._joint_vadr], efforts)
+        if self._wrench is not None:
+            io = self._io
+            f_world, t_site = self._wrench(io)
+            self.logger.log_wrist(t, WristMessage(
+                site=self._wrist_site, force_N=io.wrist_force_N().tolist(), torque_Nm=io.wrist_torque_Nm().tolist(),
+                external_force_world_N=f_world.tolist(), external_torque_site_Nm=t_site.tolist()))
 
     def step(self) -> None:
         """After a control step: the gripper's command book-kept, and whatever of the stream is due logged."""

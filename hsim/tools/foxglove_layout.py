@@ -9,6 +9,7 @@
   grasp pose) and the ``/tf`` frames, in the ``world`` frame;
 - the decision timeline: ``/hsim/decision`` sub-task and ``/hsim/event`` kinds over time;
 - the arm's joint positions from ``/joint_states``;
+- the contact force on the hand from ``/hsim/wrist`` (the wrist sensor less the hand's weight, world frame);
 - the episode's outcome (``/hsim/episode``).
 
 :func:`layout_topics` lists every topic a layout references (tests check each is in a real log).
@@ -23,7 +24,7 @@ from typing import Any
 
 import foxglove.layouts as fl
 
-from hsim.log.messages import TOPIC_DECISION, TOPIC_EPISODE, TOPIC_EVENT
+from hsim.log.messages import TOPIC_DECISION, TOPIC_EPISODE, TOPIC_EVENT, TOPIC_WRIST
 from hsim.log.scene3d import TOPIC_SCENE
 from hsim.log.writer import TOPIC_JOINT_STATES, WORLD_FRAME, camera_topic
 
@@ -33,8 +34,9 @@ _TOPIC_DICT_KEYS = ("topics", "annotations")
 _PATH_KEYS = ("value", "topicPath", "xValuePath", "timestampPath")
 
 
-def episode_layout(camera: str, joint_names: Sequence[str]) -> fl.Layout:
-    """The layout for logs of a task whose perception camera is ``camera``; plots ``joint_names`` (from ``/joint_states``)."""
+def episode_layout(camera: str, joint_names: Sequence[str], wrist: bool = True) -> fl.Layout:
+    """The layout for logs of a task whose perception camera is ``camera``; plots ``joint_names`` (from
+    ``/joint_states``) and, with ``wrist``, the contact force from ``/hsim/wrist``."""
     scene_settings = fl.BaseRendererSceneUpdateTopicSettings(visible=True)
     camera_panel = fl.ImagePanel(title=f"{camera}: keypoints and 3D scene", config=fl.ImageConfig(
         topics={TOPIC_SCENE: scene_settings},
@@ -59,11 +61,19 @@ def episode_layout(camera: str, joint_names: Sequence[str]) -> fl.Layout:
         paths=[fl.PlotSeries(value=f'{TOPIC_JOINT_STATES}.joints[:]{{name=="{name}"}}.position', label=name)
                for name in joint_names],
         show_legend=True))
+    forces = fl.PlotPanel(title="contact force on the hand (N, world)", config=fl.PlotConfig(
+        paths=[fl.PlotSeries(value=f"{TOPIC_WRIST}.external_force_world_N[{i}]", label=f"F{axis}")
+               for i, axis in enumerate("xyz")],
+        show_legend=True))
     outcome = fl.RawMessagesPanel(title="outcome", config=fl.RawMessagesConfig(topic_path=TOPIC_EPISODE))
+    plots = [fl.SplitItem(proportion=1, content=joints)]
+    if wrist:
+        plots.append(fl.SplitItem(proportion=1, content=forces))
+    plot_column = fl.SplitContainer(direction="column", items=plots)
     left = fl.SplitContainer(direction="column", items=[fl.SplitItem(proportion=1, content=camera_panel),
                                                         fl.SplitItem(proportion=1, content=overlay_panel)])
     bottom = fl.SplitContainer(direction="row", items=[fl.SplitItem(proportion=1, content=timeline),
-                                                       fl.SplitItem(proportion=1, content=joints),
+                                                       fl.SplitItem(proportion=1, content=plot_column),
                                                        fl.SplitItem(proportion=0.6, content=outcome)])
     right = fl.SplitContainer(direction="column", items=[fl.SplitItem(proportion=2, content=three_d),
                                                          fl.SplitItem(proportion=1, content=bottom)])
@@ -108,7 +118,7 @@ def layout_for_log(path: str | Path) -> fl.Layout:
     if not cameras:
         raise McapReadError(f"{path}: no camera topics: not an hsim episode log")
     names = list(log.joint_states[0].names) if log.joint_states else []
-    return episode_layout(cameras[0], names)
+    return episode_layout(cameras[0], names, wrist=bool(log.wrist))
 
 
 def write_layout(layout: fl.Layout, out: str | Path) -> Path:

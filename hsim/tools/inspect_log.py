@@ -191,8 +191,18 @@ def _episode_dict(log: EpisodeLog, size_bytes: int) -> dict[str, Any]:
         "outcome": None if log.outcome is None else to_jsonable(log.outcome),
         "success_from_tf": _recomputed(log),
         "events": _event_counts(log),
+        "wrist": _wrist_peak(log),
         "decisions": decision_timeline(log),
     }
+
+
+def _wrist_peak(log: EpisodeLog) -> dict[str, Any] | None:
+    """The largest contact force on the hand the wrist sensor measured (``/hsim/wrist``), and when."""
+    if not log.wrist:
+        return None
+    norms = [float(np.linalg.norm(r.message.external_force_world_N)) for r in log.wrist]
+    i = int(np.argmax(norms))
+    return {"max_external_force_N": norms[i], "at_t_s": log.wrist[i].t_s, "samples": len(norms)}
 
 
 def _event_counts(log: EpisodeLog) -> dict[str, int]:
@@ -370,6 +380,10 @@ def format_inspection(info: dict[str, Any]) -> str:
             lines.append(f"  {t['topic']:<{w}}  {t['count']:>6}  {rate}  {t['schema']}")
         if info["events"]:
             lines.append("events: " + ", ".join(f"{k} x{v}" for k, v in sorted(info["events"].items())))
+        if info.get("wrist"):
+            w_ = info["wrist"]
+            lines.append(f"wrist: contact force up to {w_['max_external_force_N']:.1f} N "
+                         f"(t = {w_['at_t_s']:.2f} s; the sensor less the hand's weight)")
         lines.append(f"decisions ({len(info['decisions'])}):")
         for d in info["decisions"]:
             res = d["result"]
