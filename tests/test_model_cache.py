@@ -62,6 +62,12 @@ def test_the_key_follows_the_mjcf_an_asset_file_and_the_preparation(tmp_path) ->
     assert mc.spec_key(spec, scene, b"prepared") != key
     scene.write_text(scene.read_text().replace("<worldbody>", "<worldbody>\n<!-- an edit -->", 1))
     assert mc.spec_key(load_spec(scene), scene) != key
+    main = tmp_path / "main.xml"  # an included file is part of the key too
+    (tmp_path / "part.xml").write_text("<mujoco><worldbody><geom size='0.1'/></worldbody></mujoco>")
+    main.write_text("<mujoco><include file='part.xml'/></mujoco>")
+    included = mc.spec_key(load_spec(main), main)
+    (tmp_path / "part.xml").write_text("<mujoco><worldbody><geom size='0.2'/></worldbody></mujoco>")
+    assert mc.spec_key(load_spec(main), main) != included
     mesh = tmp_path / "box.stl"
     shutil.copy(Path(spec.meshdir) / spec.meshes[0].file, mesh)
     spec.meshes[0].file = str(mesh)

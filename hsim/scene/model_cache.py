@@ -6,7 +6,7 @@ from MuJoCo's binary format (MJB) costs ~0.1 s, and the model read back is the o
 compiled, byte for byte (a test checks every shipped scene). Every ``hsim run``,
 every worker process and every Ray actor starts that much sooner.
 
-The cache is content-addressed (:func:`spec_key`): the MJCF's bytes, MuJoCo's
+The cache is content-addressed (:func:`spec_key`): the MJCF's bytes (and those of every file it includes), MuJoCo's
 version, the randomisation the spec was prepared with (and the code that prepared
 it), and the path, size and modification time of every mesh, texture, height field
 and skin file the spec reads. Change any of them and the scene compiles again. A
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import xml.etree.ElementTree as ET
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -36,14 +37,38 @@ _FORMAT = b"hsim-model-cache-1"
 
 
 def cache_dir() -> Path | None:
-    """The cache folder (not created here), or None when ``HSIM_MODEL_CACHE=off``."""
+    """The cache folder (not created here), or None when ``HSIM_MODEL_CACHE=off`` (or no home folder is known)."""
     value = os.environ.get(CACHE_ENV, "").strip()
     if value.lower() in ("off", "0", "false", "no"):
         return None
     if value:
         return Path(value).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    base = os.environ.get("XDG_CACHE_HOME")
+    if not base:
+        try:
+            base = str(Path.home() / ".cache")
+        except RuntimeError:  # no HOME and no password entry: no cache, compiled every time
+            return None
     return Path(base) / "hsim" / "models"
+
+
+def _mjcf_files(path: Path, seen: set[Path] | None = None) -> list[Path]:
+    """``path`` and every MJCF file it pulls in (``<include file=...>``, ``<model file=...>``), recursively."""
+    seen = set() if seen is None else seen
+    path = path.resolve()
+    if path in seen:
+        return []
+    seen.add(path)
+    out = [path]
+    try:
+        root = ET.parse(path).getroot()
+    except (OSError, ET.ParseError):
+        return out  # MuJoCo's parse reports it
+    for element in root.iter():
+        if element.tag in ("include", "model") and element.get("file"):
+            child = Path(element.get("file"))
+            out += _mjcf_files(child if child.is_absolute() else path.parent / child, seen)
+    return out
 
 
 def _asset_files(spec: mujoco.MjSpec, mjcf_dir: Path) -> Iterable[str]:
@@ -67,8 +92,8 @@ def spec_key(spec: mujoco.MjSpec, mjcf_path: Path, extra: bytes = b"") -> str:
     applied it): the key reads the file, not the spec's elements.
     """
     h = hashlib.sha256(_FORMAT)
-    for part in (mujoco.__version__.encode(), Path(mjcf_path).read_bytes(), spec.meshdir.encode(),
-                 spec.texturedir.encode(), extra):
+    files = [f.read_bytes() if f.is_file() else b"missing" for f in _mjcf_files(Path(mjcf_path))]
+    for part in (mujoco.__version__.encode(), *files, spec.meshdir.encode(), spec.texturedir.encode(), extra):
         h.update(len(part).to_bytes(8, "little"))
         h.update(part)
     for name in sorted(set(_asset_files(spec, Path(mjcf_path).parent))):
