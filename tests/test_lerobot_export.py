@@ -5,6 +5,7 @@ itself, in LeRobot's own environment)."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -88,6 +89,53 @@ def test_the_export_reads_back_as_the_log(exported, plain_demo_dir) -> None:
     action = np.asarray(data["action"].to_pylist(), dtype=np.float32)
     np.testing.assert_array_equal(action[:-1, :len(arm)], state[1:, :len(arm)])  # the next frame's joints
     assert set(np.unique(action[:, -1])) == {0.0, 1.0}  # the gripper closed at some frames, open at others
+
+
+def test_each_frame_carries_the_wrench_its_log_measured(exported, plain_demo_dir) -> None:
+    """``observation.wrench``: at every frame the contact wrench ``/hsim/wrist`` logged at that time."""
+    from hsim.log.reader import read_episode
+
+    info = json.loads((exported / "meta" / "info.json").read_text())
+    assert info["features"]["observation.wrench"]["names"][0] == "force_x_N"
+    data = pq.read_table(exported / "data" / "chunk-000" / "file-000.parquet")
+    wrench = np.asarray(data["observation.wrench"].to_pylist(), dtype=np.float32)
+    log = read_episode(plain_demo_dir / "episode_3.mcap", decode_images=False)
+    by_t = {round(r.t_s, 6): r.message for r in log.wrist}
+    label_t = [round(r.t_s, 6) for r in log.labels]
+    assert wrench.shape == (len(label_t), 6)
+    want = np.float32([[*by_t[t].external_force_world_N, *by_t[t].external_torque_site_Nm] for t in label_t])
+    np.testing.assert_array_equal(wrench, want)
+    stats = json.loads((exported / "meta" / "stats.json").read_text())
+    assert len(stats["observation.wrench"]["mean"]) == 6
+
+
+def test_a_log_without_wrist_samples_exports_without_the_wrench(plain_demo_dir, tmp_path) -> None:
+    """A demonstration logged before ``/hsim/wrist`` existed (the topic filtered out here) still exports."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    old = tmp_path / "old_demos"
+    old.mkdir()
+    shutil.copy(plain_demo_dir / "summary.json", old / "summary.json")  # (files are found by name in the folder)
+    with open(plain_demo_dir / "episode_3.mcap", "rb") as src, open(old / "episode_3.mcap", "wb") as dst:
+        reader, writer = make_reader(src), Writer(dst)
+        writer.start()
+        schemas, channels = {}, {}
+        for schema, channel, message in reader.iter_messages():
+            if channel.topic == "/hsim/wrist":
+                continue
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(channel.topic, channel.message_encoding,
+                                                               schemas[schema.id], channel.metadata)
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+        writer.finish()
+    out = tmp_path / "dataset"
+    assert main(["export", str(old), "--lerobot", str(out), "--json"]) == 0
+    info = json.loads((out / "meta" / "info.json").read_text())
+    assert "observation.wrench" not in info["features"] and "observation.state" in info["features"]
+    assert "observation.wrench" not in pq.read_table(out / "data" / "chunk-000" / "file-000.parquet").column_names
 
 
 def test_bad_input_is_one_line_and_leaves_no_dataset(tmp_path, short_scene, exported, capsys) -> None:

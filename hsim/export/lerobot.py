@@ -24,6 +24,9 @@ collect``, at its frame rate: the dataset's fps). Its features:
 - ``action``: the arm's joint positions at the next frame (what its trajectory commanded it to
   reach; the last frame repeats its own), the grip pose there, and the gripper command of this
   frame (1 closed, 0 open, as ``/hsim/label`` logs it);
+- ``observation.wrench``: the contact wrench on the hand the wrist sensor measured at the frame (``/hsim/wrist``:
+  force in the world frame, N; torque about the sensor's site in its frame, N m; the hand's weight taken off),
+  when every frame of every episode has one (logs written before hsim logged the sensor have none);
 - ``observation.keypoints_uv`` (u, v pixels per keypoint, 0 where not visible) and
   ``observation.keypoints_visible`` (1/0): the labels SEA Net trains on;
 - ``subtask_index``: the frame's sub-task as hsim labels it from the finger opening alone
@@ -128,6 +131,7 @@ class _Episode:
     subtask: np.ndarray
     K: np.ndarray
     T_world_cam: np.ndarray
+    wrench: np.ndarray | None = None  # (N, 6) force_world_N, torque_site_Nm; None: a frame without /hsim/wrist
 
 
 def _grip_pose(data: Any, site_id: int) -> np.ndarray:
@@ -152,6 +156,10 @@ def _read_episode(path: Path, scene: Any, renderer: Any, robot: Any) -> _Episode
     arm = list(task.robot.arm_joints)
     depth, state, closed = [], [], []
     command = {round(r.t_s, 6): r.message.gripper_closed for r in log.labels}
+    wrist = {round(r.t_s, 6): r.message for r in log.wrist}
+    at_frames = [wrist.get(round(float(t), 6)) for t in demo.t_s]
+    wrench = None if any(m is None for m in at_frames) else np.array(
+        [[*m.external_force_world_N, *m.external_torque_site_Nm] for m in at_frames], dtype=np.float32)
     for st, t in zip(demo.states, demo.t_s):
         depth.append(renderer.depth_m(st))  # (sets the state: forward kinematics of the logged joints)
         q = np.array([st.joint_qpos[j] for j in arm])
@@ -165,7 +173,7 @@ def _read_episode(path: Path, scene: Any, renderer: Any, robot: Any) -> _Episode
                     depth_m=np.stack(depth).astype(np.float32), state=state_arr, action=action.astype(np.float32),
                     keypoints_uv=demo.keypoints_uv.reshape(len(demo.t_s), -1).astype(np.float32),
                     visible=demo.visible.astype(np.float32), subtask=demo.labels.astype(np.int64),
-                    K=np.asarray(cal.K, float), T_world_cam=np.asarray(cal.T_world_cam, float))
+                    K=np.asarray(cal.K, float), T_world_cam=np.asarray(cal.T_world_cam, float), wrench=wrench)
 
 
 def _read_all(files: list[Path], scene: Any, progress: bool) -> list[_Episode]:
@@ -243,7 +251,7 @@ class _Frames:
     Attributes:
         lengths: frames per episode; starts: (E,) int64 the row of each episode's first frame.
         columns: the episodes' ``rgb``, ``depth_m``, ``state``, ``action``, ``keypoints_uv``, ``visible``
-            and ``subtask`` arrays, concatenated along the frames.
+            and ``subtask`` arrays (and ``wrench`` when every episode has it), concatenated along the frames.
         timestamp_s: (N,) float32 each frame's time since its episode's first frame, on the fps grid.
         fps: frames per second.
     """
@@ -266,6 +274,8 @@ def _concatenate(episodes: list[_Episode], fps: int) -> _Frames:
     starts = np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.int64)
     cat = {k: np.concatenate([getattr(e, k) for e in episodes]) for k in
            ("rgb", "depth_m", "state", "action", "keypoints_uv", "visible", "subtask")}
+    if all(e.wrench is not None for e in episodes):
+        cat["wrench"] = np.concatenate([e.wrench for e in episodes])
     timestamp = np.concatenate([np.arange(k) / fps for k in n]).astype(np.float32)
     return _Frames(lengths=n, starts=starts, columns=cat, timestamp_s=timestamp, fps=fps)
 
@@ -283,8 +293,10 @@ def _data_table(frames: _Frames, cam: Any) -> Any:
     depth_col = pa.ListArray.from_arrays(
         pa.array(np.arange(0, total * cam.height + 1, cam.height, dtype=np.int32)),
         _list_column(cat["depth_m"].reshape(total * cam.height, cam.width), pa))
+    wrench = {"observation.wrench": _list_column(cat["wrench"], pa)} if "wrench" in cat else {}
     return pa.table({
         "observation.state": _list_column(cat["state"], pa),
+        **wrench,
         "action": _list_column(cat["action"], pa),
         "observation.depth": depth_col,
         "observation.keypoints_uv": _list_column(cat["keypoints_uv"], pa),
@@ -339,6 +351,9 @@ def _features(task: Any, frames: _Frames, video_key: str) -> dict[str, Any]:
         "observation.depth": _feature("float32", (cam.height, cam.width), ["height", "width"]),
         "observation.state": _feature("float32", (cat["state"].shape[1],),
                                       [f"{j}_rad" for j in arm] + ["gripper_opening"] + [f"grip_{p}" for p in pose]),
+        **({"observation.wrench": _feature("float32", (6,), ["force_x_N", "force_y_N", "force_z_N", "torque_x_Nm",
+                                                             "torque_y_Nm", "torque_z_Nm"])}
+           if "wrench" in cat else {}),
         "action": _feature("float32", (cat["action"].shape[1],),
                            [f"{j}_next_rad" for j in arm] + [f"grip_next_{p}" for p in pose] + ["gripper_close"]),
         "observation.keypoints_uv": _feature("float32", (len(kp_names),), kp_names),
@@ -393,6 +408,8 @@ def _dataset_stats(frames: _Frames, table: Any, video_key: str) -> dict[str, Any
                      ("episode_index", table["episode_index"].to_numpy()[:, None]),
                      ("index", np.arange(total)[:, None]), ("task_index", np.zeros((total, 1)))):
         stats[key] = _stats(np.asarray(arr), (0,))
+    if "wrench" in cat:
+        stats["observation.wrench"] = _stats(cat["wrench"], (0,))
     return stats
 
 
