@@ -15,7 +15,7 @@ The check has two steps, one per environment:
     ~/lerobot-venv/bin/python benchmarks/lerobot_check.py check runs/lerobot/nut_assembly runs/lerobot/ref.npz
 
 Step 2 prints len(ds), the frames checked, the minimum PSNR of the decoded RGB, the largest timestamp
-error and the largest depth difference (0: exact), and the training's last loss; exit 1 when a figure
+error, the largest depth, joint and wrench differences (0: exact), and the training's last loss; exit 1 when a figure
 misses its bar (PSNR >= 35 dB, timestamps within LeRobot's 1e-4 s, depth exact).
 """
 
@@ -41,6 +41,7 @@ def reference(demos: Path, out: Path, ref: Path) -> int:
     from hsim.demos.labelling import label_demo
     from hsim.demos.rerender import FrameRenderer
     from hsim.export.lerobot import _episodes_of
+    from hsim.log.reader import read_episode
     from hsim.scene import load
 
     info = json.loads((out / "meta" / "info.json").read_text())
@@ -48,7 +49,7 @@ def reference(demos: Path, out: Path, ref: Path) -> int:
     files = files[:info["total_episodes"]]
     scene = load(scene_path)
     arm = list(scene.task.robot.arm_joints)
-    rgb, depth, joints, t_rel, episode = [], [], [], [], []
+    rgb, depth, joints, t_rel, episode, wrench = [], [], [], [], [], []
     with FrameRenderer(scene, rgb=False) as renderer:
         for i, path in enumerate(files):
             demo = label_demo(path, scene.task)
@@ -57,9 +58,13 @@ def reference(demos: Path, out: Path, ref: Path) -> int:
             joints += [[s.joint_qpos[j] for j in arm] for s in demo.states]
             t_rel.append(demo.t_s - demo.t_s[0])
             episode.append(np.full(len(demo.t_s), i))
+            wrist = {round(r.t_s, 6): r.message for r in read_episode(path, decode_images=False).wrist}
+            wrench += [[*m.external_force_world_N, *m.external_torque_site_Nm] if (m := wrist.get(round(float(t), 6)))
+                       else None for t in demo.t_s]
     np.savez_compressed(ref, rgb=np.concatenate(rgb), depth=np.stack(depth).astype(np.float32),
                         joints=np.asarray(joints, np.float32), t_rel=np.concatenate(t_rel),
-                        episode=np.concatenate(episode))
+                        episode=np.concatenate(episode),
+                        **({} if any(w is None for w in wrench) else {"wrench": np.asarray(wrench, np.float32)}))
     print(f"reference: {len(depth)} frames of {len(files)} episodes in {ref}")
     return 0
 
@@ -82,7 +87,7 @@ def check(out: Path, ref_path: Path, train_steps: int) -> int:
     ds = LeRobotDataset(repo_id, root=out, video_backend=VIDEO_BACKEND)
     figures = {"lerobot_codebase": CODEBASE_VERSION, "len": len(ds), "reference_frames": int(len(ref["t_rel"])),
                "episodes": ds.num_episodes, "fps": ds.fps}
-    psnr, dt, ddepth, djoint, subtasks = [], [], 0.0, 0.0, set()
+    psnr, dt, ddepth, djoint, dwrench, subtasks = [], [], 0.0, 0.0, 0.0, set()
     for i in range(len(ds)):
         item = ds[i]
         rgb = (item[video_key].permute(1, 2, 0).numpy() * 255.0).round().clip(0, 255).astype(np.uint8)
@@ -91,12 +96,15 @@ def check(out: Path, ref_path: Path, train_steps: int) -> int:
         ddepth = max(ddepth, float(np.abs(item["observation.depth"].numpy() - ref["depth"][i]).max()))
         n_arm = ref["joints"].shape[1]
         djoint = max(djoint, float(np.abs(item["observation.state"].numpy()[:n_arm] - ref["joints"][i]).max()))
+        if "wrench" in ref:  # the contact wrench at the frame, as /hsim/wrist logged it
+            dwrench = max(dwrench, float(np.abs(item["observation.wrench"].numpy() - ref["wrench"][i]).max()))
         subtasks.add(item.get("subtask"))
     figures.update(read_s=round(time.perf_counter() - t0, 1), min_psnr_db=round(min(psnr), 2),
                    max_timestamp_error_s=max(dt), max_depth_error_m=ddepth, max_joint_error_rad=djoint,
+                   max_wrench_error=dwrench if "wrench" in ref else None,
                    subtasks=sorted(s for s in subtasks if s is not None))
     ok = (len(ds) == figures["reference_frames"] and min(psnr) >= 35.0 and max(dt) <= 1e-4 and ddepth == 0.0
-          and djoint == 0.0)
+          and djoint == 0.0 and dwrench == 0.0)
     if train_steps:
         figures["train"] = train(out, repo_id, train_steps)
         ok = ok and figures["train"]["returncode"] == 0
