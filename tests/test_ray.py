@@ -272,7 +272,10 @@ def test_a_second_node_with_its_own_temporary_folder_delivers_every_file(tmp_pat
 
     def watch() -> None:  # the episode files as they appear in the second node's temporary folder
         while not stop.is_set():
-            seen.update(p.name for p in node_tmp.glob("hsim-ray-*/episode_*.mcap"))
+            try:
+                seen.update(p.name for p in node_tmp.glob("hsim-ray-*/episode_*.mcap"))
+            except OSError:  # an actor's folder removed while it was scanned: the next scan sees the rest
+                pass
             time.sleep(0.02)
 
     try:
