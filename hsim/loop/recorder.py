@@ -40,6 +40,11 @@ def refresh_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
     mujoco.mj_camlight(model, data)
 
 
+#: ``/hsim/wrist`` values are rounded to 0.1 mN and 0.1 mN m (a real wrist sensor resolves ~10 mN): the topic
+#: takes 5 % of a nut assembly log (70 KB of 20 s), not 13 % (207 KB) at full precision.
+WRIST_DECIMALS = 4
+
+
 class EpisodeRecorder:
     """The log of one episode (see the module's docstring).
 
@@ -106,9 +111,10 @@ class EpisodeRecorder:
         if self._wrench is not None:
             io = self._io
             f_world, t_site = self._wrench(io)
+            r = lambda v: [round(float(x), WRIST_DECIMALS) for x in v]  # noqa: E731
             self.logger.log_wrist(t, WristMessage(
-                site=self._wrist_site, force_N=io.wrist_force_N().tolist(), torque_Nm=io.wrist_torque_Nm().tolist(),
-                external_force_world_N=f_world.tolist(), external_torque_site_Nm=t_site.tolist()))
+                site=self._wrist_site, force_N=r(io.wrist_force_N()), torque_Nm=r(io.wrist_torque_Nm()),
+                external_force_world_N=r(f_world), external_torque_site_Nm=r(t_site)))
 
     def step(self) -> None:
         """After a control step: the gripper's command book-kept, and whatever of the stream is due logged."""
