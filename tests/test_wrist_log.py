@@ -53,11 +53,13 @@ def test_the_fingers_on_a_nut_show_as_contact_force(log) -> None:
 
 def test_inspect_reports_the_peak_and_the_layout_plots_it(log) -> None:
     from hsim.tools.foxglove_layout import episode_layout, layout_for_log, layout_topics
-    from hsim.tools.inspect_log import inspect_episode
+    from hsim.tools.inspect_log import inspect_episode, inspect_path
 
     info = inspect_episode(log.path)
     norms = [float(np.linalg.norm(r.message.external_force_world_N)) for r in log.wrist]
     assert info["wrist"]["max_external_force_N"] == pytest.approx(max(norms))
     assert info["wrist"]["samples"] == len(norms)
+    run = inspect_path(log.path.parent)  # a run folder: each episode's peak and the run's
+    assert run["max_contact_force_N"] == pytest.approx(max(norms)) == run["rows"][0]["max_contact_force_N"]
     assert TOPIC_WRIST in layout_topics(layout_for_log(log.path))
     assert TOPIC_WRIST not in layout_topics(episode_layout("hsim_perception", ["j1"], wrist=False))

@@ -270,6 +270,7 @@ def inspect_run(folder: str | Path) -> dict[str, Any]:
             wall_s=None if out is None else out.wall_s,
             messages=log.message_count,
             decisions=len(log.decisions),
+            max_contact_force_N=(_wrist_peak(log) or {}).get("max_external_force_N"),
         )
         recomputed = _recomputed(log)
         row["success_from_tf"] = None if recomputed is None else recomputed["success"]
@@ -307,6 +308,8 @@ def inspect_run(folder: str | Path) -> dict[str, Any]:
         "summary_disagrees_for_seeds": disagree,
         "tf_disagrees_for_seeds": tf_disagree,
         "truncated": [r["seed"] for r in rows if r.get("status") == "truncated"],
+        "max_contact_force_N": max((r["max_contact_force_N"] for r in rows if r.get("max_contact_force_N")
+                                    is not None), default=None),
         "rows": rows,
     }
 
@@ -411,12 +414,16 @@ def format_inspection(info: dict[str, Any]) -> str:
         lines.append(f"WARNING: summary.json disagrees with the episode files for seeds {info['summary_disagrees_for_seeds']}")
     if info["tf_disagrees_for_seeds"]:
         lines.append(f"WARNING: success recomputed from /tf disagrees with /hsim/episode for seeds {info['tf_disagrees_for_seeds']}")
-    lines.append(f"  {'seed':>6}  {'status':<10}  {'result':<8}  {'from tf':<7}  {'sim_s':>7}  {'wall_s':>7}  failure")
+    if info.get("max_contact_force_N") is not None:
+        lines.append(f"wrist: the largest contact force in any episode {info['max_contact_force_N']:.1f} N (/hsim/wrist)")
+    lines.append(f"  {'seed':>6}  {'status':<10}  {'result':<8}  {'from tf':<7}  {'sim_s':>7}  {'wall_s':>7}  "
+                 f"{'F max N':>7}  failure")
     for r in info["rows"]:
         result = {True: "success", False: "failure", None: "-"}[None if r.get("success") is None else bool(r["success"])]
         tf = {True: "success", False: "failure", None: "-"}[r.get("success_from_tf")]
         lines.append(f"  {_fmt(r['seed']):>6}  {r['status']:<10}  {result:<8}  {tf:<7}  {_fmt(r.get('sim_s'), 2):>7}  "
-                     f"{_fmt(r.get('wall_s'), 1):>7}  {r.get('failure') or ''}")
+                     f"{_fmt(r.get('wall_s'), 1):>7}  {_fmt(r.get('max_contact_force_N'), 1):>7}  "
+                     f"{r.get('failure') or ''}")
         if r.get("status") in ("truncated", "unreadable"):
             lines.append(f"          {r.get('error')}")
     return "\n".join(lines)
