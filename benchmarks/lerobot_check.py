@@ -52,13 +52,14 @@ def reference(demos: Path, out: Path, ref: Path) -> int:
     rgb, depth, joints, t_rel, episode, wrench = [], [], [], [], [], []
     with FrameRenderer(scene, rgb=False) as renderer:
         for i, path in enumerate(files):
-            demo = label_demo(path, scene.task)
+            log = read_episode(path)
+            demo = label_demo(path, scene.task, log=log)
             rgb.append(demo.images_rgb)
             depth += [renderer.render(s).depth_m for s in demo.states]
             joints += [[s.joint_qpos[j] for j in arm] for s in demo.states]
             t_rel.append(demo.t_s - demo.t_s[0])
             episode.append(np.full(len(demo.t_s), i))
-            wrist = {round(r.t_s, 6): r.message for r in read_episode(path, decode_images=False).wrist}
+            wrist = {round(r.t_s, 6): r.message for r in log.wrist}
             wrench += [[*m.external_force_world_N, *m.external_torque_site_Nm] if (m := wrist.get(round(float(t), 6)))
                        else None for t in demo.t_s]
     np.savez_compressed(ref, rgb=np.concatenate(rgb), depth=np.stack(depth).astype(np.float32),

@@ -277,6 +277,10 @@ class WristWrench:
 
     def __init__(self, robot: BoundRobot) -> None:
         self._kin = _Kinematics(robot)
+        site = self._kin.site
+        self.site_name: str | None = None if site < 0 else mujoco.mj_id2name(
+            robot.model, mujoco.mjtObj.mjOBJ_SITE, site)
+        """The sensor's site, None for a robot without a wrist force sensor."""
 
     def __call__(self, io: RobotIO) -> tuple[np.ndarray, np.ndarray]:
         """(force_world_N (3,), torque_site_Nm (3,)): force in the world frame; torque about the sensor's

@@ -16,7 +16,6 @@ import mujoco
 import numpy as np
 
 from controllers import BoundRobot, PrimitiveResult, RobotIO, WristWrench
-from controllers.sensors import wrist_sensor_id
 from hsim.log.messages import DecisionMessage, EventKind, EventMessage, LabelMessage, WristMessage
 from hsim.log.writer import quat_wxyz_from_matrix
 from hsim.loop.drawings import primitive_drawings, static_drawings, targets_drawing
@@ -43,6 +42,10 @@ def refresh_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
 #: ``/hsim/wrist`` values are rounded to 0.1 mN and 0.1 mN m (a real wrist sensor resolves ~10 mN): the topic
 #: takes 5 % of a nut assembly log (70 KB of 20 s), not 13 % (207 KB) at full precision.
 WRIST_DECIMALS = 4
+
+
+def _rounded(values: np.ndarray) -> list[float]:
+    return [round(float(x), WRIST_DECIMALS) for x in values]
 
 
 class EpisodeRecorder:
@@ -73,10 +76,7 @@ class EpisodeRecorder:
         self._joint_qadr = np.array([scene.joint_qpos_adr(j) for j in self._joint_names])
         self._joint_vadr = np.array([scene.joint_dof_adr(j) for j in self._joint_names])
         self._io = RobotIO(robot, data)  # the wrist sensor, read as the controllers read it
-        sensor = wrist_sensor_id(self.model, robot, mujoco.mjtSensor.mjSENS_FORCE)
-        self._wrist_site = None if sensor < 0 or not self._io.has_wrist_sensor else mujoco.mj_id2name(
-            self.model, mujoco.mjtObj.mjOBJ_SITE, int(self.model.sensor_objid[sensor]))
-        self._wrench = WristWrench(robot) if self._wrist_site is not None else None
+        self._wrench = WristWrench(robot) if self._io.has_wrist_sensor else None
 
     @property
     def active(self) -> bool:
@@ -111,10 +111,10 @@ class EpisodeRecorder:
         if self._wrench is not None:
             io = self._io
             f_world, t_site = self._wrench(io)
-            r = lambda v: [round(float(x), WRIST_DECIMALS) for x in v]  # noqa: E731
             self.logger.log_wrist(t, WristMessage(
-                site=self._wrist_site, force_N=r(io.wrist_force_N()), torque_Nm=r(io.wrist_torque_Nm()),
-                external_force_world_N=r(f_world), external_torque_site_Nm=r(t_site)))
+                site=self._wrench.site_name, force_N=_rounded(io.wrist_force_N()),
+                torque_Nm=_rounded(io.wrist_torque_Nm()), external_force_world_N=_rounded(f_world),
+                external_torque_site_Nm=_rounded(t_site)))
 
     def step(self) -> None:
         """After a control step: the gripper's command book-kept, and whatever of the stream is due logged."""

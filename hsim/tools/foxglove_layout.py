@@ -61,13 +61,13 @@ def episode_layout(camera: str, joint_names: Sequence[str], wrist: bool = True) 
         paths=[fl.PlotSeries(value=f'{TOPIC_JOINT_STATES}.joints[:]{{name=="{name}"}}.position', label=name)
                for name in joint_names],
         show_legend=True))
-    forces = fl.PlotPanel(title="contact force on the hand (N, world)", config=fl.PlotConfig(
-        paths=[fl.PlotSeries(value=f"{TOPIC_WRIST}.external_force_world_N[{i}]", label=f"F{axis}")
-               for i, axis in enumerate("xyz")],
-        show_legend=True))
     outcome = fl.RawMessagesPanel(title="outcome", config=fl.RawMessagesConfig(topic_path=TOPIC_EPISODE))
     plots = [fl.SplitItem(proportion=1, content=joints)]
     if wrist:
+        forces = fl.PlotPanel(title="contact force on the hand (N, world)", config=fl.PlotConfig(
+            paths=[fl.PlotSeries(value=f"{TOPIC_WRIST}.external_force_world_N[{i}]", label=f"F{axis}")
+                   for i, axis in enumerate("xyz")],
+            show_legend=True))
         plots.append(fl.SplitItem(proportion=1, content=forces))
     plot_column = fl.SplitContainer(direction="column", items=plots)
     left = fl.SplitContainer(direction="column", items=[fl.SplitItem(proportion=1, content=camera_panel),
