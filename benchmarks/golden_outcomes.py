@@ -10,19 +10,41 @@ simulated time differs, then one line per run.
     python benchmarks/golden_outcomes.py --write --reason "why"   # re-record (after an intended change)
 
 The file's ``settings`` say how each run is made; ``rerecorded`` lists every seed
-whose outcome was re-recorded, with the reason.
+whose outcome was re-recorded, with the reason. Its ``cpu_capability`` names the
+torch kernels (``ATEN_CPU_CAPABILITY``) the outcomes were recorded with: SEA Net's
+float sums, and so its simulated times, differ between AVX2 and AVX-512 kernels.
+This script and the test suite set it before torch is imported.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
 import sys
 import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 GOLDEN = REPO / "tests" / "data" / "golden_outcomes.json"
+CPU_CAPABILITY_ENV = "ATEN_CPU_CAPABILITY"
+
+
+def pin_cpu_kernels() -> str:
+    """Sets torch's kernel choice to the golden file's (before torch is imported; kept if already set)."""
+    capability = json.loads(GOLDEN.read_text())["settings"]["cpu_capability"]
+    os.environ.setdefault(CPU_CAPABILITY_ENV, capability)
+    return os.environ[CPU_CAPABILITY_ENV]
+
+
+def _check_cpu_kernels(expected: str) -> None:
+    """Raises where this process's torch runs other kernels than the golden file was recorded with."""
+    if "torch" in sys.modules and platform.machine() in ("x86_64", "AMD64"):
+        used = sys.modules["torch"].backends.cpu.get_cpu_capability().lower()
+        if used != expected:
+            raise RuntimeError(f"torch runs {used} kernels, the golden outcomes were recorded with {expected}: set "
+                               f"{CPU_CAPABILITY_ENV}={expected} before torch is imported")
 
 
 def run_golden(name: str, first: int | None = None, workers: int = 2) -> tuple[dict, dict]:
@@ -38,6 +60,7 @@ def run_golden(name: str, first: int | None = None, workers: int = 2) -> tuple[d
     if first is not None:
         seeds = seeds[:first]
     checkpoint = None if golden["checkpoint"] is None else REPO / golden["checkpoint"]
+    _check_cpu_kernels(data["settings"]["cpu_capability"])
     with tempfile.TemporaryDirectory() as out:
         config = RunConfig(scene=REPO / data["settings"]["scene"], perception=golden["perception"],
                            checkpoint=checkpoint, episodes=len(seeds), seed=seeds[0], out_dir=Path(out),
@@ -50,6 +73,7 @@ def run_golden(name: str, first: int | None = None, workers: int = 2) -> tuple[d
 
 
 def main() -> int:
+    pin_cpu_kernels()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--first", type=int, default=None, help="only the first N seeds of each run")
     ap.add_argument("--workers", type=int, default=2)

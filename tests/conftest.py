@@ -15,6 +15,10 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
 
 REPO = Path(__file__).resolve().parents[1]
 NUT_SCENE = REPO / "scenes" / "nut_assembly.xml"
+# torch's kernels as the golden outcomes were recorded (benchmarks/golden_outcomes.py): set before any test
+# imports torch, and inherited by every run the suite starts.
+os.environ.setdefault("ATEN_CPU_CAPABILITY", json.loads(
+    (REPO / "tests" / "data" / "golden_outcomes.json").read_text())["settings"]["cpu_capability"])
 
 
 def pytest_xdist_auto_num_workers(config) -> int:

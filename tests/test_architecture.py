@@ -46,6 +46,17 @@ def test_first_golden_seeds_reproduce_exactly(name) -> None:
     assert got == want, {s: (want[s], got.get(s)) for s in want if want[s] != got.get(s)}
 
 
+def test_torch_here_runs_the_kernels_the_golden_outcomes_were_recorded_with() -> None:
+    """tests/conftest.py sets ATEN_CPU_CAPABILITY from the golden file before torch is imported (SEA Net's
+    simulated times differ with AVX-512 kernels)."""
+    import platform
+
+    import torch
+
+    expected = json.loads(GOLDEN.read_text())["settings"]["cpu_capability"]
+    assert platform.machine() not in ("x86_64", "AMD64") or torch.backends.cpu.get_cpu_capability().lower() == expected
+
+
 def test_every_rerecorded_golden_seed_has_its_reason() -> None:
     data = json.loads(GOLDEN.read_text())
     assert {"scene", "inference_threads", "command"} <= set(data["settings"])
