@@ -44,16 +44,26 @@ def nut_scene():
     return load(NUT_SCENE)
 
 
+def timed_scene(folder: Path, time_limit_s: float) -> Path:
+    """A copy of the nut assembly scene in ``folder`` with the time limit ``time_limit_s``."""
+    return scene_with_task_edit(folder, NUT_SCENE, lambda task: task.update(time_limit_s=time_limit_s))
+
+
 @pytest.fixture(scope="module")
 def short_scene(tmp_path_factory) -> Path:
     """The nut assembly scene with a 0.3 s time limit: each episode a timeout after a fraction of a second."""
-    folder = tmp_path_factory.mktemp("short_scene")
-    scene = folder / "nut_assembly.xml"
-    shutil.copyfile(NUT_SCENE, scene)
-    task = json.loads((REPO / "scenes" / "nut_assembly.task.json").read_text())
-    task["time_limit_s"] = 0.3
-    (folder / "nut_assembly.task.json").write_text(json.dumps(task))
-    return scene
+    return timed_scene(tmp_path_factory.mktemp("short_scene"), 0.3)
+
+
+MEDIUM_LIMIT_S = 8.0  # an episode of ~1.5 s wall: long enough to be stopped inside, a quarter of a full one
+TIMED_OUT = {"success": False, "failure_kind": "timeout", "sim_s": 8.01}  # each medium episode's outcome
+
+
+@pytest.fixture(scope="session")
+def medium_scene(tmp_path_factory) -> Path:
+    """The nut assembly scene with an 8 s time limit, for tests of a run's processes and stops: every episode
+    ends as :data:`TIMED_OUT`, mid-task (the first nut not yet on its peg)."""
+    return timed_scene(tmp_path_factory.mktemp("medium_scene"), MEDIUM_LIMIT_S)
 
 
 @pytest.fixture(scope="session")

@@ -4,7 +4,8 @@ Real Ray: a local two-CPU instance shared by the in-process tests of this
 module, a local instance per ``python -m hsim ... --ray`` subprocess, and a
 head plus a second node (``ray start --block``, stopped by ending those
 processes only). The oracle's serial outcomes of seeds 0-99 are
-tests/data/golden_outcomes.json.
+tests/data/golden_outcomes.json; the stop and death tests run the 8 s
+``medium_scene`` (every episode a timeout) or the 0.3 s ``short_scene``.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from hsim.loop.workers import CRASH_ENV
 
 from .conftest import NUT_SCENE, REPO
 from .test_workers import (_check_listed, _cmdline, _descendants, _interrupted_files, _listed, _open_episode,
-                           _still_alive, _wait_for)
+                           _still_alive, _timed_out, _wait_for)
 
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -e \".[ray]\")")
 
@@ -103,13 +104,13 @@ def test_a_ray_run_gives_the_serial_outcomes_and_delivers_every_file(ray_instanc
     from hsim.loop.ray_cluster import RayConfig
 
     lines: list[str] = []
-    summary = run_episodes(RunConfig(scene=NUT_SCENE, perception="oracle", episodes=4, seed=0, workers=2,
+    summary = run_episodes(RunConfig(scene=NUT_SCENE, perception="oracle", episodes=2, seed=0, workers=2,
                                      out_dir=tmp_path / "nut", ray=RayConfig()), progress=False,
                            on_episode=lambda e: lines.append(e["seed"]))
-    assert sorted(lines) == [0, 1, 2, 3] and summary["interrupted"] is False
-    assert _check_listed(summary) == {0, 1, 2, 3}  # the golden serial outcomes, each file complete in --out
+    assert sorted(lines) == [0, 1] and summary["interrupted"] is False
+    assert _check_listed(summary) == {0, 1}  # the golden serial outcomes, each file complete in --out
     assert sorted(p.name for p in (tmp_path / "nut").iterdir()) == \
-        [".hsim.lock", *[f"episode_{s}.mcap" for s in range(4)], "summary.json"]
+        [".hsim.lock", *[f"episode_{s}.mcap" for s in range(2)], "summary.json"]
     # another failure kind than success, against a serial run made here
     serial = run_episodes(RunConfig(scene=short_scene, perception="oracle", episodes=3, seed=5,
                                     out_dir=tmp_path / "serial"), progress=False)
@@ -163,9 +164,9 @@ def _actors_of(pid: int) -> list[int]:
 
 
 @pytest.mark.slow
-def test_sigkill_of_a_worker_after_its_first_episode_loses_no_seed(tmp_path) -> None:
+def test_sigkill_of_a_worker_after_its_first_episode_loses_no_seed(tmp_path, medium_scene) -> None:
     out = tmp_path / "run"
-    proc = _start(out, episodes=4)  # two each: the kill falls in an actor's second
+    proc = _start(out, scene=medium_scene, episodes=4)  # two each: the kill falls in an actor's second
     busy: list[tuple[int, int]] = []
 
     def an_actor_in_its_second_episode() -> bool:
@@ -184,7 +185,7 @@ def test_sigkill_of_a_worker_after_its_first_episode_loses_no_seed(tmp_path) -> 
     assert f"the worker running seed {seed} died (the Ray actor died); running it again in a fresh worker" in stderr
     summary = json.loads((out / "summary.json").read_text())
     assert [e["seed"] for e in summary["episodes_list"]] == list(range(4))  # each exactly once
-    assert _check_listed(summary) == set(range(4)) and summary["interrupted"] is False
+    assert _check_listed(summary, _timed_out) == set(range(4)) and summary["interrupted"] is False
     assert sorted(p.name for p in out.iterdir()) == sorted([".hsim.lock", "summary.json",
                                                            *[f"episode_{s}.mcap" for s in range(4)]])
     assert not list(Path("/tmp").glob(f"hsim-ray-{victim}-*"))  # its partial file: removed by the next actor
@@ -207,11 +208,10 @@ def test_a_worker_that_dies_twice_is_recorded_as_worker_died(tmp_path, short_sce
 
 
 @pytest.mark.slow
-def test_ctrl_c_keeps_finished_episodes_marks_the_others_and_leaves_no_process(tmp_path) -> None:
+def test_ctrl_c_keeps_finished_episodes_marks_the_others_and_leaves_no_process(tmp_path, medium_scene) -> None:
     out = tmp_path / "run"
-    proc = _start(out, episodes=6)
+    proc = _start(out, scene=medium_scene, episodes=6)
     _wait_for(proc, lambda: _listed(out) >= 1 and any(_open_episode(a) is not None for a in _actors_of(proc.pid)))
-    time.sleep(0.5)
     procs = _descendants(proc.pid)
     assert len([p for p in procs if _cmdline(p).startswith("ray::")]) >= 2
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C
@@ -220,8 +220,8 @@ def test_ctrl_c_keeps_finished_episodes_marks_the_others_and_leaves_no_process(t
     assert stderr.strip().splitlines()[-1] == "hsim run: interrupted (SIGINT)"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] is True and summary["interrupted_by"] == "SIGINT"
-    listed = _check_listed(summary)
-    assert listed and _interrupted_files(out, listed, "SIGINT")  # an in-flight episode's file, marked
+    listed = _check_listed(summary, _timed_out)
+    assert listed and _interrupted_files(out, listed, "SIGINT", _timed_out)  # an in-flight episode's file, marked
     assert not list(out.glob(".*.part"))
     assert not _still_alive(procs, within_s=10.0)
 

@@ -67,8 +67,8 @@ def test_placements_never_overlap_and_stay_in_range(wide) -> None:
 
 
 def test_d2_turns_the_pegs_and_d1_does_not() -> None:
-    yaws = {n: [sample_placement(load(path).task, s).fixtures["peg1"][1] for s in range(50)]
-            for n, path in (("d1", D1), ("d2", D2))}
+    tasks = {"d1": load(D1).task, "d2": load(D2).task}
+    yaws = {n: [sample_placement(task, s).fixtures["peg1"][1] for s in range(50)] for n, task in tasks.items()}
     assert all(y == 0.0 for y in yaws["d1"])
     assert min(yaws["d2"]) >= 0.0 and max(yaws["d2"]) <= math.pi / 2 and np.std(yaws["d2"]) > 0.3
 

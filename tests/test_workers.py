@@ -1,12 +1,15 @@
 """Every stop of a run with workers: SIGINT, SIGTERM, SIGKILL of the parent, a worker's death, Ctrl-C at start-up.
 
-Real runs of ``python -m hsim run ... --workers 2`` in subprocesses; signals
-are sent with ``os.kill`` once summary.json lists a finished episode. After
+Real runs of ``python -m hsim run ... --workers 2`` in subprocesses, most on
+the nut assembly scene with an 8 s time limit (``medium_scene``: each episode
+a timeout, a quarter of a full one); signals are sent with ``os.kill`` once
+summary.json lists a finished episode and both workers are in the next. After
 each stop: the finished episodes are listed, every other episode file is
 finished and marked interrupted (naming the signal), stderr has no traceback
-and no process of the run is left (checked in ``/proc``). The oracle's
-outcomes of seeds 0-99 are in tests/data/golden_outcomes.json: the listed
-episodes, a retried one included, must match them exactly.
+and no process of the run is left (checked in ``/proc``). Every listed
+episode, a retried one included, must have its outcome exactly: a timeout at
+the limit, or on the full scene the oracle's outcome of that seed in
+tests/data/golden_outcomes.json.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from hsim.failures import FailureKind, interrupted_outcome
 from hsim.log.reader import read_episode
 from hsim.loop.workers import CRASH_ENV
 
-from .conftest import NUT_SCENE, REPO
+from .conftest import NUT_SCENE, REPO, TIMED_OUT
 
 GOLDEN = json.loads((REPO / "tests" / "data" / "golden_outcomes.json").read_text())["runs"]["oracle"]["episodes"]
 
@@ -117,6 +120,18 @@ def _wait_for(proc: subprocess.Popen, ready, timeout_s: float = 240.0) -> None:
     pytest.fail(f"the run ended or stalled before the moment to stop it (rc {proc.returncode}): {err[-2000:]}")
 
 
+def _both_in_an_episode(proc: subprocess.Popen, out: Path) -> bool:
+    """A finished episode is listed and both workers write an episode file that is not."""
+    if _listed(out) < 1:  # (the cheap check first: a scan of /proc costs ~10 ms)
+        return False
+    try:
+        listed = {e["seed"] for e in json.loads((out / "summary.json").read_text())["episodes_list"]}
+    except (OSError, ValueError, KeyError):
+        return False
+    writing = {s for w in _workers_of(proc.pid) if (s := _open_episode(w)) is not None}
+    return len(writing - listed) >= 2
+
+
 def _listed(out: Path) -> int:
     try:
         return len(json.loads((out / "summary.json").read_text())["episodes_list"])
@@ -124,16 +139,29 @@ def _listed(out: Path) -> int:
         return 0
 
 
-def _check_listed(summary: dict) -> set[int]:
-    """Every listed episode is complete, not interrupted and the golden outcome; returns their seeds."""
+def _golden(seed: int) -> dict:
+    """The oracle's outcome of ``seed`` on the full nut assembly scene."""
+    return GOLDEN[str(seed)]
+
+
+def _timed_out(_seed: int) -> dict:
+    """Every seed's outcome on ``medium_scene``."""
+    return TIMED_OUT
+
+
+def _check_listed(summary: dict, want=_golden) -> set[int]:
+    """Every listed episode is complete, not interrupted and has its outcome ``want(seed)`` (success, failure
+    kind, simulated time); returns their seeds."""
     for e in summary["episodes_list"]:
-        assert (e["success"], e["failure_kind"], e["sim_s"]) == tuple(GOLDEN[str(e["seed"])].values()), e["seed"]
+        wanted = want(e["seed"])
+        assert (e["success"], e["failure_kind"], e["sim_s"]) == \
+            (wanted["success"], wanted["failure_kind"], wanted["sim_s"]), e["seed"]
         log = read_episode(Path(e["mcap"]), decode_images=False)
         assert log.outcome.interrupted is False and log.outcome.seed == e["seed"]
     return {e["seed"] for e in summary["episodes_list"]}
 
 
-def _interrupted_files(out: Path, listed: set[int], reason: str) -> list[int]:
+def _interrupted_files(out: Path, listed: set[int], reason: str, want=_golden) -> list[int]:
     """Seeds of the episode files summary.json does not list and that say they were interrupted for ``reason``.
 
     Every unlisted file must be complete (a truncated one raises) and interrupted for ``reason``, or else
@@ -151,7 +179,7 @@ def _interrupted_files(out: Path, listed: set[int], reason: str) -> list[int]:
             assert outcome.failure_kind is FailureKind.INTERRUPTED and outcome.failure == f"interrupted ({reason})"
             seeds.append(seed)
         else:
-            assert (outcome.success, outcome.failure_kind) == tuple(GOLDEN[str(seed)].values())[:2]
+            assert (outcome.success, outcome.failure_kind) == (want(seed)["success"], want(seed)["failure_kind"])
     return seeds
 
 
@@ -198,13 +226,12 @@ def test_a_stop_during_a_held_pipe_write_arrives_after_the_whole_message() -> No
 
 @pytest.mark.slow
 @pytest.mark.parametrize("signame, to_group", [("SIGINT", True), ("SIGTERM", False)])
-def test_sigint_and_sigterm_with_workers_keep_finished_episodes_and_close_the_others(tmp_path, signame,
-                                                                                  to_group) -> None:
+def test_sigint_and_sigterm_with_workers_keep_finished_episodes_and_close_the_others(tmp_path, medium_scene,
+                                                                                  signame, to_group) -> None:
     """SIGINT as a terminal's Ctrl-C sends it (to the whole process group), SIGTERM as ``kill`` does (to the parent)."""
     out = tmp_path / "run"
-    proc = _start(out)
-    _wait_for(proc, lambda: _listed(out) >= 1)
-    time.sleep(1.0)  # both workers in an episode
+    proc = _start(out, scene=medium_scene)
+    _wait_for(proc, lambda: _both_in_an_episode(proc, out))
     procs = _descendants(proc.pid)
     sig = getattr(signal, signame)
     os.killpg(proc.pid, sig) if to_group else os.kill(proc.pid, sig)
@@ -213,17 +240,16 @@ def test_sigint_and_sigterm_with_workers_keep_finished_episodes_and_close_the_ot
     assert stderr.strip().splitlines()[-1] == f"hsim run: interrupted ({signame})"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] is True and summary["interrupted_by"] == signame
-    listed = _check_listed(summary)
-    assert listed and _interrupted_files(out, listed, signame)
+    listed = _check_listed(summary, _timed_out)
+    assert listed and _interrupted_files(out, listed, signame, _timed_out)
     assert not _still_alive(procs, within_s=5.0)
 
 
 @pytest.mark.slow
-def test_sigkill_of_the_parent_leaves_no_process_and_finished_files(tmp_path) -> None:
+def test_sigkill_of_the_parent_leaves_no_process_and_finished_files(tmp_path, medium_scene) -> None:
     out = tmp_path / "run"
-    proc = _start(out)
-    _wait_for(proc, lambda: _listed(out) >= 1)
-    time.sleep(1.0)
+    proc = _start(out, scene=medium_scene)
+    _wait_for(proc, lambda: _both_in_an_episode(proc, out))
     procs = _descendants(proc.pid)
     assert len(_workers_of(proc.pid)) == 2
     os.kill(proc.pid, signal.SIGKILL)
@@ -232,14 +258,14 @@ def test_sigkill_of_the_parent_leaves_no_process_and_finished_files(tmp_path) ->
     assert not _still_alive(procs, within_s=5.0)
     assert "Traceback" not in stderr and "BrokenPipeError" not in stderr, stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
-    listed = _check_listed(summary)
-    assert listed and _interrupted_files(out, listed, "the run's main process died")
+    listed = _check_listed(summary, _timed_out)
+    assert listed and _interrupted_files(out, listed, "the run's main process died", _timed_out)
 
 
 @pytest.mark.slow
-def test_a_worker_killed_mid_episode_has_its_episode_run_again(tmp_path) -> None:
+def test_a_worker_killed_mid_episode_has_its_episode_run_again(tmp_path, medium_scene) -> None:
     out = tmp_path / "run"
-    proc = _start(out, episodes=4)
+    proc = _start(out, scene=medium_scene, episodes=4)
     busy: list[tuple[int, int]] = []  # (worker, the seed whose file it writes)
 
     def a_worker_in_an_episode() -> bool:
@@ -255,7 +281,7 @@ def test_a_worker_killed_mid_episode_has_its_episode_run_again(tmp_path) -> None
     assert proc.returncode == 0 and "Traceback" not in stderr, stderr[-3000:]
     assert f"the worker running seed {seed} died (killed by SIGKILL); running it again in a fresh worker" in stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert _check_listed(summary) == {0, 1, 2, 3} and summary["interrupted"] is False
+    assert _check_listed(summary, _timed_out) == {0, 1, 2, 3} and summary["interrupted"] is False
 
 
 @pytest.mark.slow
