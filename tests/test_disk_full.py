@@ -16,6 +16,7 @@ import pytest
 
 import hsim.log.logfile as logfile
 from hsim.errors import DiskFull
+from hsim.failures import FailureKind
 from hsim.log.logfile import ENOSPC_AFTER_ENV, LogFile
 from hsim.log.reader import read_episode
 from hsim.log.writer import EpisodeLogger
@@ -99,9 +100,9 @@ def test_summary_that_cannot_be_written_either_is_said(tmp_path, monkeypatch) ->
     assert "\n" not in str(err) and not (tmp_path / "summary.json.tmp").exists()
 
 
-def _run(out: Path, after_bytes: int, *flags: str) -> subprocess.CompletedProcess:
+def _run(out: Path, after_bytes: int, *flags: str, scene: Path = NUT_SCENE) -> subprocess.CompletedProcess:
     env = {**os.environ, ENOSPC_AFTER_ENV: str(after_bytes), "OMP_NUM_THREADS": "1"}
-    return subprocess.run([sys.executable, "-m", "hsim", "run", str(NUT_SCENE), "--perception", "oracle",
+    return subprocess.run([sys.executable, "-m", "hsim", "run", str(scene), "--perception", "oracle",
                            "--episodes", "2", "--seed", "0", "--out", str(out), "--json", *flags],
                           cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
 
@@ -127,15 +128,17 @@ def test_run_on_a_full_disk_ends_in_one_line_with_a_summary(tmp_path, flags) -> 
 
 
 @pytest.mark.slow
-def test_episodes_finished_before_the_disk_filled_are_listed_and_resumable(tmp_path) -> None:
+def test_episodes_finished_before_the_disk_filled_are_listed_and_resumable(tmp_path, medium_scene) -> None:
     out = tmp_path / "run"
-    line = _one_error_line(_run(out, 2_500_000, "--log-inline"))  # episode 0 fits (~1.7 MB), episode 1 does not
+    # episode 0 fits (~0.63 MB of 8 simulated seconds), episode 1 does not
+    line = _one_error_line(_run(out, 850_000, "--log-inline", scene=medium_scene))
     summary = json.loads((out / "summary.json").read_text())
     assert [e["seed"] for e in summary["episodes_list"]] == [0] and summary["interrupted"] is True
     assert "1 finished episodes are listed" in line and "episode_1.mcap" in line
-    assert read_episode(out / "episode_0.mcap").outcome.success is True
+    first = read_episode(out / "episode_0.mcap").outcome
+    assert first.interrupted is False and first.failure_kind is FailureKind.TIMEOUT
     # with room again, --resume runs only the missing seed
-    proc = subprocess.run([sys.executable, "-m", "hsim", "run", str(NUT_SCENE), "--perception", "oracle",
+    proc = subprocess.run([sys.executable, "-m", "hsim", "run", str(medium_scene), "--perception", "oracle",
                            "--episodes", "2", "--seed", "0", "--out", str(out), "--json", "--resume"],
                           cwd=REPO, capture_output=True, text=True, timeout=900,
                           env={k: v for k, v in os.environ.items() if k != ENOSPC_AFTER_ENV})

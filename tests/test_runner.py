@@ -137,10 +137,10 @@ def test_run_config_validates() -> None:
 
 
 @pytest.mark.slow
-def test_sigint_during_third_episode_keeps_finished_ones(tmp_path) -> None:
+def test_sigint_during_third_episode_keeps_finished_ones(tmp_path, medium_scene) -> None:
     out = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hsim", "run", str(NUT_SCENE), "--perception", "oracle", "--episodes", "5",
+        [sys.executable, "-m", "hsim", "run", str(medium_scene), "--perception", "oracle", "--episodes", "5",
          "--seed", "0", "--out", str(out), "--json"],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 600
@@ -151,7 +151,7 @@ def test_sigint_during_third_episode_keeps_finished_ones(tmp_path) -> None:
             break
         time.sleep(0.05)
     assert proc.poll() is None, "the run ended before it could be interrupted"
-    time.sleep(1.0)  # into episode 3
+    time.sleep(0.3)  # into episode 3 (of ~1 s)
     proc.send_signal(signal.SIGINT)
     _stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode != 0 and "Traceback" not in stderr

@@ -236,19 +236,23 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
                           text=True, cwd=REPO)
 
 
-def test_cli_resume_refusals_are_one_line(tmp_path) -> None:
+def test_cli_resume_refusals_are_one_line(tmp_path, capsys) -> None:
+    """The first refusal from a real ``python -m hsim train``, the others through the CLI's ``main`` here (a
+    process each would add a torch import each, ~3 s, to the suite)."""
+    from hsim.cli import main
+
     out = tmp_path / "m.pt"
     proc = _cli("--demos", str(tmp_path), "--out", str(out), "--resume")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "no training state" in lines[0] and "m.train-state.pt" in lines[0], proc.stderr
     (tmp_path / "m.train-state.pt").write_bytes(b"garbage")
-    proc = _cli("--demos", str(tmp_path), "--out", str(out))
-    lines = proc.stderr.strip().splitlines()
-    assert proc.returncode == 2 and len(lines) == 1 and "--resume" in lines[0] and "delete it" in lines[0]
-    proc = _cli("--demos", str(tmp_path), "--out", str(out), "--resume")
-    lines = proc.stderr.strip().splitlines()
-    assert proc.returncode == 2 and len(lines) == 1 and "not a torch checkpoint" in lines[0], proc.stderr
+    code = main(["train", str(NUT_SCENE), "--demos", str(tmp_path), "--out", str(out)])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "--resume" in lines[0] and "delete it" in lines[0], lines
+    code = main(["train", str(NUT_SCENE), "--demos", str(tmp_path), "--out", str(out), "--resume"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "not a torch checkpoint" in lines[0], lines
 
 
 def test_hsim_train_stopped_by_sigterm_says_so_and_keeps_its_state(tmp_path, fake_demos, monkeypatch, capsys) -> None:
