@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from dataclasses import replace
 
 import mujoco
@@ -17,7 +15,7 @@ from hsim.policies import load_policy
 from hsim.policies.checkpoints import check_meta, task_meta
 from hsim.scene import load
 
-from .conftest import NUT_SCENE, REPO
+from .conftest import NUT_SCENE
 
 
 @pytest.mark.slow
@@ -79,15 +77,15 @@ def test_checkpoint_for_another_task_is_refused(tmp_path) -> None:
         load_policy("seanet", tmp_path / "junk.pt", task)
 
 
-def test_cli_wrong_checkpoint_is_one_line(tmp_path) -> None:
+def test_cli_wrong_checkpoint_is_one_line(tmp_path, capsys) -> None:
+    """Through the CLI's ``main`` in this process (tests/test_bad_input.py runs such refusals as processes too)."""
+    from hsim.cli import main
+
     task = load(NUT_SCENE).task
     bad = _tiny_checkpoint(tmp_path / "bad.pt", dict(task_meta(task), task="pick_place_can"))
-    proc = subprocess.run([sys.executable, "-m", "hsim", "run", str(NUT_SCENE), "--episodes", "1",
-                           "--checkpoint", str(bad), "--out", str(tmp_path / "run")],
-                          capture_output=True, text=True, cwd=REPO)
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "pick_place_can" in lines[0] and "Traceback" not in proc.stderr
+    code = main(["run", str(NUT_SCENE), "--episodes", "1", "--checkpoint", str(bad), "--out", str(tmp_path / "run")])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "pick_place_can" in lines[0], lines
 
 
 def test_sea_net_policy_decides_in_pixels(tmp_path) -> None:
@@ -109,9 +107,9 @@ def test_sea_net_policy_decides_in_pixels(tmp_path) -> None:
         policy.decide(replace(obs, gripper_opening=None))
 
 
-def test_cli_train_without_demonstrations_is_one_line(tmp_path) -> None:
-    proc = subprocess.run([sys.executable, "-m", "hsim", "train", str(NUT_SCENE), "--demos", str(tmp_path / "none"),
-                           "--out", str(tmp_path / "x.pt")], capture_output=True, text=True, cwd=REPO)
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "does not exist" in lines[0] and "Traceback" not in proc.stderr
+def test_cli_train_without_demonstrations_is_one_line(tmp_path, capsys) -> None:
+    from hsim.cli import main
+
+    code = main(["train", str(NUT_SCENE), "--demos", str(tmp_path / "none"), "--out", str(tmp_path / "x.pt")])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "does not exist" in lines[0], lines

@@ -191,19 +191,16 @@ def test_the_drop_is_over_the_reachable_corner_of_the_quadrant_seen_at_the_divid
     assert 0.10 + 0.025 + 0.01 < p[0] < 0.295 - 0.025 and 0.28 + 0.025 + 0.01 < p[1] < 0.525 - 0.025
 
 
-def test_training_a_task_with_fewer_keypoints_than_classes_is_refused_in_one_line(tmp_path) -> None:
-    import subprocess
-    import sys
+def test_training_a_task_with_fewer_keypoints_than_classes_is_refused_in_one_line(tmp_path, capsys) -> None:
+    from hsim.cli import main
 
     def drop_can_top(task):
         task["keypoints"] = [k for k in task["keypoints"] if k["name"] != "Can_top"]
 
     scene = scene_with_task_edit(tmp_path, CAN, drop_can_top)
-    proc = subprocess.run([sys.executable, "-m", "hsim", "train", str(scene), "--demos",
-                           str(tmp_path / "no_demos"), "--out", str(tmp_path / "x.pt")],
-                          capture_output=True, text=True, timeout=120)
-    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    assert proc.returncode != 0 and len(lines) == 1 and "2 keypoints for 3 classes" in lines[0], proc.stderr
+    code = main(["train", str(scene), "--demos", str(tmp_path / "no_demos"), "--out", str(tmp_path / "x.pt")])
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert code != 0 and len(lines) == 1 and "2 keypoints for 3 classes" in lines[0], lines
 
 
 # -- Stack's contact rule and its grasp ---------------------------------------------------
