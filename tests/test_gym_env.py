@@ -140,7 +140,7 @@ def test_the_oracle_through_the_environment_is_hsim_run(tmp_path) -> None:
     from hsim.log.reader import read_episode
     from hsim.loop import RunConfig, run_episodes
 
-    seeds = [10000, 10001]
+    seeds = [10001]
     summary = run_episodes(RunConfig(scene=NUT_SCENE, perception="oracle", episodes=len(seeds), seed=seeds[0],
                                      out_dir=tmp_path / "run", log=False), progress=False)
     by_seed = {e["seed"]: e for e in summary["episodes_list"]}

@@ -185,14 +185,16 @@ def test_task_order_agrees_with_the_oracle_through_an_episode(tmp_path) -> None:
 
 
 @pytest.mark.slow
-def test_untrained_transporter_runs_the_loop_and_its_failure_is_classified(tmp_path) -> None:
+def test_untrained_transporter_runs_the_loop_and_its_failure_is_classified(tmp_path, capsys) -> None:
+    from hsim.cli import main
+
     task = load(NUT_SCENE).task
     path = _transporter_checkpoint(tmp_path / "t.pt", task_meta(task))
-    proc = subprocess.run([sys.executable, "-m", "hsim", "run", str(NUT_SCENE), "--perception", "transporter",
-                           "--checkpoint", str(path), "--episodes", "1", "--out", str(tmp_path / "run"), "--json"],
-                          capture_output=True, text=True, cwd=REPO)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    summary = json.loads(proc.stdout)
+    code = main(["run", str(NUT_SCENE), "--perception", "transporter", "--checkpoint", str(path), "--episodes", "1",
+                 "--out", str(tmp_path / "run"), "--json"])
+    out = capsys.readouterr()
+    assert code == 0, out.err[-2000:]
+    summary = json.loads(out.out)
     assert summary["perception"] == "transporter" and summary["successes"] == 0
     # Untrained, every role channel's softmax is spread out: its read-out mass stays under the policy's threshold,
     # so the first sub-task of the order (the square nut's pick) gets no keypoint and the loop looks again, until
