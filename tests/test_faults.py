@@ -24,7 +24,8 @@ from tests.conftest import NUT_SCENE
 @pytest.mark.parametrize("kwargs", [{"image_noise_sigma": -0.1}, {"frame_drop_rate": 1.0},
                                     {"depth_hole_fraction": math.nan}, {"torque_noise_fraction": math.inf},
                                     {"actuation_delay_steps": 1.5}, {"push_window_s": (5.0, 1.0)},
-                                    {"finger_friction_scale": 0.0}, {"push_duration_s": 0.0}])
+                                    {"finger_friction_scale": 0.0}, {"push_duration_s": 0.0},
+                                    {"place_offset_m": -0.001}])
 def test_fault_levels_are_validated(kwargs) -> None:
     with pytest.raises(InvalidConfig):
         FaultSpec(**kwargs)
@@ -117,6 +118,44 @@ def test_the_push_is_drawn_per_seed_and_has_its_impulse() -> None:
     data.time = p.t_start_s + p.duration_s
     faults.step(data)
     assert not data.xfrc_applied.any() and faults.pushed
+
+
+def test_the_offset_moves_each_places_targets_3_mm_together_in_a_drawn_direction() -> None:
+    from hsim.world.targets import Targets3D
+
+    model = load(NUT_SCENE).model
+    targets = Targets3D(("peg_top", "peg_corner"), np.array([[0.23, 0.10, 0.90], [0.25, 0.10, 0.90]]),
+                        np.array([True, True]))
+    a, b, c = (EpisodeFaults(FAULTS["offset"], seed, model, [], []) for seed in (7, 7, 8))
+    first = a.place_targets(targets)
+    moved = first.pos_world_m - targets.pos_world_m
+    assert np.allclose(moved[0], moved[1]) and np.all(moved[:, 2] == 0.0)  # one shift: the yaw is kept
+    assert np.linalg.norm(moved[0]) == pytest.approx(0.003)
+    assert np.array_equal(b.place_targets(targets).pos_world_m, first.pos_world_m)  # seeded
+    assert not np.allclose(c.place_targets(targets).pos_world_m, first.pos_world_m)
+    assert not np.allclose(a.place_targets(targets).pos_world_m, first.pos_world_m)  # drawn again per place
+    assert first.names == targets.names and np.array_equal(first.valid, targets.valid)
+    assert EpisodeFaults(FaultSpec(), 7, model, [], []).place_targets(targets) is targets
+
+
+@pytest.mark.slow
+def test_under_the_offset_each_place_aims_3_mm_from_what_perception_saw(tmp_path) -> None:
+    """The loop moves a place's targets (not a pick's) after they are logged as perceived: each place primitive's
+    target in the log is its decision's back-projected peg top, 3 mm off horizontally; the drop still solves."""
+    config = RunConfig(scene=NUT_SCENE, perception="oracle", episodes=1, seed=10001, out_dir=tmp_path,
+                       faults=("offset",), image_rate_hz=0.5, state_rate_hz=5.0, log_process=False)
+    assert run_episodes(config, progress=False)["successes"] == 1
+    log = read_episode(tmp_path / "episode_10001.mcap", decode_images=False)
+    starts = [e for e in log.events if e.message.kind.value == "primitive_start" and e.message.target_world_m]
+    aimed = {"pick": [], "place": []}
+    for start in starts:  # each aimed primitive against the decision it acts on (the last one before it)
+        decision = max((d for d in log.decisions if d.t_s <= start.t_s), key=lambda d: d.t_s).message
+        moved = np.array(start.message.target_world_m) - np.array(decision.target_world_m[decision.labels[0]])
+        aimed[start.message.primitive].append(moved)
+    assert len(aimed["pick"]) == len(aimed["place"]) == 2
+    assert all(np.array_equal(m, np.zeros(3)) for m in aimed["pick"])  # a pick aims where perception saw
+    for m in aimed["place"]:
+        assert np.linalg.norm(m[:2]) == pytest.approx(0.003, abs=1e-6) and abs(m[2]) < 1e-9
 
 
 @pytest.mark.slow

@@ -81,7 +81,7 @@ class RunConfig:
         faults: turn on these faults in the loop, each at its fixed level (see hsim.world.faults): camera (image
             noise sigma 5/255, 10% of frames dropped), depth (2% holes), actuation (5% torque noise, one
             control step of delay), push (one 0.5 N s push on a nut), nudge (the same at 0.03 N s),
-            friction (finger friction halved).
+            friction (finger friction halved), offset (every place's targets 3 mm off).
         device: where a learned perception's network runs: cpu (the default: the outcomes of the golden
             file), auto (CUDA when present) or cuda; Ray workers without --ray-gpus-per-worker use the CPU.
         ray: run the workers as Ray actors (:mod:`hsim.loop.ray_pool`; ``--ray [ADDRESS]``), None: local processes.

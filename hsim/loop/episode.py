@@ -37,7 +37,7 @@ from controllers import RobotIO, Workspace, bind
 from controllers.clearance import HandClearance
 from controllers.gripper import opening_fraction
 from controllers.primitives import GraspRecord, MotionPrimitives, PrimitiveResult
-from hsim.actions import Action, ActionContext, ActionOutcome, action
+from hsim.actions import Action, ActionContext, ActionKind, ActionOutcome, action
 from hsim.scene.camera import perception_camera
 from hsim.world.faults import CAMERA_PERIOD_S, MAX_DROPPED_IN_A_ROW, EpisodeFaults, finger_geom_ids
 from hsim.failures import Failure, FailureKind, Outcome
@@ -359,6 +359,8 @@ class Episode:
             return StepOutcome(True, Failure(FailureKind.CLASS_WRONG, f"perception class wrong: {sub.name} chosen "
                                                                      f"while {act.not_ready_reason(sub.object, holding)}"))
         before = self.sightings(decision, obs) if act.leaves is ObjectState.HELD else {}
+        if self.faults is not None and act.kind is ActionKind.PLACE:
+            targets = self.faults.place_targets(targets)  # the ``offset`` fault: perception a few mm off
         t_ik = time.perf_counter()
         out = act.run(self._context(sub, decision, obs, targets))
         res = out.result

@@ -24,6 +24,9 @@ a model a reader can check against a real robot cell:
 ``friction``  the finger pads' sliding friction is halved. A nut that slips out of the hand on its way
               to the peg is noticed (the fingers close on nothing before the lowering) and picked again
               from a fresh look.
+``offset``    every place's target keypoints (a peg's top and its yaw point, as back-projected) are
+              moved 3 mm together in a horizontal direction drawn for each place: perception a few
+              millimetres off where a fit is tight, to measure what a place tolerates.
 ============  ==========================================================================================
 
 Every fault is drawn from its own random stream of the episode seed
@@ -44,6 +47,7 @@ import mujoco
 import numpy as np
 
 from hsim.errors import InvalidConfig
+from hsim.world.targets import Targets3D
 
 STREAM_TAG = 0xFA17
 """Tag of the faults' random streams (beside the placement's and the randomisation's)."""
@@ -69,6 +73,7 @@ class FaultSpec:
         push_window_s: (earliest, latest) simulated time of the push, s.
         push_duration_s: over how long the push's force acts, s.
         finger_friction_scale: factor on the finger geoms' sliding friction.
+        place_offset_m: horizontal error added to every place's targets, m (0: none).
     """
 
     image_noise_sigma: float = 0.0
@@ -80,6 +85,7 @@ class FaultSpec:
     push_window_s: tuple[float, float] = (3.0, 15.0)
     push_duration_s: float = 0.1
     finger_friction_scale: float = 1.0
+    place_offset_m: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -119,6 +125,7 @@ FAULTS: dict[str, FaultSpec] = {
     "push": FaultSpec(push_impulse_N_s=0.5),
     "nudge": FaultSpec(push_impulse_N_s=0.03),
     "friction": FaultSpec(finger_friction_scale=0.5),
+    "offset": FaultSpec(place_offset_m=0.003),
 }
 """The named faults of ``hsim run --faults`` at the levels of the fault study (docs/results/faults.md)."""
 
@@ -206,7 +213,7 @@ class EpisodeFaults:
         self.model = model
         self.finger_geom_ids = list(finger_geom_ids)
         self._rng = {k: np.random.default_rng([seed, STREAM_TAG, i])
-                     for i, k in enumerate(("frames", "noise", "depth", "actuation", "push"), start=1)}
+                     for i, k in enumerate(("frames", "noise", "depth", "actuation", "push", "place"), start=1)}
         self.frames_dropped = 0
         self.push: Push | None = None
         if spec.push_impulse_N_s > 0 and push_bodies:
@@ -237,6 +244,16 @@ class EpisodeFaults:
         out = depth_m.copy()
         out[depth_hole_mask(depth_m.shape, self.spec.depth_hole_fraction, self._rng["depth"])] = 0.0
         return out
+
+    def place_targets(self, targets: Targets3D) -> Targets3D:
+        """A place's back-projected targets, all moved by ``place_offset_m`` in one horizontal direction drawn
+        for this place (unchanged with the fault off)."""
+        r = self.spec.place_offset_m
+        if r <= 0:
+            return targets
+        angle = float(self._rng["place"].uniform(0.0, 2.0 * math.pi))
+        offset_world_m = np.array([r * math.cos(angle), r * math.sin(angle), 0.0])
+        return Targets3D(targets.names, targets.pos_world_m + offset_world_m, targets.valid)
 
     # -- the arm ----------------------------------------------------------------------------------
     def actuation(self, initial_tau: np.ndarray) -> Actuation | None:
