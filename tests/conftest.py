@@ -55,14 +55,14 @@ def short_scene(tmp_path_factory) -> Path:
     return timed_scene(tmp_path_factory.mktemp("short_scene"), 0.3)
 
 
-MEDIUM_LIMIT_S = 8.0  # an episode of ~1.5 s wall: long enough to be stopped inside, a quarter of a full one
+MEDIUM_LIMIT_S = 8.0  # an episode of ~1-1.5 s wall: long enough to be stopped inside, a third of a full one
 TIMED_OUT = {"success": False, "failure_kind": "timeout", "sim_s": 8.01}  # each medium episode's outcome
 
 
 @pytest.fixture(scope="session")
 def medium_scene(tmp_path_factory) -> Path:
     """The nut assembly scene with an 8 s time limit, for tests of a run's processes and stops: every episode
-    ends as :data:`TIMED_OUT`, mid-task (the first nut not yet on its peg)."""
+    ends as :data:`TIMED_OUT`, before the task is done."""
     return timed_scene(tmp_path_factory.mktemp("medium_scene"), MEDIUM_LIMIT_S)
 
 

@@ -2,7 +2,7 @@
 
 Real runs of ``python -m hsim run ... --workers 2`` in subprocesses, most on
 the nut assembly scene with an 8 s time limit (``medium_scene``: each episode
-a timeout, a quarter of a full one); signals are sent with ``os.kill`` once
+a timeout, a third of a full one); signals are sent with ``os.kill`` once
 summary.json lists a finished episode and both workers are in the next. After
 each stop: the finished episodes are listed, every other episode file is
 finished and marked interrupted (naming the signal), stderr has no traceback
