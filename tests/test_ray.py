@@ -172,7 +172,7 @@ def test_sigkill_of_a_worker_after_its_first_episode_loses_no_seed(tmp_path, med
     def an_actor_in_its_second_episode() -> bool:
         if _listed(out) < 2:  # (the cheap check first: a scan of /proc costs ~10 ms)
             return False
-        busy[:] = [(a, s) for a in _actors_of(proc.pid) if (s := _open_episode(a)) is not None]
+        busy[:] = [(a, s) for a in _actors_of(proc.pid) if (s := _open_episode(a)) is not None and s >= 2]
         return bool(busy)
 
     _wait_for(proc, an_actor_in_its_second_episode)
@@ -211,7 +211,8 @@ def test_a_worker_that_dies_twice_is_recorded_as_worker_died(tmp_path, short_sce
 def test_ctrl_c_keeps_finished_episodes_marks_the_others_and_leaves_no_process(tmp_path, medium_scene) -> None:
     out = tmp_path / "run"
     proc = _start(out, scene=medium_scene, episodes=6)
-    _wait_for(proc, lambda: _listed(out) >= 1 and any(_open_episode(a) is not None for a in _actors_of(proc.pid)))
+    # an actor just into its second episode (seeds 0 and 1 are the first two): the stop lands inside it
+    _wait_for(proc, lambda: _listed(out) >= 1 and any((_open_episode(a) or 0) >= 2 for a in _actors_of(proc.pid)))
     procs = _descendants(proc.pid)
     assert len([p for p in procs if _cmdline(p).startswith("ray::")]) >= 2
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C

@@ -268,13 +268,13 @@ def test_a_worker_killed_mid_episode_has_its_episode_run_again(tmp_path, medium_
     proc = _start(out, scene=medium_scene, episodes=4)
     busy: list[tuple[int, int]] = []  # (worker, the seed whose file it writes)
 
-    def a_worker_in_an_episode() -> bool:
+    def a_worker_just_into_its_second_episode() -> bool:  # (not one about to end its first)
         if _listed(out) < 1:  # (the cheap check first: a scan of /proc costs ~10 ms)
             return False
-        busy[:] = [(w, s) for w in _workers_of(proc.pid) if (s := _open_episode(w)) is not None]
+        busy[:] = [(w, s) for w in _workers_of(proc.pid) if (s := _open_episode(w)) is not None and s >= 2]
         return bool(busy)
 
-    _wait_for(proc, a_worker_in_an_episode)
+    _wait_for(proc, a_worker_just_into_its_second_episode)
     victim, seed = busy[0]
     os.kill(victim, signal.SIGKILL)
     _stdout, stderr = proc.communicate(timeout=300)
