@@ -122,21 +122,23 @@ def _wait_for(proc: subprocess.Popen, ready, timeout_s: float = 240.0) -> None:
 
 def _both_in_an_episode(proc: subprocess.Popen, out: Path) -> bool:
     """A finished episode is listed and both workers write an episode file that is not."""
-    if _listed(out) < 1:  # (the cheap check first: a scan of /proc costs ~10 ms)
-        return False
-    try:
-        listed = {e["seed"] for e in json.loads((out / "summary.json").read_text())["episodes_list"]}
-    except (OSError, ValueError, KeyError):
+    listed = _listed_seeds(out)
+    if not listed:  # (the cheap check first: a scan of /proc costs ~10 ms)
         return False
     writing = {s for w in _workers_of(proc.pid) if (s := _open_episode(w)) is not None}
     return len(writing - listed) >= 2
 
 
-def _listed(out: Path) -> int:
+def _listed_seeds(out: Path) -> set[int]:
+    """The seeds summary.json lists as finished so far (none while it is missing or being rewritten)."""
     try:
-        return len(json.loads((out / "summary.json").read_text())["episodes_list"])
+        return {e["seed"] for e in json.loads((out / "summary.json").read_text())["episodes_list"]}
     except (OSError, ValueError, KeyError):
-        return 0
+        return set()
+
+
+def _listed(out: Path) -> int:
+    return len(_listed_seeds(out))
 
 
 def _golden(seed: int) -> dict:
