@@ -107,11 +107,19 @@ def stops_held(signums: Iterable[int] = (*STOP_SIGNALS, PARENT_DIED)) -> Iterato
     if not _in_main_thread() or not hasattr(signal, "pthread_sigmask"):
         yield
         return
+    signums = tuple(signums)
+    arrived: list[int] = []
+    # The mask keeps the kernel from interrupting the main thread; the holding handlers catch what another
+    # thread (OpenBLAS's, EGL's) receives, which Python would otherwise hand to the main thread's next bytecode.
+    previous = {s: signal.signal(s, lambda signum, _frame: arrived.append(signum)) for s in signums}
     old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, set(signums))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)  # (a pending one reaches the holding handler)
+        restore_handlers(previous)
+        for signum in dict.fromkeys(arrived):  # each once, in the order they came, to the handler in place
+            signal.raise_signal(signum)
 
 
 def start_quietly(process: Any) -> None:
