@@ -254,6 +254,39 @@ def test_cli_scene_json_and_render(tmp_path) -> None:
     assert len(info["keypoints"]) == 6 and out.stat().st_size > 1000
 
 
+def test_a_stop_while_the_gl_context_is_made_arrives_after_it_and_prints_nothing(tmp_path) -> None:
+    """A booting worker's SIGTERM that lands inside mujoco's GLContext constructor is held until the context
+    is whole (the run's own stop then unwinds as usual); cut in two, the half-made context's finaliser printed
+    "Exception ignored ... AttributeError: 'GLContext' object has no attribute '_context'" at exit."""
+    script = tmp_path / "stopped.py"
+    script.write_text(
+        "import os, signal\n"
+        "import hsim\n"
+        "from mujoco.rendering.classic import gl_context\n"
+        "from hsim.errors import SignalInterrupt\n"
+        "from hsim.scene import load\n"
+        "from hsim.signals import stop_on_signals\n"
+        "from hsim.world.render import CameraRenderer\n"
+        "made = []\n"
+        "class Signalled(gl_context.GLContext):\n"
+        "    def __init__(self, *args):\n"
+        "        os.kill(os.getpid(), signal.SIGTERM)  # the stop, at the context's first instruction\n"
+        "        super().__init__(*args)\n"
+        "        made.append(self)\n"
+        "gl_context.GLContext = Signalled\n"
+        f"scene = load({str(NUT_SCENE)!r})\n"
+        "stop_on_signals()\n"
+        "try:\n"
+        "    CameraRenderer(scene.model, scene.task.camera.name, 64, 64)\n"
+        "except SignalInterrupt:\n"
+        "    print('stopped after', len(made), 'whole context')\n")
+    repo = NUT_SCENE.parents[1]
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=repo,
+                          env={**os.environ, "PYTHONPATH": str(repo)}, timeout=120)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr[-2000:]
+    assert proc.stdout.strip() == "stopped after 1 whole context"
+
+
 def test_a_renderer_left_open_at_exit_prints_nothing(tmp_path) -> None:
     """A renderer never closed (one an exception's traceback holds, say) is closed before EGL's exit hook
     terminates the display: the process ends without an ignored EGLError traceback on stderr."""

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from hsim.signals import stops_held
+
 HIDDEN_GEOM_GROUPS = (0,)
 _CULLED_GROUP = 5  # geoms out of view are moved here for one frame; the option hides it
 _OPEN: "weakref.WeakSet[CameraRenderer]" = weakref.WeakSet()  # closed at exit (module docstring)
@@ -116,7 +118,10 @@ class CameraRenderer:
         if not antialias:
             model.vis.quality.offsamples = 0  # read once, when the GL context is made
         try:
-            self._renderer = mujoco.Renderer(model, height=height_px, width=width_px)
+            # A stop (a booting worker's SIGTERM) held until the GL context is whole: cut inside mujoco's
+            # GLContext.__init__ it leaves an object whose finaliser prints an AttributeError at exit.
+            with stops_held():
+                self._renderer = mujoco.Renderer(model, height=height_px, width=width_px)
         except (mujoco.FatalError, RuntimeError, ValueError) as exc:
             from hsim.errors import RenderError
 
