@@ -287,6 +287,38 @@ def test_a_stop_while_the_gl_context_is_made_arrives_after_it_and_prints_nothing
     assert proc.stdout.strip() == "stopped after 1 whole context"
 
 
+def test_a_stop_while_the_gl_context_is_freed_arrives_after_it_and_prints_nothing(tmp_path) -> None:
+    """A stop (the parent's death, seen in a CI run) that lands inside mujoco's ``GLContext.free``, after the
+    context is destroyed but before it is forgotten, is held until the close is whole; cut there, the renderer's
+    finalisers destroyed the context a second time and printed two ignored ``EGLError: EGL_BAD_CONTEXT``."""
+    script = tmp_path / "stopped.py"
+    script.write_text(
+        "import os, signal\n"
+        "from mujoco.egl import egl_ext\n"
+        "from hsim.errors import SignalInterrupt\n"
+        "from hsim.scene import load\n"
+        "from hsim.signals import stop_on_signals\n"
+        "from hsim.world.render import CameraRenderer\n"
+        "destroy = egl_ext.eglDestroyContext\n"
+        "def signalled(*args):\n"
+        "    done = destroy(*args)\n"
+        "    os.kill(os.getpid(), signal.SIGTERM)  # the stop, once the context is gone\n"
+        "    return done\n"
+        "egl_ext.eglDestroyContext = signalled\n"
+        f"scene = load({str(NUT_SCENE)!r})\n"
+        "stop_on_signals()\n"
+        "try:\n"
+        "    with CameraRenderer(scene.model, scene.task.camera.name, 64, 64) as renderer:\n"
+        "        pass\n"
+        "except SignalInterrupt:\n"
+        "    print('stopped after the close')\n")
+    repo = NUT_SCENE.parents[1]
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=repo,
+                          env={**os.environ, "PYTHONPATH": str(repo)}, timeout=120)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr[-2000:]
+    assert proc.stdout.strip() == "stopped after the close"
+
+
 def test_a_renderer_left_open_at_exit_prints_nothing(tmp_path) -> None:
     """A renderer never closed (one an exception's traceback holds, say) is closed before EGL's exit hook
     terminates the display: the process ends without an ignored EGLError traceback on stderr."""

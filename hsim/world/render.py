@@ -204,8 +204,11 @@ class CameraRenderer:
     # -- lifetime ------------------------------------------------------------
     def close(self) -> None:
         if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None  # type: ignore[assignment]
+            # Held as at the start: a stop cut inside mujoco's GLContext.free, after the context was destroyed
+            # but before it was forgotten, had the finalisers destroy it again (EGL_BAD_CONTEXT on stderr).
+            with stops_held():
+                self._renderer.close()
+                self._renderer = None  # type: ignore[assignment]
 
     def __enter__(self) -> "CameraRenderer":
         return self
