@@ -11,12 +11,12 @@ signal arriving after the terminal's) cannot break the clean-up of the first.
 A Ctrl-C in a terminal reaches the whole process group, children included.
 A child still importing would print a KeyboardInterrupt traceback, and one
 in an episode would stop on its own before its parent decides anything.
-:func:`start_quietly` starts a ``multiprocessing`` child with SIGINT ignored
-from its first instruction (an ignored signal stays ignored across
-``exec``, and Python keeps an inherited SIG_IGN for SIGINT) and with SIGINT
-and SIGTERM blocked in the parent meanwhile, so neither is lost there. The
+:func:`start_quietly` starts a ``multiprocessing`` child with SIGINT and
+SIGTERM blocked from its first instruction (a signal mask survives ``fork``
+and ``exec``; the parent holds them meanwhile, so neither is lost there). The
 child installs its own handlers when it is ready (:func:`stop_on_signals` or
-:func:`ignore_stop_signals`, which also unblock them).
+:func:`ignore_stop_signals`, which also unblock them): a stop that came while
+it booted then arrives, or is dropped, without a traceback.
 
 :func:`die_with_parent` has :data:`PARENT_DIED` delivered to a child when
 its parent ends, however it ends (SIGKILL included): Linux's
@@ -123,20 +123,22 @@ def stops_held(signums: Iterable[int] = (*STOP_SIGNALS, PARENT_DIED)) -> Iterato
 
 
 def start_quietly(process: Any) -> None:
-    """``process.start()`` (a ``multiprocessing`` process) with SIGINT ignored in the child until it says otherwise.
+    """``process.start()`` (a ``multiprocessing`` process) with SIGINT and SIGTERM held in the parent and blocked in
+    the child until it says otherwise.
 
-    SIGINT and SIGTERM are blocked in the parent for the moment of the start: one that arrives then is
-    delivered right after it, to the parent's own handler, never lost.
+    The child inherits the mask of the thread that forks it, across ``exec``: a stop sent to it while it boots
+    waits, pending, until it installs its handlers. A stop sent to the parent meanwhile is delivered right after
+    the start, to the parent's own handler. (The parent ignored SIGINT for the moment of the start once, for the
+    child to inherit; a Ctrl-C that another of its threads dequeued then was discarded, and the run went on.)
     """
-    if not _in_main_thread() or not hasattr(signal, "pthread_sigmask"):
+    if os.name == "posix":
+        # The first spawn starts multiprocessing's resource tracker, which blocks these two for its own child and
+        # then unblocks them: inside the hold, that would undo the mask before our child is forked.
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()
+    with stops_held(STOP_SIGNALS):
         process.start()
-        return
-    with stops_held(STOP_SIGNALS):  # (the parent's handler is back before a held stop is delivered)
-        old_int = signal.signal(signal.SIGINT, signal.SIG_IGN)
-        try:
-            process.start()
-        finally:
-            signal.signal(signal.SIGINT, old_int)
 
 
 def _prctl_pdeathsig(signum: int) -> bool:

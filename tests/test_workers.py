@@ -226,6 +226,54 @@ def test_a_stop_during_a_held_pipe_write_arrives_after_the_whole_message() -> No
     assert got == [big]
 
 
+class _StartThatIsInterrupted:
+    """A process whose start receives a Ctrl-C sent to the whole process (as a terminal sends it)."""
+
+    def start(self) -> None:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.3)  # (the thread that dequeues it has long run its C handler by now)
+
+
+def test_a_ctrl_c_while_a_child_starts_is_delivered_after_the_start_with_other_threads_about() -> None:
+    """The main thread blocks stops for the start; another thread of the process (numpy's, EGL's) then dequeues
+    the Ctrl-C. When the parent also ignored SIGINT for the child to inherit, that thread discarded it and the run
+    went on (a CI run of test_ctrl_c_during_start_up...[1] exited 0)."""
+    import threading
+
+    from hsim.signals import restore_handlers, start_quietly, stop_on_signals
+
+    idle = threading.Event()
+    other = threading.Thread(target=idle.wait, daemon=True)  # a thread that does not block SIGINT
+    other.start()
+    previous = stop_on_signals()
+    try:
+        with pytest.raises(SignalInterrupt) as caught:
+            start_quietly(_StartThatIsInterrupted())
+        assert caught.value.signum == signal.SIGINT
+    finally:
+        restore_handlers(previous)
+        idle.set()
+
+
+def _blocked_signals(conn) -> None:
+    mask = int(next(line for line in open("/proc/self/status") if line.startswith("SigBlk:")).split()[1], 16)
+    conn.send({s for s in (signal.SIGINT, signal.SIGTERM) if mask >> (s - 1) & 1})
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_a_quietly_started_child_boots_with_the_stops_blocked() -> None:
+    import multiprocessing as mp
+
+    from hsim.signals import start_quietly
+
+    a, b = mp.Pipe()
+    child = mp.get_context("spawn").Process(target=_blocked_signals, args=(b,))
+    start_quietly(child)
+    assert a.poll(60) and a.recv() == {signal.SIGINT, signal.SIGTERM}
+    child.join(30)
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, set())  # the parent's mask is back
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("signame, to_group", [("SIGINT", True), ("SIGTERM", False)])
 def test_sigint_and_sigterm_with_workers_keep_finished_episodes_and_close_the_others(tmp_path, medium_scene,

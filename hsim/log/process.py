@@ -110,7 +110,7 @@ def apply_kinematic_state(data: mujoco.MjData, state: Mapping[str, np.ndarray]) 
 
 def _serve(conn: Any, scene_path: str, camera: str, width_px: int, height_px: int, antialias: bool) -> None:
     """The writer's main loop: execute batches of logger calls until told to exit."""
-    ignore_stop_signals(STOP_SIGNALS)  # (it started with SIGINT ignored: start_quietly)
+    ignore_stop_signals(STOP_SIGNALS)  # (it started with them blocked: start_quietly)
     # (importing hsim set MUJOCO_GL and LP_NUM_THREADS=1: llvmpipe on one thread,
     # so the child never takes the physics process's core for its rasteriser)
     from hsim.world.render import CameraRenderer
