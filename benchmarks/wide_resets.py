@@ -1,4 +1,5 @@
-"""Nut assembly at MimicGen's wide resets (D1, D2): the oracle and SEA Net, over accepted and all samples.
+"""Nut assembly at MimicGen's wide resets (D1, D2), and MimicGen's Square (D0-D2): the oracle and SEA Net,
+over accepted and all samples.
 
 For each wide-reset scene and perception, one run of N episodes on evaluation seeds
 (from 10000; the demonstrations used seeds 0-49), through :func:`hsim.loop.run_episodes`
@@ -9,7 +10,8 @@ and the share of placement draws redrawn for an overlap. Writes ``OUT/wide_reset
 ``wide_resets.md`` (default OUT: docs/results), beside the published one-nut anchors, and
 prints the table.
 
-    python benchmarks/wide_resets.py                              # 100 seeds per cell (~25 min on 2 cores)
+    python benchmarks/wide_resets.py                              # 100 seeds per cell, 10 cells (~35 min on 2 cores)
+    python benchmarks/wide_resets.py --levels Square_D0 Square_D1 Square_D2 --update   # MimicGen's Square only
     python benchmarks/wide_resets.py --episodes 10 --out runs/wide_smoke
     python benchmarks/wide_resets.py --levels D2 --perceptions seanet --update   # add or redo cells
 
@@ -35,12 +37,15 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
-SCENES = {"D1": REPO / "scenes" / "nut_assembly_d1.xml", "D2": REPO / "scenes" / "nut_assembly_d2.xml"}
+SCENES = {"D1": REPO / "scenes" / "nut_assembly_d1.xml", "D2": REPO / "scenes" / "nut_assembly_d2.xml",
+          # MimicGen's own one-nut Square task at its three resets (checkpoints from 10 demonstrations)
+          "Square_D0": REPO / "scenes" / "square_d0.xml", "Square_D1": REPO / "scenes" / "square_d1.xml",
+          "Square_D2": REPO / "scenes" / "square_d2.xml"}
 
 # Published figures on MimicGen's one-nut Square task (theirs is a different, easier task: one nut, one peg).
 ANCHORS = [
     ("BC-RNN (image), 1000 MimicGen-generated demonstrations", "Mandlekar et al. 2023 (MimicGen)", "~73%", "~49%"),
-    ("EquiDiff (voxels), 200 generated demonstrations", "Wang et al. 2024 (EquiDiff)", "-", "~48%"),
+    ("EquiDiff (voxels), 100 / 1000 generated demonstrations", "Wang et al. 2024 (EquiDiff)", "-", "~39% / ~63%"),
     ("SkillGen (learned points + motion planning)", "Garrett et al. 2024 (SkillGen)", "-", "~94%"),
 ]
 
@@ -119,11 +124,15 @@ def markdown(cells: list[dict[str, Any]], args: argparse.Namespace) -> str:
     from hsim.tools.evaluation import format_rate
 
     lines = [
-        "# Nut assembly at MimicGen's wide resets (D1, D2)",
+        "# Nut assembly at MimicGen's wide resets (D1, D2), and MimicGen's Square (D0, D1, D2)",
+        "",
+        "D1 and D2 are two-nut tasks of our own; `Square_D0` .. `Square_D2` are MimicGen's one-nut Square "
+        "(`scenes/square_d*.xml`, [../tasks/square.md](../tasks/square.md)), whose SEA Net checkpoints were "
+        "trained from 10 demonstrations each. The anchors at the end are on Square.",
         "",
         "`python benchmarks/wide_resets.py`: each cell's seeds are listed in `wide_resets.json` (from 10000; no "
         "demonstration used them), 2 workers, the 2-core machine. "
-        "Two nuts and two pegs (robosuite's NutAssembly), MimicGen's `Square_D1` / `Square_D2` ranges, "
+        "D1, D2: two nuts and two pegs (robosuite's NutAssembly), MimicGen's `Square_D1` / `Square_D2` ranges, "
         "pegs moved and (D2) turned. A sample is rejected and not run when an object has no pick (straight "
         "down, or leaning about the closing axis) with IK solutions and the open hand clear of the pegs from "
         "which its place solves too (`hsim/actions/reach.py`); the reason given is what stopped the hand straight "
