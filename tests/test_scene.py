@@ -254,6 +254,15 @@ def test_cli_scene_json_and_render(tmp_path) -> None:
     assert len(info["keypoints"]) == 6 and out.stat().st_size > 1000
 
 
+def _run_quiet_script(script) -> subprocess.CompletedProcess:
+    """Run a Python script of the repository's; it must exit 0 and print nothing on stderr."""
+    repo = NUT_SCENE.parents[1]
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=repo,
+                          env={**os.environ, "PYTHONPATH": str(repo)}, timeout=120)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr[-2000:]
+    return proc
+
+
 def test_a_stop_while_the_gl_context_is_made_arrives_after_it_and_prints_nothing(tmp_path) -> None:
     """A booting worker's SIGTERM that lands inside mujoco's GLContext constructor is held until the context
     is whole (the run's own stop then unwinds as usual); cut in two, the half-made context's finaliser printed
@@ -280,10 +289,7 @@ def test_a_stop_while_the_gl_context_is_made_arrives_after_it_and_prints_nothing
         "    CameraRenderer(scene.model, scene.task.camera.name, 64, 64)\n"
         "except SignalInterrupt:\n"
         "    print('stopped after', len(made), 'whole context')\n")
-    repo = NUT_SCENE.parents[1]
-    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=repo,
-                          env={**os.environ, "PYTHONPATH": str(repo)}, timeout=120)
-    assert proc.returncode == 0 and proc.stderr == "", proc.stderr[-2000:]
+    proc = _run_quiet_script(script)
     assert proc.stdout.strip() == "stopped after 1 whole context"
 
 
@@ -312,10 +318,7 @@ def test_a_stop_while_the_gl_context_is_freed_arrives_after_it_and_prints_nothin
         "        pass\n"
         "except SignalInterrupt:\n"
         "    print('stopped after the close')\n")
-    repo = NUT_SCENE.parents[1]
-    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=repo,
-                          env={**os.environ, "PYTHONPATH": str(repo)}, timeout=120)
-    assert proc.returncode == 0 and proc.stderr == "", proc.stderr[-2000:]
+    proc = _run_quiet_script(script)
     assert proc.stdout.strip() == "stopped after the close"
 
 
@@ -328,7 +331,4 @@ def test_a_renderer_left_open_at_exit_prints_nothing(tmp_path) -> None:
                       "renderer = CameraRenderer(scene.model, scene.task.camera.name, 64, 64)\n"
                       "renderer.rgb(mujoco.MjData(scene.model))\n")
     script.write_text("import mujoco\n" + script.read_text())
-    repo = NUT_SCENE.parents[1]
-    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=repo,
-                          env={**os.environ, "PYTHONPATH": str(repo)}, timeout=120)
-    assert proc.returncode == 0 and proc.stderr == "", proc.stderr[-2000:]
+    _run_quiet_script(script)
