@@ -117,7 +117,8 @@ def cell_from_summary(level: str, perception: str, s: dict[str, Any]) -> dict[st
             "rejections_by_reason": reasons,
             "overlap_redraw_rate": s.get("overlap_redraw_rate"),
             "failures_of_accepted": failures,
-            "failed_seeds": [[e["seed"], e["failure"]] for e in accepted if not e["success"]]}
+            "failed_seeds": [[e["seed"], e["failure"]] for e in accepted if not e["success"]],
+            "rejected_seeds": [[e["seed"], e["failure"]] for e in eps if not e.get("accepted", True)]}
 
 
 def markdown(cells: list[dict[str, Any]], args: argparse.Namespace) -> str:
@@ -164,6 +165,14 @@ def markdown(cells: list[dict[str, Any]], args: argparse.Namespace) -> str:
             lines.append(f"| {c['level']} | {c['demonstrations']} | "
                          f"{'the default' if c['checkpoint'] is None else '`' + Path(c['checkpoint']).name + '`'} | "
                          f"{format_rate(c['accepted'])} | {format_rate(c['all_samples'])} | {fails} |")
+    rejected = [(c["level"], seed, why) for c in cells if c["checkpoint"] is None and c["perception"] == "oracle"
+                for seed, why in c.get("rejected_seeds", [])]
+    if rejected:
+        lines += ["", "## The rejected samples", "",
+                  "Each rejected seed (the oracle's cells; SEA Net's reject the same seeds, on the same check) and "
+                  "what each pick tried hit, as `summary.json` records it (cells recorded before 2026-12-25 "
+                  "did not keep them):", ""]
+        lines += [f"- {level} seed {seed}: {why}" for level, seed, why in rejected]
     lines += ["", "Published anchors, **on the one-nut Square task** (one nut, one peg; human or generated "
               "demonstrations as named), as the issue quotes them:", "",
               "| method | source | D1 | D2 |", "|---|---|---|---|"]
