@@ -92,6 +92,16 @@ _PICK_PLACE_MARKERS = ("VisualMilk_main", "VisualBread_main", "VisualCereal_main
 MARKER_BODIES = {"PickPlaceCan": _PICK_PLACE_MARKERS, "PickPlaceBread": _PICK_PLACE_MARKERS}
 
 
+def _set_body_pos(xml: str, name: str, pos: str) -> str:
+    """``xml`` with body ``name``'s ``pos`` attribute set to ``pos`` (added where it has none); refuses a name
+    whose body element is not found exactly once."""
+    element = re.compile(rf'<body name="{re.escape(name)}"( pos="[^"]*")?')
+    xml, n = element.subn(f'<body name="{name}" pos="{pos}"', xml)
+    if n != 1:
+        raise SystemExit(f"cannot move {name}: its body element was not found once")
+    return xml
+
+
 def _robosuite_xml(env_name: str) -> str:
     import robosuite
 
@@ -111,20 +121,12 @@ def _robosuite_xml(env_name: str) -> str:
     for j in range(model.njnt):
         body = model.jnt_bodyid[j]
         if model.jnt_type[j] == 0 and float(np.linalg.norm(data.body_xpos[body])) > 5.0:
-            name = model.body_id2name(body)
-            pos = " ".join(f"{v:g}" for v in data.body_xpos[body])
-            element = re.compile(rf'<body name="{re.escape(name)}"( pos="[^"]*")?')
-            xml, n = element.subn(f'<body name="{name}" pos="{pos}"', xml)
-            if n != 1:
-                raise SystemExit(f"cannot park {name}: its body element was not found once")
+            xml = _set_body_pos(xml, model.body_id2name(body), " ".join(f"{v:g}" for v in data.body_xpos[body]))
     # robosuite's marker bodies, visual only (no joint, no collision, no mass), that show in bin2 where each
     # object goes: robosuite 1.5.1 leaves all four there after reset. They are parked with the unused objects,
     # so that the camera sees one can, not the real one and a translucent ghost in the quadrant.
     for name in MARKER_BODIES.get(env_name, ()):
-        element = re.compile(rf'<body name="{re.escape(name)}"( pos="[^"]*")?')
-        xml, n = element.subn(f'<body name="{name}" pos="10 10 10"', xml)
-        if n != 1:
-            raise SystemExit(f"cannot park {name}: its body element was not found once")
+        xml = _set_body_pos(xml, name, "10 10 10")
     env.close()
     return xml
 
@@ -150,11 +152,12 @@ def _add_camera(xml: str, target: str, camera: str) -> str:
 
 
 def _move_off_the_table(xml: str, bodies: tuple[str, ...]) -> str:
+    """``xml`` with each of ``bodies`` at x = -10, y = 0, its height kept."""
     for name in bodies:
-        element = re.compile(rf'<body name="{re.escape(name)}" pos="[^" ]+ [^" ]+ ([^"]+)"')
-        xml, n = element.subn(rf'<body name="{name}" pos="-10 0 \1"', xml)
-        if n != 1:
-            raise SystemExit(f"cannot move {name} off the table: its body element was not found once")
+        pos = re.search(rf'<body name="{re.escape(name)}" pos="([^"]*)"', xml)
+        if pos is None:
+            raise SystemExit(f"cannot move {name} off the table: it has no body element with a pos")
+        xml = _set_body_pos(xml, name, f"-10 0 {pos.group(1).split()[2]}")
     return xml
 
 
