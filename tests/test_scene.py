@@ -263,32 +263,40 @@ def _run_quiet_script(script) -> subprocess.CompletedProcess:
     return proc
 
 
+def _renderer_stopped_by(patch: str, use: str, said: str) -> str:
+    """A script that runs ``patch`` (it makes mujoco's GL code send SIGTERM from inside), then ``use`` (code that
+    makes a 64x64 renderer of the nut assembly camera) under :func:`hsim.signals.stop_on_signals`, and prints
+    ``said`` (an expression) once the stop has arrived."""
+    return ("import os, signal\n"
+            "from hsim.errors import SignalInterrupt\n"
+            "from hsim.scene import load\n"
+            "from hsim.signals import stop_on_signals\n"
+            "from hsim.world.render import CameraRenderer\n"
+            + patch +
+            f"scene = load({str(NUT_SCENE)!r})\n"
+            "stop_on_signals()\n"
+            "try:\n"
+            f"    {use}\n"
+            "except SignalInterrupt:\n"
+            f"    print({said})\n")
+
+
 def test_a_stop_while_the_gl_context_is_made_arrives_after_it_and_prints_nothing(tmp_path) -> None:
     """A booting worker's SIGTERM that lands inside mujoco's GLContext constructor is held until the context
     is whole (the run's own stop then unwinds as usual); cut in two, the half-made context's finaliser printed
     "Exception ignored ... AttributeError: 'GLContext' object has no attribute '_context'" at exit."""
     script = tmp_path / "stopped.py"
-    script.write_text(
-        "import os, signal\n"
-        "import hsim\n"
+    script.write_text(_renderer_stopped_by(
         "from mujoco.rendering.classic import gl_context\n"
-        "from hsim.errors import SignalInterrupt\n"
-        "from hsim.scene import load\n"
-        "from hsim.signals import stop_on_signals\n"
-        "from hsim.world.render import CameraRenderer\n"
         "made = []\n"
         "class Signalled(gl_context.GLContext):\n"
         "    def __init__(self, *args):\n"
         "        os.kill(os.getpid(), signal.SIGTERM)  # the stop, at the context's first instruction\n"
         "        super().__init__(*args)\n"
         "        made.append(self)\n"
-        "gl_context.GLContext = Signalled\n"
-        f"scene = load({str(NUT_SCENE)!r})\n"
-        "stop_on_signals()\n"
-        "try:\n"
-        "    CameraRenderer(scene.model, scene.task.camera.name, 64, 64)\n"
-        "except SignalInterrupt:\n"
-        "    print('stopped after', len(made), 'whole context')\n")
+        "gl_context.GLContext = Signalled\n",
+        use="CameraRenderer(scene.model, scene.task.camera.name, 64, 64)",
+        said="'stopped after', len(made), 'whole context'"))
     proc = _run_quiet_script(script)
     assert proc.stdout.strip() == "stopped after 1 whole context"
 
@@ -298,26 +306,16 @@ def test_a_stop_while_the_gl_context_is_freed_arrives_after_it_and_prints_nothin
     context is destroyed but before it is forgotten, is held until the close is whole; cut there, the renderer's
     finalisers destroyed the context a second time and printed two ignored ``EGLError: EGL_BAD_CONTEXT``."""
     script = tmp_path / "stopped.py"
-    script.write_text(
-        "import os, signal\n"
+    script.write_text(_renderer_stopped_by(
         "from mujoco.egl import egl_ext\n"
-        "from hsim.errors import SignalInterrupt\n"
-        "from hsim.scene import load\n"
-        "from hsim.signals import stop_on_signals\n"
-        "from hsim.world.render import CameraRenderer\n"
         "destroy = egl_ext.eglDestroyContext\n"
         "def signalled(*args):\n"
         "    done = destroy(*args)\n"
         "    os.kill(os.getpid(), signal.SIGTERM)  # the stop, once the context is gone\n"
         "    return done\n"
-        "egl_ext.eglDestroyContext = signalled\n"
-        f"scene = load({str(NUT_SCENE)!r})\n"
-        "stop_on_signals()\n"
-        "try:\n"
-        "    with CameraRenderer(scene.model, scene.task.camera.name, 64, 64) as renderer:\n"
-        "        pass\n"
-        "except SignalInterrupt:\n"
-        "    print('stopped after the close')\n")
+        "egl_ext.eglDestroyContext = signalled\n",
+        use="CameraRenderer(scene.model, scene.task.camera.name, 64, 64).close()",
+        said="'stopped after the close'"))
     proc = _run_quiet_script(script)
     assert proc.stdout.strip() == "stopped after the close"
 
