@@ -78,20 +78,23 @@ def test_resets_stay_in_mimicgens_ranges_and_keep_the_nut_off_the_peg(scenes, le
         assert spread[0] > 0.8 * (px[1] - px[0]) and spread[1] > 0.8 * (py[1] - py[0])
 
 
-def _robosuite_square():
+@pytest.fixture(scope="module")
+def robosuite_square():
+    """robosuite 1.5.1's own NutAssemblySquare: the referee."""
     import robosuite
 
     env = robosuite.make("NutAssemblySquare", robots="Panda", has_renderer=False, has_offscreen_renderer=False,
                          use_camera_obs=False)
     env.reset()
-    return env
+    yield env
+    env.close()
 
 
-def test_the_rule_agrees_with_robosuites_nut_assembly_square_on_the_same_states(scenes) -> None:
+def test_the_rule_agrees_with_robosuites_nut_assembly_square_on_the_same_states(scenes, robosuite_square) -> None:
     """robosuite's ``NutAssemblySquare._check_success`` is the referee: the square nut within 3 cm of peg1 in x
     and y, below 5 cm over the table, the gripper away from it. Both judge the same nut poses, the arm at its
     reset posture (the gripper far above)."""
-    env = _robosuite_square()
+    env = robosuite_square
     scene = scenes["d0"]
     model, data = scene.model, mujoco.MjData(scene.model)
     scene.reset(data, 10000)
@@ -111,7 +114,6 @@ def test_the_rule_agrees_with_robosuites_nut_assembly_square_on_the_same_states(
         want = bool(env._check_success())
         assert task_success(model, data, scene.task) == want, (k, qpos)
         verdicts[want] += 1
-    env.close()
     assert min(verdicts.values()) >= 20  # both verdicts were tried
 
 
