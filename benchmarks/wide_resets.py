@@ -10,7 +10,7 @@ and the share of placement draws redrawn for an overlap. Writes ``OUT/wide_reset
 ``wide_resets.md`` (default OUT: docs/results), beside the published one-nut anchors, and
 prints the table.
 
-    python benchmarks/wide_resets.py                              # 100 seeds per cell, 10 cells (~35 min on 2 cores)
+    python benchmarks/wide_resets.py                              # 100 seeds per cell, 10 cells (~30 min on 2 cores)
     python benchmarks/wide_resets.py --levels Square_D0 Square_D1 Square_D2 --update   # MimicGen's Square only
     python benchmarks/wide_resets.py --episodes 10 --out runs/wide_smoke
     python benchmarks/wide_resets.py --levels D2 --perceptions seanet --update   # add or redo cells
